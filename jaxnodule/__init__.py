@@ -1,0 +1,47 @@
+"""jaxnodule: a jitted, differentiable model of contractile cell layers forming nodules.
+
+Implements the 2D cell-resolved elasto-plastic particle model of Tárnoki-Zách et al.,
+"Myosin-II dependent cell contractility contributes to spontaneous nodule formation of
+mesothelioma cells". Units: length d0 = 10 µm, time 1/B = 10 min, force F0.
+"""
+
+from ._energy import Mechanisms as Mechanisms
+from ._energy import bending_energy as bending_energy
+from ._energy import energy_fn as energy_fn
+from ._energy import forces_and_torques as forces_and_torques
+from ._energy import hooke_energy as hooke_energy
+from ._energy import link_tension as link_tension
+from ._energy import pack as pack
+from ._energy import repulsion_energy as repulsion_energy
+from ._energy import substrate_energy as substrate_energy
+from ._energy import unpack as unpack
+from ._equilibrium import TangentSolve as TangentSolve
+from ._equilibrium import equilibrate as equilibrate
+from ._equilibrium import solve_equilibrium as solve_equilibrium
+from ._geometry import CellGrid as CellGrid
+from ._geometry import DelaunayPairs as DelaunayPairs
+from ._geometry import NeighborList as NeighborList
+from ._geometry import cell_grid as cell_grid
+from ._geometry import delaunay_mask as delaunay_mask
+from ._geometry import delaunay_pairs as delaunay_pairs
+from ._geometry import neighbor_list as neighbor_list
+from ._geometry import raise_on_overflow as raise_on_overflow
+from ._init import PackingError as PackingError
+from ._init import init_state as init_state
+from ._init import random_packing as random_packing
+from ._minimise import FIRE as FIRE
+from ._minimise import LBFGS as LBFGS
+from ._minimise import NewtonCG as NewtonCG
+from ._minimise import SolverInfo as SolverInfo
+from ._params import D0_UM as D0_UM
+from ._params import PER_HOUR as PER_HOUR
+from ._params import TIME_UNIT_MIN as TIME_UNIT_MIN
+from ._params import Params as Params
+from ._params import replace_params as replace_params
+from ._params import validate_params as validate_params
+from ._state import Links as Links
+from ._state import Particles as Particles
+from ._state import State as State
+from ._state import default_capacity as default_capacity
+
+__version__ = "0.1.0"

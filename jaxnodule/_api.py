@@ -1,0 +1,173 @@
+"""High-level simulation API: chunks of jitted frames, progress, ensembles via ``vmap``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._init import init_state
+from ._params import Params, validate_params
+from ._simulate import (
+    Carry,
+    Frames,
+    SimConfig,
+    check_status,
+    initial_carry,
+    n_frames_for,
+    run_frames,
+)
+from ._state import State
+
+
+class Trajectory(NamedTuple):
+    """Result of :func:`simulate`.
+
+    Attributes:
+        frames: :class:`Frames` with leading axis F (or (B, F) for ensembles).
+        final: the loop :class:`Carry` at the end (state, counters, status).
+    """
+
+    frames: Frames
+    final: Carry
+
+
+@lru_cache(maxsize=None)
+def _jitted(config: SimConfig, n_frames: int, batched: bool):
+    def run(carry, params, t_first, n_valid):
+        return run_frames(carry, params, config, n_frames, t_first, n_valid)
+
+    def init(state, params):
+        return initial_carry(state, params, config)
+
+    if batched:
+        run = jax.vmap(run, in_axes=(0, 0, None, None))
+        init = jax.vmap(init)
+    return jax.jit(init), jax.jit(run)
+
+
+def simulate(
+    params: Params = Params(),
+    state: State | None = None,
+    *,
+    seed: int = 0,
+    n: int = 400,
+    t_end: float = 96.0,
+    config: SimConfig = SimConfig(),
+    chunk_frames: int = 16,
+    on_chunk: Callable[[Frames, Carry], None] | None = None,
+    check: bool = True,
+) -> Trajectory:
+    """Run the event-driven model from ``state`` (default: the paper's initial state).
+
+    Args:
+        params: physical parameters.
+        state: initial state; default ``init_state(seed, n, config.box, params)``.
+        seed: seed of the default initial state and its PRNG key.
+        n: number of particles of the default initial state.
+        t_end: end time, units of 1/B (default 96 = 16 h).
+        config: static settings (mechanisms, solver, Δt cap, frame interval, ...).
+        chunk_frames: frames per jitted chunk; the host regains control (progress,
+            incremental output) after each chunk.
+        on_chunk: callback ``(frames_of_chunk, carry)`` after each chunk, e.g. to write
+            output incrementally or update a progress bar.
+        check: raise :class:`SimulationError` if a flag stopped the run.
+
+    Returns:
+        :class:`Trajectory` with frames at 0, save_every, …, ≤ t_end (host NumPy arrays).
+    """
+    validate_params(params)
+    _validate_config(config, params)
+    if t_end < 0 or not np.isfinite(t_end):
+        raise ValueError(f"t_end={t_end} must be a finite time >= 0 (units of 1/B = 10 min)")
+    if state is None:
+        state = init_state(seed, n, config.box, params)
+    params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, state.particles.r.dtype), params)
+    total = n_frames_for(t_end, config.save_every)
+    init, run = _jitted(config, chunk_frames, False)
+    carry = init(state, params)
+    chunks = []
+    done = 0
+    while done < total:
+        n_valid = min(chunk_frames, total - done)
+        t_first = jnp.asarray(done * config.save_every, state.particles.r.dtype)
+        carry, frames = run(carry, params, t_first, n_valid)
+        frames = jax.tree_util.tree_map(lambda a, nv=n_valid: np.asarray(a)[:nv], frames)
+        chunks.append(frames)
+        done += n_valid
+        if on_chunk is not None:
+            on_chunk(frames, carry)
+        if int(carry.status.error):
+            break
+    if check:
+        check_status(carry)
+    frames = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *chunks)
+    return Trajectory(frames=frames, final=carry)
+
+
+def simulate_ensemble(
+    params: Params,
+    states: State,
+    *,
+    t_end: float = 96.0,
+    config: SimConfig = SimConfig(),
+    check: bool = True,
+) -> Trajectory:
+    """Run a batch of independent simulations in one ``vmap``-ed call.
+
+    Args:
+        params: :class:`Params` whose leaves have a leading batch axis B (use
+            :func:`stack` to build it from a list, or broadcast scalars).
+        states: :class:`State` with a leading batch axis B (e.g. :func:`init_ensemble`).
+        t_end: end time, units of 1/B.
+        config: static settings, shared by the batch.
+        check: raise if any member stopped on a flag.
+
+    Returns:
+        :class:`Trajectory` with frames of shape (B, F, ...).
+    """
+    b = states.particles.r.shape[0]
+    dtype = states.particles.r.dtype
+    params = jax.tree_util.tree_map(
+        lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (b,)), params
+    )
+    total = n_frames_for(t_end, config.save_every)
+    init, run = _jitted(config, total, True)
+    carry = init(states, params)
+    carry, frames = run(carry, params, jnp.asarray(0.0, dtype), total)
+    if check:
+        for k in range(b):
+            check_status(jax.tree_util.tree_map(lambda a, k=k: a[k], carry))
+    return Trajectory(jax.tree_util.tree_map(np.asarray, frames), carry)
+
+
+def init_ensemble(seeds, n: int = 400, box: float = 20.0, params: Params = Params()) -> State:
+    """Stack initial states for several seeds along a leading batch axis."""
+    states = [init_state(int(s), n, box, params) for s in seeds]
+    m = max(s.links.i.shape[0] for s in states)
+    if any(s.links.i.shape[0] != m for s in states):
+        raise ValueError("states have different link capacities; pass capacity= explicitly")
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+
+
+def stack(params_list: list[Params]) -> Params:
+    """Stack parameter sets along a leading batch axis for :func:`simulate_ensemble`."""
+    return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *params_list)
+
+
+def _validate_config(config: SimConfig, params: Params) -> None:
+    if config.save_every <= 0:
+        raise ValueError(f"save_every={config.save_every} must be > 0 (units of 1/B)")
+    if config.dt_cap is not None and not config.dt_cap > 0:
+        raise ValueError(f"dt_cap={config.dt_cap} must be > 0 or None (no cap)")
+    if config.grid_cell < float(np.max(params.d_max)):
+        raise ValueError(
+            f"SimConfig.grid_cell={config.grid_cell} must be >= d_max={params.d_max}; "
+            f"use grid_cell={1.5 * float(np.max(params.d_max))}"
+        )
+    if config.box <= 0:
+        raise ValueError(f"box (L)={config.box} must be > 0")

@@ -1,0 +1,856 @@
+"""Voronoi (Delaunay) neighbour pairs computed inside ``jit``.
+
+Link insertion events need the set of Voronoi-neighbour pairs closer than ``d_max``
+(paper, section "Computational model"), recomputed as particles move. This module finds
+them with fixed-size arrays only, so it runs under ``jax.jit``/``jax.vmap``, costs O(N), and
+never drops an answer silently: every result that could not be certified is flagged.
+
+Pipeline (all shapes static):
+
+1. **Cell list** (:class:`CellGrid`): particles are sorted by cell id into a
+   ``(n_cells, capacity)`` table; each particle gathers the particles of its 3x3 cell block
+   as *candidates* (``C = 9 * capacity``). Cell overflow and particles outside the grid are
+   flagged. An O(N^2) brute-force candidate path exists for small N and tests.
+2. **Sector witness list** (:func:`neighbor_list`): the plane around particle ``i`` is cut
+   into ``sectors`` equal angular sectors and the ``per_sector`` nearest candidates of each
+   sector are kept as *witnesses* (``K = sectors * per_sector`` per particle). For each
+   sector the distance of the nearest candidate that was *not* kept is recorded (the
+   *coverage*). Unlike a fixed-radius list, K does not grow when particles cluster, and a
+   particle at the rim of a dense cluster still sees the few particles across a hole.
+3. **Edge test** (:func:`delaunay_mask`): every witness ``j`` of ``i`` is tested as an edge
+   against all other witnesses ``k``. Circles through ``i`` and ``j`` have centres
+   ``c(t) = m + t * perp(j - i)``; witness ``k`` is inside circle(t) iff ``a_k < t b_k`` with
+   (``i`` at the origin, ``v = j - i``, ``p = k - i``) ``a_k = p.(p - v)`` and
+   ``b_k = 2 v x p``. The edge is a Voronoi edge iff
+   ``t_lo = max_{b<0} a/b  <  t_hi = min_{b>0} a/b`` (strictly: four co-circular points share a
+   Voronoi *vertex*, not an edge), with collinear points on the open segment blocking it.
+4. **Certificates.** Witnesses are real particles, so "not an edge" is always final. "Edge"
+   is reported only if (a) the smallest empty circle through ``i`` and ``j`` lies inside the
+   region where *all* particles are known (witnesses, plus coverage per sector, plus the
+   cell block), and (b) row ``i`` is *complete*: the "flower" of ``i`` (union of the
+   circumcircles of its witness-Voronoi cell, which contains every point that could still be
+   a Voronoi neighbour) holds no unseen particle closer than ``max_distance``. Failures set
+   ``insufficient_witnesses`` (raise ``per_sector`` or the cell size).
+
+Floating-point robustness (w.r.t. the input coordinates taken as exact):
+
+* Each ratio ``a_k/b_k`` carries a forward error bound (coordinate differences, products
+  and the division are all accounted for). The side of ``k`` (``b`` vs. its bound) and the
+  comparison ``t_lo < t_hi`` are decided on intervals, so a decided answer is the answer of
+  exact arithmetic.
+* When the intervals overlap (near co-circular points) the two extreme witnesses
+  ``k_L, k_R`` are, if provably unique, handed to the in-circle determinant
+  ``incircle(i, j, k_L, k_R)`` evaluated in coordinates relative to ``i`` with Shewchuk's
+  stage-A error bound ``(10 + 96u) u * permanent`` (``u`` = unit round-off). Its sign, when
+  outside the bound, is exact.
+* Anything still undecided is *ambiguous*: reported in ``ambiguous`` and the
+  ``degenerate`` flag, never in ``mask``. In float64 this only happens for points
+  co-circular to ~1e-13 relative (e.g. exact lattices, where no Voronoi edge exists and
+  ``scipy``/Qhull picks an arbitrary diagonal); in float32 the band is ~1e-5 relative.
+  Certificates use a relative safety margin of ``64 * eps``.
+* FMA contraction by XLA only removes roundings, so the bounds remain valid.
+
+Units: positions and distances in the simulation length unit ``d0`` (cell size).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "CellGrid",
+    "DelaunayMask",
+    "DelaunayPairs",
+    "NeighborList",
+    "cell_grid",
+    "cell_grid_for",
+    "delaunay_mask",
+    "delaunay_pairs",
+    "neighbor_list",
+    "raise_on_overflow",
+]
+
+DEFAULT_SECTORS = 8
+DEFAULT_PER_SECTOR = 3
+#: Default cell size relative to ``max_distance``. It must exceed 1 so that the 3x3 block
+#: always covers the disc of radius ``max_distance`` (completeness); the extra room lets
+#: the empty circles of edges along holes be certified.
+DEFAULT_CELL_FACTOR = 1.5
+
+
+# ----------------------------------------------------------------------------------------
+# Cell grid
+# ----------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class CellGrid:
+    """Uniform cell grid used to gather candidates (a pytree).
+
+    ``shape`` and ``capacity`` are static (they fix array shapes); ``origin`` and
+    ``cell_size`` are array leaves, so a grid can be passed straight into a jitted function
+    and moved/rescaled without recompiling.
+
+    Attributes:
+        origin: (2,) lower-left corner of cell (0, 0), length units.
+        lo: (2,) lower corner of the box all particles must lie in (checked:
+            ``out_of_grid``). Space outside the box counts as known to be empty, which lets
+            edges on the layer boundary be certified.
+        hi: (2,) upper corner of that box.
+        cell_size: () cell edge length, length units. Should exceed ``max_distance``
+            (see :data:`DEFAULT_CELL_FACTOR`); smaller cells are legal but raise the
+            ``insufficient_witnesses`` flag whenever the block is too small.
+        shape: (nx, ny) number of cells, static.
+        capacity: maximum number of particles per cell, static. Exceeding it sets
+            ``cell_overflow``.
+    """
+
+    origin: jax.Array
+    cell_size: jax.Array
+    lo: jax.Array
+    hi: jax.Array
+    shape: tuple[int, int]
+    capacity: int
+
+
+jax.tree_util.register_dataclass(
+    CellGrid, data_fields=["origin", "cell_size", "lo", "hi"], meta_fields=["shape", "capacity"]
+)
+
+
+def cell_grid(lo, hi, cell_size: float, capacity: int) -> CellGrid:
+    """Grid covering the box ``[lo, hi]`` (host helper, e.g. for the simulation box).
+
+    Args:
+        lo: (2,) lower corner of the region particles may occupy.
+        hi: (2,) upper corner.
+        cell_size: cell edge length (>= ``max_distance``; ``1.5 * max_distance`` is a good
+            default).
+        capacity: particles per cell. For a layer that may compress to local spacing
+            ``s``, ``~1.3 * cell_size**2 / s**2`` (hexagonal packing plus headroom).
+
+    Returns:
+        A :class:`CellGrid`. The grid is padded by one cell-size fraction on each side so
+        that particles exactly on ``hi`` are inside.
+    """
+    lo = np.asarray(lo, dtype=np.float64)
+    hi = np.asarray(hi, dtype=np.float64)
+    cell_size = float(cell_size)
+    pad = 1e-6 * cell_size + 1e-9 * float(np.max(np.abs(np.concatenate([lo, hi]))))
+    origin = lo - pad
+    shape = tuple(int(n) for n in np.floor((hi + pad - origin) / cell_size).astype(int) + 1)
+    return CellGrid(
+        origin=jnp.asarray(origin),
+        cell_size=jnp.asarray(cell_size),
+        lo=jnp.asarray(lo),
+        hi=jnp.asarray(hi),
+        shape=(max(shape[0], 1), max(shape[1], 1)),
+        capacity=int(capacity),
+    )
+
+
+def cell_grid_for(positions, cell_size: float, capacity: int | None = None) -> CellGrid:
+    """Grid fitted to concrete ``positions`` (host helper; not for traced values).
+
+    Args:
+        positions: (N, 2) concrete array.
+        cell_size: cell edge length.
+        capacity: particles per cell; default ``max(8, ceil(1.5 * max occupancy) + 2)``.
+
+    Returns:
+        A :class:`CellGrid` covering the bounding box of ``positions``.
+    """
+    p = np.asarray(positions, dtype=np.float64)
+    grid = cell_grid(p.min(axis=0), p.max(axis=0), cell_size, capacity or 1)
+    if capacity is None:
+        c = np.floor((p - np.asarray(grid.origin)) / cell_size).astype(np.int64)
+        c = np.clip(c, 0, np.asarray(grid.shape) - 1)
+        occ = np.bincount(c[:, 0] * grid.shape[1] + c[:, 1]).max() if len(p) else 0
+        grid = dataclasses.replace(grid, capacity=max(8, math.ceil(1.5 * occ) + 2))
+    return grid
+
+
+# ----------------------------------------------------------------------------------------
+# Sector witness list
+# ----------------------------------------------------------------------------------------
+
+
+class NeighborList(NamedTuple):
+    """Per-particle sector witness list.
+
+    Attributes:
+        idx: (N, K) int32 witness indices, ``K = sectors * per_sector``, slot
+            ``s * per_sector + r`` is the r-th nearest particle in sector ``s``; padded
+            with ``N``.
+        coverage: (N, S) squared distance of the nearest candidate of each sector that is
+            *not* a witness (``inf`` if none): every particle in sector ``s`` closer than
+            this and inside the block is a witness.
+        block_lo: (N, 2) lower corner of the region where all particles are known
+            (the 3x3 cell block), relative to the particle, shrunk by a rounding
+            tolerance; ``-inf`` at the grid border or for the brute-force path.
+        block_hi: (N, 2) upper corner, as ``block_lo``.
+        cell_overflow: () bool, some cell held more than ``capacity`` particles (some
+            candidates were dropped: results are unreliable).
+        out_of_grid: () bool, some particle lies outside the grid (or is not finite).
+        candidates: (N, C) int32 all particles of the cell block (padded with ``N``),
+            used to settle the few cases the sector coverage cannot certify.
+        grid_lo: (2,) ``CellGrid.lo`` enlarged by a rounding tolerance; no particle lies
+            outside the box (else ``out_of_grid``), so that space counts as seen.
+            ``-inf`` for the brute-force path.
+        grid_hi: (2,) upper corner, as ``grid_lo``.
+    """
+
+    idx: jax.Array
+    coverage: jax.Array
+    block_lo: jax.Array
+    block_hi: jax.Array
+    cell_overflow: jax.Array
+    out_of_grid: jax.Array
+    candidates: jax.Array
+    grid_lo: jax.Array
+    grid_hi: jax.Array
+
+
+def _sector(x, y, sectors: int):
+    ang = jnp.arctan2(y, x)
+    s = jnp.floor(ang * (sectors / (2 * math.pi))).astype(jnp.int32)
+    return jnp.clip(jnp.mod(s, sectors), 0, sectors - 1)
+
+
+def _cell_candidates(positions, grid: CellGrid):
+    """Candidates from the 3x3 cell block: (N, 9*cap) idx, block bounds, flags."""
+    n = positions.shape[0]
+    dt = positions.dtype
+    nx, ny = grid.shape
+    cap = grid.capacity
+    ncell = nx * ny
+    nvec = jnp.array([nx, ny], jnp.int32)
+    origin = jnp.asarray(grid.origin, dt)
+    cs = jnp.asarray(grid.cell_size, dt)
+
+    f = (positions - origin) / cs
+    finite = jnp.all(jnp.isfinite(f), axis=1)
+    # Clip before the int cast: casting huge/NaN floats is undefined.
+    fc = jnp.clip(jnp.floor(jnp.where(finite[:, None], f, 0)), -1, nvec.astype(dt))
+    ci = fc.astype(jnp.int32)
+    inside = finite & jnp.all((ci >= 0) & (ci < nvec), axis=1)
+    inside = inside & jnp.all((positions >= grid.lo) & (positions <= grid.hi), axis=1)
+    ci = jnp.clip(ci, 0, nvec - 1)
+    cid = ci[:, 0] * ny + ci[:, 1]
+
+    order = jnp.argsort(cid, stable=True).astype(jnp.int32)
+    counts = jnp.bincount(cid, length=ncell)
+    starts = jnp.cumsum(counts) - counts
+    r = jnp.arange(cap)
+    slot = jnp.clip(starts[:, None] + r[None, :], 0, max(n - 1, 0))
+    table = jnp.where(r[None, :] < counts[:, None], order[slot], n).astype(jnp.int32)
+    table = jnp.concatenate([table, jnp.full((1, cap), n, jnp.int32)], axis=0)
+
+    off = jnp.array([(dx, dy) for dx in (-1, 0, 1) for dy in (-1, 0, 1)], jnp.int32)
+    nb = ci[:, None, :] + off[None, :, :]
+    ok = jnp.all((nb >= 0) & (nb < nvec), axis=-1)
+    ncid = jnp.where(ok, nb[..., 0] * ny + nb[..., 1], ncell)
+    cand = table[ncid].reshape(n, 9 * cap)
+
+    # Bounds of the block where every particle is known. Cells beyond the grid are empty
+    # (all particles are inside, else flagged), so the block is open there.
+    cif = ci.astype(dt)
+    # A block that reaches the outermost cell row is open on that side too: nothing lies
+    # beyond the grid (else ``out_of_grid`` is flagged).
+    lo = jnp.where(ci >= 2, origin + (cif - 1) * cs, -jnp.inf)
+    hi = jnp.where(ci <= nvec - 3, origin + (cif + 2) * cs, jnp.inf)
+    eps = jnp.finfo(dt).eps
+    tol = 16 * eps * (jnp.abs(origin) + (jnp.max(nvec) + 2) * cs + jnp.abs(positions))
+    block_lo = lo - positions + tol
+    block_hi = hi - positions - tol
+    overflow = jnp.any(counts > cap)
+    return cand, block_lo, block_hi, overflow, ~jnp.all(inside)
+
+
+def neighbor_list(
+    positions: jax.Array,
+    grid: CellGrid | None = None,
+    *,
+    per_sector: int = DEFAULT_PER_SECTOR,
+    sectors: int = DEFAULT_SECTORS,
+) -> NeighborList:
+    """Sector witness list (jittable, O(N * 9 * capacity * sectors)).
+
+    Args:
+        positions: (N, 2) particle positions, float32 or float64, length units.
+        grid: cell grid; ``None`` uses all other particles as candidates (O(N^2), exact
+            coverage, for small N and tests).
+        per_sector: witnesses kept per angular sector (static).
+        sectors: number of angular sectors (static, >= 4 so each sector spans < pi).
+
+    Returns:
+        A :class:`NeighborList` with ``K = sectors * per_sector`` witnesses per particle.
+    """
+    if sectors < 4:
+        raise ValueError("sectors must be >= 4")
+    positions = jnp.asarray(positions)
+    if not jnp.issubdtype(positions.dtype, jnp.floating):
+        positions = positions.astype(jnp.result_type(float))
+    n = positions.shape[0]
+    dt = positions.dtype
+    if grid is None:
+        cand = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32), (n, n))
+        cand = jnp.where(cand == jnp.arange(n)[:, None], n, cand)
+        block_lo = jnp.full((n, 2), -jnp.inf, dt)
+        block_hi = jnp.full((n, 2), jnp.inf, dt)
+        overflow = jnp.array(False)
+        out = ~jnp.all(jnp.isfinite(positions))
+        grid_lo = jnp.full((2,), -jnp.inf, dt)
+        grid_hi = jnp.full((2,), jnp.inf, dt)
+    else:
+        cand, block_lo, block_hi, overflow, out = _cell_candidates(positions, grid)
+        glo, ghi = jnp.asarray(grid.lo, dt), jnp.asarray(grid.hi, dt)
+        gtol = 16 * jnp.finfo(dt).eps * (jnp.abs(glo) + jnp.abs(ghi))
+        grid_lo = glo - gtol
+        grid_hi = ghi + gtol
+        cand = jnp.where(cand == jnp.arange(n, dtype=jnp.int32)[:, None], n, cand)
+    m = per_sector
+    if cand.shape[1] < m + 1:
+        pad = jnp.full((n, m + 1 - cand.shape[1]), n, jnp.int32)
+        cand = jnp.concatenate([cand, pad], axis=1)
+
+    pos_pad = jnp.concatenate([positions, jnp.zeros((1, 2), dt)], axis=0)
+    rel = pos_pad[cand] - positions[:, None, :]
+    valid = cand < n
+    d2 = rel[..., 0] ** 2 + rel[..., 1] ** 2
+    sec = _sector(rel[..., 0], rel[..., 1], sectors)
+    in_sec = sec[:, None, :] == jnp.arange(sectors)[None, :, None]
+    # Per-sector selection by m+1 rounds of a plain min over integer keys: the bit pattern
+    # of a non-negative float is monotone, and its low bits are replaced by the candidate
+    # slot, so one min yields both the (slightly rounded-down, hence conservative) squared
+    # distance and a unique slot. Much faster on CPU than top_k or sort.
+    c = cand.shape[1]
+    ibits = 64 if dt == jnp.float64 else 32
+    ity = jnp.int64 if ibits == 64 else jnp.int32
+    slot_bits = max(1, (c - 1).bit_length())
+    low = (1 << slot_bits) - 1
+    big = jnp.iinfo(ity).max
+    kbits = jax.lax.bitcast_convert_type(d2, ity)
+    kbits = (kbits & ~low) | jnp.arange(c, dtype=ity)
+    key = jnp.where(valid[:, None, :] & in_sec, kbits[:, None, :], big)
+    picks = []
+    for _ in range(m + 1):
+        kmin = jnp.min(key, axis=-1)
+        picks.append(kmin)
+        key = jnp.where(key == kmin[..., None], big, key)
+    picks = jnp.stack(picks, axis=-1)  # (N, S, m+1)
+    found = picks < big
+    slot = (picks & low).astype(jnp.int32)
+    widx = jnp.where(found[..., :m], jnp.take_along_axis(cand, slot[..., :m].reshape(n, -1), 1)
+                     .reshape(n, sectors, m), n).astype(jnp.int32)
+    cov_d2 = jax.lax.bitcast_convert_type(picks[..., m] & ~low, dt)
+    coverage = jnp.where(found[..., m], cov_d2, jnp.inf)
+    return NeighborList(
+        idx=widx.reshape(n, sectors * m),
+        coverage=coverage,
+        block_lo=block_lo,
+        block_hi=block_hi,
+        cell_overflow=overflow,
+        out_of_grid=out,
+        candidates=cand,
+        grid_lo=grid_lo,
+        grid_hi=grid_hi,
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Edge test
+# ----------------------------------------------------------------------------------------
+
+
+class DelaunayMask(NamedTuple):
+    """Result of :func:`delaunay_mask`, aligned with ``NeighborList.idx``.
+
+    Attributes:
+        mask: (N, K) bool, ``(i, idx[i, k])`` is a certified Voronoi/Delaunay edge with
+            distance ``< max_distance`` and ``i < idx[i, k]`` (each pair once).
+        ambiguous: (N, K) bool, same pair selection but the decision is not certified
+            (near co-circular points, or empty circle reaching unseen space). Disjoint from
+            ``mask``.
+        incomplete: (N,) bool, row ``i`` may miss a neighbour closer than
+            ``max_distance`` (witness list too short or cell block too small).
+        degenerate: () bool, some pair is near co-circular (float round-off).
+        insufficient_witnesses: () bool, some certificate failed (raise ``per_sector``,
+            ``sectors`` or the cell size).
+        cell_overflow: () bool, propagated from the neighbour list.
+        out_of_grid: () bool, propagated from the neighbour list.
+    """
+
+    mask: jax.Array
+    ambiguous: jax.Array
+    incomplete: jax.Array
+    degenerate: jax.Array
+    insufficient_witnesses: jax.Array
+    cell_overflow: jax.Array
+    out_of_grid: jax.Array
+
+
+def _extent(cx, cy, sectors: int):
+    """Radial extent, per sector, of circles through the origin with centre (cx, cy).
+
+    In polar coordinates such a circle is r(phi) = 2 c.e(phi); over a sector it peaks at
+    the centre direction if that lies inside, else at the nearer sector edge.
+    """
+    ang = 2 * math.pi * np.arange(sectors + 1) / sectors
+    ex = jnp.asarray(np.cos(ang), cx.dtype)
+    ey = jnp.asarray(np.sin(ang), cx.dtype)
+    dots = cx[..., None] * ex + cy[..., None] * ey
+    ext = jnp.maximum(jnp.maximum(dots[..., :-1], dots[..., 1:]), 0)
+    sec = _sector(cx, cy, sectors)
+    inside = sec[..., None] == jnp.arange(sectors)
+    ext = jnp.where(inside, jnp.sqrt(cx * cx + cy * cy)[..., None], ext)
+    return 2 * ext
+
+
+def _halfplane_hits(wx, wy, sectors: int):
+    """Whether each sector meets the open half-plane {p : w.p > 0}. Sectors span < pi, so
+    checking the two edge rays suffices."""
+    ang = 2 * math.pi * np.arange(sectors + 1) / sectors
+    dots = wx[..., None] * jnp.asarray(np.cos(ang), wx.dtype) + wy[..., None] * jnp.asarray(
+        np.sin(ang), wx.dtype
+    )
+    return (dots[..., :-1] > 0) | (dots[..., 1:] > 0)
+
+
+def delaunay_mask(
+    positions: jax.Array,
+    nbrs: NeighborList,
+    max_distance,
+    *,
+    fallback_capacity: int | None = None,
+) -> DelaunayMask:
+    """Certified Voronoi-neighbour pairs closer than ``max_distance`` (jittable).
+
+    Gather-only and vectorised: O(N K^2) for the sector witnesses, plus
+    O(B C) / O(B C K) for up to ``B = fallback_capacity`` pairs / rows that the sector
+    coverage alone cannot certify (checked against all C candidates of the cell block).
+    This is the per-event call of the simulation.
+
+    Args:
+        positions: (N, 2) positions (float32 or float64), the ones ``nbrs`` was built from
+            (or close to them: the certificates are evaluated on these positions, so a
+            stale list is never wrong, only more often flagged).
+        nbrs: :class:`NeighborList` from :func:`neighbor_list`.
+        max_distance: scalar ``d_max`` (length units); pairs with distance ``< d_max``.
+        fallback_capacity: static B, default ``max(16, N // 16)``; exhausting it only
+            raises ``insufficient_witnesses``.
+
+    Returns:
+        :class:`DelaunayMask`; ``mask[i, k]`` refers to the pair ``(i, nbrs.idx[i, k])``.
+    """
+    positions = jnp.asarray(positions)
+    dt = positions.dtype
+    n, kk = nbrs.idx.shape
+    sectors = nbrs.coverage.shape[1]
+    nb_cap = max(16, n // 16) if fallback_capacity is None else int(fallback_capacity)
+    eps = jnp.finfo(dt).eps
+    safe = 1 + 64 * eps
+    inf = jnp.asarray(jnp.inf, dt)
+    dmax = jnp.asarray(max_distance, dt)
+    idx = nbrs.idx
+    valid = idx < n
+    rows = jnp.arange(n)
+
+    pos_pad = jnp.concatenate([positions, jnp.zeros((1, 2), dt)], axis=0)
+    # Relative coordinates are one rounded subtraction from the inputs, as the error bounds
+    # (and Shewchuk's filter, with i as the translated point) assume.
+    w = pos_pad[idx] - positions[:, None, :]
+    wx, wy = w[..., 0], w[..., 1]
+
+    # Every witness j as an edge (axis 1) against every other witness k (axis 2).
+    pvalid = valid[:, None, :] & ~jnp.eye(kk, dtype=bool)[None]
+    et = _edge_test(wx, wy, wx[:, None, :], wy[:, None, :], pvalid)
+    yes = valid & et.yes
+    no = ~valid | et.no
+
+    # Edge certificate: the smallest empty circle must lie where all particles are known.
+    cx, cy = _centre(wx, wy, et.t_star)
+    star_ok = jnp.all(
+        (_extent(cx, cy, sectors) * safe) ** 2 < nbrs.coverage[:, None, :], axis=-1
+    )
+    glo = nbrs.grid_lo - positions  # (N, 2) grid corners relative to each particle
+    ghi = nbrs.grid_hi - positions
+    certified = star_ok & _in_known(
+        cx, cy, nbrs.block_lo[:, None], nbrs.block_hi[:, None], glo[:, None], ghi[:, None]
+    )
+
+    d2 = wx * wx + wy * wy
+    pair = valid & (d2 < dmax * dmax) & (idx > rows[:, None])
+
+    # Second chance: pairs the sector coverage could not certify are re-tested against all
+    # candidates of the block (then only the block itself limits what is known).
+    cands = nbrs.candidates
+    flat = (pair & yes & ~certified).reshape(-1)
+    (sel,) = jnp.nonzero(flat, size=nb_cap, fill_value=n * kk)
+    sel_c = jnp.minimum(sel, n * kk - 1)
+    br, bk = sel_c // kk, sel_c % kk
+    bc = cands[br]
+    q = pos_pad[bc] - positions[br][:, None, :]
+    qvalid = (bc < n) & (bc != idx[br, bk][:, None])
+    et_b = _edge_test(wx[br, bk], wy[br, bk], q[..., 0], q[..., 1], qvalid)
+    bcx, bcy = _centre(wx[br, bk], wy[br, bk], et_b.t_star)
+    cert_b = et_b.yes & _in_known(
+        bcx, bcy, nbrs.block_lo[br], nbrs.block_hi[br], glo[br], ghi[br]
+    )
+    yes = yes.at[br, bk].set(jnp.where(sel < n * kk, et_b.yes, yes[br, bk]), mode="drop")
+    no = no.at[br, bk].set(jnp.where(sel < n * kk, et_b.no, no[br, bk]), mode="drop")
+    certified = certified.at[br, bk].set(
+        jnp.where(sel < n * kk, cert_b, certified[br, bk]), mode="drop"
+    )
+
+    # Completeness of row i: the flower of its witness-Voronoi cell (union of the circles
+    # centred on its vertices through i; a missing side is a half-plane) contains every
+    # point that could still be a Voronoi neighbour. Vertices are c(t_lo), c(t_hi) of every
+    # possible edge.
+    maybe = valid & ~et.no
+    ends = (
+        (et.t_r, et.has_r, -1.0),
+        (et.t_l, et.has_l, 1.0),
+    )
+    f_ext = jnp.zeros(wx.shape + (sectors,), dt)
+    for tv, has, sgn in ends:
+        ecx, ecy = _centre(wx, wy, jnp.where(has, tv, 0))
+        half = jnp.where(_halfplane_hits(-sgn * wy, sgn * wx, sectors), inf, 0)
+        f_ext = jnp.maximum(f_ext, jnp.where(has[..., None], _extent(ecx, ecy, sectors), half))
+    f_ext = jnp.max(jnp.where(maybe[..., None], f_ext, 0), axis=1) * safe  # (N, S)
+    need = jnp.minimum(f_ext, dmax)
+    block_dist = jnp.min(jnp.minimum(-nbrs.block_lo, nbrs.block_hi), -1)
+    block_bad = jnp.max(need, -1) > block_dist
+    incomplete = jnp.any(need * need > nbrs.coverage, -1) | block_bad
+
+    # Second chance for rows: test the actual non-witness candidates against the flower.
+    (rsel,) = jnp.nonzero(incomplete, size=nb_cap, fill_value=n)
+    rs = jnp.minimum(rsel, n - 1)
+    rc = cands[rs]
+    rq = pos_pad[rc] - positions[rs][:, None, :]
+    qx, qy = rq[..., 0][:, :, None], rq[..., 1][:, :, None]  # (B, C, 1)
+    qq = qx * qx + qy * qy
+    is_wit = jnp.any(rc[:, :, None] == idx[rs][:, None, :], axis=-1)
+    close = (rc < n) & ~is_wit & (qq[..., 0] < dmax * dmax * safe)
+    hit = jnp.zeros(rc.shape, bool)
+    for tv, has, sgn in ends:
+        vx_, vy_ = wx[rs][:, None, :], wy[rs][:, None, :]  # (B, 1, K)
+        ecx, ecy = _centre(vx_, vy_, jnp.where(has[rs], tv[rs], 0)[:, None, :])
+        qc = qx * ecx + qy * ecy
+        tol = 64 * eps * (qq + 2 * jnp.sqrt(qq * (ecx * ecx + ecy * ecy)))
+        in_disk = qq - 2 * qc < tol
+        qw = sgn * (qy * vx_ - qx * vy_)  # q . (sgn * perp(v))
+        in_half = qw > -64 * eps * jnp.sqrt(qq * (vx_ * vx_ + vy_ * vy_))
+        inside = jnp.where(has[rs][:, None, :], in_disk, in_half) & maybe[rs][:, None, :]
+        hit = hit | jnp.any(inside, axis=-1)
+    still = jnp.any(close & hit, axis=-1) | block_bad[rs]
+    incomplete = incomplete.at[rs].set(jnp.where(rsel < n, still, incomplete[rs]), mode="drop")
+
+    amb = ~yes & ~no
+    mask = pair & yes & certified
+    ambiguous = pair & (amb | (yes & ~certified))
+    return DelaunayMask(
+        mask=mask,
+        ambiguous=ambiguous,
+        incomplete=incomplete,
+        degenerate=jnp.any(pair & amb),
+        insufficient_witnesses=jnp.any(pair & yes & ~certified) | jnp.any(incomplete),
+        cell_overflow=nbrs.cell_overflow,
+        out_of_grid=nbrs.out_of_grid,
+    )
+
+
+class _EdgeTest(NamedTuple):
+    yes: jax.Array  # certainly a Voronoi edge w.r.t. the given witnesses
+    no: jax.Array  # certainly not
+    t_l: jax.Array  # ratio of the binding left witness (t_hi), if has_l
+    t_r: jax.Array  # ratio of the binding right witness (t_lo), if has_r
+    has_l: jax.Array
+    has_r: jax.Array
+    t_star: jax.Array  # parameter of the smallest empty circle (where yes)
+
+
+def _centre(vx, vy, t):
+    """Centre of the circle through 0 and v with parameter t: v/2 + t perp(v)."""
+    return vx / 2 - t * vy, vy / 2 + t * vx
+
+
+def _in_known(cx, cy, lo, hi, glo, ghi):
+    """Whether the open disc (centre c, through 0) avoids unseen space.
+
+    Seen space is the block ``[lo, hi]`` plus everything outside the grid ``[glo, ghi]``
+    (no particle lies there, else ``out_of_grid``); so the disc must miss the up to four
+    rectangles of grid minus block.
+    """
+    rad = jnp.sqrt(cx * cx + cy * cy) * (1 + 64 * jnp.finfo(cx.dtype).eps)
+    lx, ly, hx, hy = lo[..., 0], lo[..., 1], hi[..., 0], hi[..., 1]
+    gx0, gy0, gx1, gy1 = glo[..., 0], glo[..., 1], ghi[..., 0], ghi[..., 1]
+    pinf = jnp.inf
+
+    def hits(x0, x1, y0, y1):
+        dx = jnp.maximum(jnp.maximum(x0 - cx, cx - x1), 0)
+        dy = jnp.maximum(jnp.maximum(y0 - cy, cy - y1), 0)
+        # Empty rectangles (open block side) never hit; inf-inf is avoided by the where.
+        nonempty = (x0 < x1) & (y0 < y1)
+        d2 = jnp.where(nonempty, dx * dx + dy * dy, pinf)
+        return d2 < rad * rad
+
+    return ~(
+        hits(gx0, lx, gy0, gy1)
+        | hits(hx, gx1, gy0, gy1)
+        | hits(jnp.maximum(lx, gx0), jnp.minimum(hx, gx1), gy0, ly)
+        | hits(jnp.maximum(lx, gx0), jnp.minimum(hx, gx1), hy, gy1)
+    )
+
+
+def _edge_test(vx, vy, px, py, pvalid) -> _EdgeTest:
+    """Filtered Voronoi-edge test of (0, v) against witnesses p (last axis of px, py).
+
+    ``vx, vy`` have shape (...); ``px, py, pvalid`` broadcast to (..., M).
+    """
+    dt = vx.dtype
+    eps = jnp.finfo(dt).eps
+    u = eps / 2
+    inf = jnp.asarray(jnp.inf, dt)
+    ex, ey = vx, vy
+    vx, vy = vx[..., None], vy[..., None]
+    shape = jnp.broadcast_shapes(vx.shape, px.shape, pvalid.shape)
+    px, py = jnp.broadcast_to(px, shape), jnp.broadcast_to(py, shape)
+
+    a = px * (px - vx) + py * (py - vy)
+    b = 2 * (vx * py - vy * px)
+    apx, apy, avx, avy = jnp.abs(px), jnp.abs(py), jnp.abs(vx), jnp.abs(vy)
+    # Forward error bounds (~2x the first-order analysis of the input differences,
+    # products and sums).
+    e_a = 4 * eps * (apx * (apx + avx) + apy * (apy + avy))
+    e_b = 8 * eps * (avx * apy + avy * apx)
+
+    left = pvalid & (b > e_b)
+    right = pvalid & (b < -e_b)
+    online = pvalid & ~left & ~right
+    sided = left | right
+    t = a / jnp.where(sided, b, 1)
+    at = jnp.abs(t)
+    err = (e_a + at * e_b) / jnp.where(sided, jnp.abs(b) - e_b, 1) + 2 * eps * at
+    # Witnesses on the line (side unknown): if certainly outside the segment their ratio is
+    # at least tt in magnitude, on either side; otherwise they may block anything.
+    tt = (a - e_a) / jnp.maximum(e_b, jnp.finfo(dt).tiny)
+    on_far = online & (tt > 0)
+    any_near = jnp.any(online & ~(tt > 0), -1)
+    far_min = jnp.min(jnp.where(on_far, tt, inf), -1)
+
+    # Interval bounds on t_hi = min_left t and t_lo = max_right t.
+    lo_l = jnp.minimum(jnp.min(jnp.where(left, t - err, inf), -1), far_min)
+    lo_l = jnp.where(any_near, -inf, lo_l)
+    hi_l = jnp.min(jnp.where(left, t + err, inf), -1)
+    lo_r = jnp.max(jnp.where(right, t - err, -inf), -1)
+    hi_r = jnp.maximum(jnp.max(jnp.where(right, t + err, -inf), -1), -far_min)
+    hi_r = jnp.where(any_near, inf, hi_r)
+    yes_r = lo_l > hi_r
+    no_r = hi_l <= lo_r
+
+    # Near-degenerate band: decide with the in-circle determinant of the extreme witnesses,
+    # provided they are provably the true extremes (their intervals stand apart).
+    k_l = jnp.argmin(jnp.where(left, t, inf), -1)
+    k_r = jnp.argmax(jnp.where(right, t, -inf), -1)
+
+    def pick(x, k):
+        return jnp.take_along_axis(x, k[..., None], -1)[..., 0]
+
+    t_l, e_l = pick(t, k_l), pick(err, k_l)
+    t_r, e_r = pick(t, k_r), pick(err, k_r)
+    has_l = jnp.any(left, -1)
+    has_r = jnp.any(right, -1)
+    uniq_l = (jnp.sum(left & (t - err <= (t_l + e_l)[..., None]), -1) == 1) & (
+        far_min > t_l + e_l
+    )
+    uniq_r = (jnp.sum(right & (t + err >= (t_r - e_r)[..., None]), -1) == 1) & (
+        -far_min < t_r - e_r
+    )
+    near = ~yes_r & ~no_r & has_l & has_r & uniq_l & uniq_r & ~any_near
+    lx, ly = pick(px, k_l), pick(py, k_l)
+    rx, ry = pick(px, k_r), pick(py, k_r)
+    el = ex * ex + ey * ey
+    ll = lx * lx + ly * ly
+    rl = rx * rx + ry * ry
+    # incircle in coordinates relative to i; det > 0 <=> t_lo < t_hi for (k_L, k_R)
+    # (it equals (a_R b_L - a_L b_R) / 2).
+    det = el * (lx * ry - rx * ly) + ll * (rx * ey - ex * ry) + rl * (ex * ly - lx * ey)
+    perm = (
+        (jnp.abs(lx * ry) + jnp.abs(rx * ly)) * el
+        + (jnp.abs(rx * ey) + jnp.abs(ex * ry)) * ll
+        + (jnp.abs(ex * ly) + jnp.abs(lx * ey)) * rl
+    )
+    det_err = (10 + 96 * u) * u * perm  # Shewchuk's iccerrboundA
+    zero = (ex == 0) & (ey == 0)
+    yes = ~zero & (yes_r | (near & (det > det_err)))
+    no = ~zero & (no_r | (near & (det < -det_err)))
+
+    # Smallest circle inside a sub-interval that is certainly empty of witnesses.
+    t_lo_s = jnp.where(yes_r, hi_r, t_r)
+    t_hi_s = jnp.where(yes_r, lo_l, t_l)
+    t_star = jnp.clip(0, t_lo_s, jnp.maximum(t_lo_s, t_hi_s))
+    t_star = jnp.where(yes & jnp.isfinite(t_star), t_star, 0)
+    return _EdgeTest(yes, no, t_l, t_r, has_l, has_r, t_star)
+
+
+# ----------------------------------------------------------------------------------------
+# Public pair list
+# ----------------------------------------------------------------------------------------
+
+
+class DelaunayPairs(NamedTuple):
+    """Compacted Voronoi-neighbour pairs closer than ``max_distance``.
+
+    Attributes:
+        i: (P,) int32 first particle, ``i < j``; padded with ``N``.
+        j: (P,) int32 second particle; padded with ``N``.
+        mask: (P,) bool, valid entries (the first ``count``), sorted by ``(i, j)``.
+        count: () int32 number of certified pairs (may exceed P: see ``pair_overflow``).
+        ambiguous_count: () int32 number of undecided pairs (not in the list).
+        pair_overflow: () bool, more pairs than the capacity P.
+        cell_overflow: () bool, a grid cell exceeded its capacity.
+        out_of_grid: () bool, a particle lies outside the grid.
+        insufficient_witnesses: () bool, a certificate failed (raise ``per_sector``).
+        degenerate: () bool, near co-circular pairs left undecided.
+    """
+
+    i: jax.Array
+    j: jax.Array
+    mask: jax.Array
+    count: jax.Array
+    ambiguous_count: jax.Array
+    pair_overflow: jax.Array
+    cell_overflow: jax.Array
+    out_of_grid: jax.Array
+    insufficient_witnesses: jax.Array
+    degenerate: jax.Array
+
+    @property
+    def overflow(self) -> jax.Array:
+        """Any capacity or coverage problem (everything except ``degenerate``)."""
+        return (
+            self.pair_overflow | self.cell_overflow | self.out_of_grid | self.insufficient_witnesses
+        )
+
+
+def _pairs_core(positions, max_distance, grid, per_sector, sectors, capacity):
+    n = positions.shape[0]
+    nbrs = neighbor_list(positions, grid, per_sector=per_sector, sectors=sectors)
+    res = delaunay_mask(positions, nbrs, max_distance)
+    flat = res.mask.reshape(-1)
+    count = jnp.sum(flat, dtype=jnp.int32)
+    (sel,) = jnp.nonzero(flat, size=capacity, fill_value=flat.shape[0])
+    ok = sel < flat.shape[0]
+    sel_c = jnp.minimum(sel, flat.shape[0] - 1)
+    kk = res.mask.shape[1]
+    pi = jnp.where(ok, sel_c // kk, n).astype(jnp.int32)
+    pj = jnp.where(ok, nbrs.idx.reshape(-1)[sel_c], n).astype(jnp.int32)
+    pi, pj = jax.lax.sort((pi, pj), num_keys=2)
+    return DelaunayPairs(
+        i=pi,
+        j=pj,
+        mask=pi < n,
+        count=count,
+        ambiguous_count=jnp.sum(res.ambiguous, dtype=jnp.int32),
+        pair_overflow=count > capacity,
+        cell_overflow=res.cell_overflow,
+        out_of_grid=res.out_of_grid,
+        insufficient_witnesses=res.insufficient_witnesses,
+        degenerate=res.degenerate,
+    )
+
+
+_pairs_jit = jax.jit(_pairs_core, static_argnums=(3, 4, 5))
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def delaunay_pairs(
+    positions: jax.Array,
+    max_distance,
+    *,
+    grid: CellGrid | None | str = "auto",
+    capacity: int | None = None,
+    per_sector: int = DEFAULT_PER_SECTOR,
+    sectors: int = DEFAULT_SECTORS,
+) -> DelaunayPairs:
+    """Voronoi (Delaunay) neighbour pairs closer than ``max_distance``; jittable.
+
+    Args:
+        positions: (N, 2) positions, float32 or float64 (the predicates run in this
+            dtype; float32 widens the ``degenerate`` band to ~1e-5 relative), length
+            units.
+        max_distance: scalar ``d_max``; only pairs with distance ``< d_max``.
+        grid: a :class:`CellGrid` (shape/capacity static, origin/cell size arrays), or
+            ``"auto"``: with concrete positions a grid of cell size
+            ``1.5 * max_distance`` is fitted to the data; with traced positions (under
+            ``jit``/``vmap``) there is no data to fit, so ``"auto"`` falls back to the exact
+            O(N^2) candidate search. ``None`` forces the O(N^2) search. For fast jitted
+            use build the grid once on the host (:func:`cell_grid`) and pass it in.
+        capacity: static pair capacity P; default ``3 * N`` (a planar graph has at most
+            ``3N - 6`` edges, so this never overflows).
+        per_sector: witnesses per angular sector (static).
+        sectors: angular sectors (static).
+
+    Returns:
+        :class:`DelaunayPairs`. Check ``overflow`` (or call :func:`raise_on_overflow`)
+        before trusting the list; ``degenerate`` pairs are left out.
+    """
+    positions = jnp.asarray(positions)
+    if not jnp.issubdtype(positions.dtype, jnp.floating):
+        positions = positions.astype(jnp.result_type(float))
+    n = positions.shape[0]
+    if capacity is None:
+        capacity = max(3 * n, 1)
+    concrete = _is_concrete(positions) and _is_concrete(max_distance)
+    if isinstance(grid, str):
+        if grid != "auto":
+            raise ValueError(f"grid must be a CellGrid, None or 'auto', got {grid!r}")
+        grid = (
+            cell_grid_for(positions, DEFAULT_CELL_FACTOR * float(max_distance))
+            if concrete and n > 0
+            else None
+        )
+    max_distance = jnp.asarray(max_distance, positions.dtype)
+    fn = _pairs_jit if concrete else _pairs_core
+    return fn(positions, max_distance, grid, per_sector, sectors, capacity)
+
+
+def raise_on_overflow(result, *, degenerate: str = "ignore") -> None:
+    """Host helper: turn the flags of a result into a clear error.
+
+    Args:
+        result: :class:`DelaunayPairs` or :class:`DelaunayMask` (concrete, unbatched or
+            batched: any set flag raises).
+        degenerate: ``"ignore"`` or ``"raise"`` for near co-circular pairs.
+
+    Raises:
+        RuntimeError: naming the capacity or parameter to raise.
+    """
+    msgs = []
+    if bool(np.any(getattr(result, "pair_overflow", False))):
+        msgs.append(
+            f"pair capacity exceeded (count={int(np.max(result.count))}): raise `capacity`"
+        )
+    if bool(np.any(result.cell_overflow)):
+        msgs.append("a grid cell exceeded CellGrid.capacity: raise `capacity` of the grid")
+    if bool(np.any(result.out_of_grid)):
+        msgs.append("particles outside the cell grid (or non-finite): enlarge the grid")
+    if bool(np.any(result.insufficient_witnesses)):
+        msgs.append(
+            "witness coverage insufficient (an empty circle reaches unseen space): raise "
+            "`per_sector` and/or CellGrid.cell_size"
+        )
+    if degenerate == "raise" and bool(np.any(result.degenerate)):
+        msgs.append("near co-circular (degenerate) pairs left undecided")
+    if msgs:
+        raise RuntimeError("delaunay_pairs: " + "; ".join(msgs))

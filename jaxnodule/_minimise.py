@@ -1,0 +1,286 @@
+"""Energy minimisers for mechanical equilibrium, as ``(init, step)`` pairs.
+
+Three interchangeable minimisers share one interface, so that the choice is measured, not
+assumed (``benchmarks/bench_equilibrium.py``):
+
+* :class:`NewtonCG` — truncated Newton with Hessian-vector products (forward-over-reverse
+  ``jax.linearize`` of the gradient), Steihaug conjugate gradients with Eisenstat–Walker
+  forcing, and an Armijo backtracking line search. The default.
+* :class:`FIRE` — the fast inertial relaxation engine (Bitzek et al. 2006).
+* :class:`LBFGS` — ``optax.lbfgs`` with its zoom line search.
+
+Each has ``init(fun, x0) -> state`` and ``step(fun, state) -> state`` plus
+``minimise(fun, x0) -> (x, SolverInfo)`` that runs the steps in a ``lax.while_loop`` until
+the largest gradient component (force or torque) is at most ``tol``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import optax
+
+
+class SolverInfo(NamedTuple):
+    """Diagnostics of one equilibrium solve.
+
+    Attributes:
+        iterations: outer iterations taken.
+        evaluations: energy/gradient evaluations plus Hessian-vector products.
+        residual: max |∂E/∂x| over free degrees of freedom at the result (F0 or F0·d0).
+        converged: residual ≤ tol.
+    """
+
+    iterations: jax.Array
+    evaluations: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+
+
+def _max_abs(g: jax.Array) -> jax.Array:
+    return jnp.max(jnp.abs(g))
+
+
+def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
+    return jnp.sum(a * b)
+
+
+class _NewtonState(NamedTuple):
+    x: jax.Array
+    f: jax.Array
+    g: jax.Array
+    it: jax.Array
+    nev: jax.Array
+
+
+def _steihaug_cg(hvp, g, rtol, max_iter):
+    """Approximately solve H p = −g; stop at negative curvature (Steihaug 1983).
+
+    Returns the step and the number of Hessian-vector products used. On negative curvature
+    at the first iteration the steepest-descent direction −g is returned, so the result is
+    always a descent direction.
+    """
+    gnorm2 = _dot(g, g)
+    tol2 = (rtol**2) * gnorm2
+
+    def cond(c):
+        p, r, d, rr, k, stop = c
+        return (~stop) & (rr > tol2) & (k < max_iter)
+
+    def body(c):
+        p, r, d, rr, k, stop = c
+        hd = hvp(d)
+        dhd = _dot(d, hd)
+        neg = dhd <= 1e-14 * _dot(d, d)
+        a = rr / jnp.where(neg, 1.0, dhd)
+        p_new = jnp.where(neg, jnp.where(k == 0, d, p), p + a * d)
+        r_new = r - a * hd
+        rr_new = _dot(r_new, r_new)
+        d_new = r_new + (rr_new / rr) * d
+        return (
+            p_new,
+            jnp.where(neg, r, r_new),
+            jnp.where(neg, d, d_new),
+            jnp.where(neg, rr, rr_new),
+            k + 1,
+            neg,
+        )
+
+    r0 = -g
+    init = (jnp.zeros_like(g), r0, r0, gnorm2, jnp.array(0), jnp.array(False))
+    p, _, _, _, k, _ = jax.lax.while_loop(cond, body, init)
+    return p, k
+
+
+class NewtonCG(NamedTuple):
+    """Truncated Newton–Krylov minimiser.
+
+    Attributes:
+        tol: convergence threshold on max |gradient| (F0, F0·d0).
+        max_iter: maximum Newton iterations.
+        cg_max_iter: maximum CG iterations per Newton step.
+        forcing: cap on the Eisenstat–Walker relative CG tolerance
+            η = min(forcing, sqrt(‖g‖)); smaller η gives fewer, more expensive steps.
+        max_backtracks: maximum step halvings in the line search.
+    """
+
+    tol: float = 1e-8
+    max_iter: int = 100
+    cg_max_iter: int = 400
+    forcing: float = 0.01
+    max_backtracks: int = 30
+
+    def init(self, fun, x0) -> _NewtonState:
+        f, g = jax.value_and_grad(fun)(x0)
+        return _NewtonState(x0, f, g, jnp.array(0), jnp.array(1))
+
+    def step(self, fun, s: _NewtonState) -> _NewtonState:
+        grad = jax.grad(fun)
+        _, hvp = jax.linearize(grad, s.x)
+        gnorm = jnp.sqrt(_dot(s.g, s.g))
+        eta = jnp.minimum(self.forcing, jnp.sqrt(gnorm))
+        p, ncg = _steihaug_cg(hvp, s.g, eta, self.cg_max_iter)
+        slope = _dot(s.g, p)
+        # The energy is O(N) while the decrease near convergence is O(|g|^2): allow
+        # rounding-level slack so that the full Newton step is still accepted there.
+        slack = 64 * jnp.finfo(s.x.dtype).eps * (jnp.abs(s.f) + 1.0)
+
+        def ls_cond(c):
+            a, fa, k = c
+            return (fa > s.f + 1e-4 * a * slope + slack) & (k < self.max_backtracks)
+
+        def ls_body(c):
+            a, _, k = c
+            a = 0.5 * a
+            return a, fun(s.x + a * p), k + 1
+
+        f1 = fun(s.x + p)
+        a, fa, nls = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), s.x.dtype), f1, 0))
+        x_new = s.x + a * p
+        f_new, g_new = jax.value_and_grad(fun)(x_new)
+        return _NewtonState(x_new, f_new, g_new, s.it + 1, s.nev + ncg + nls + 2)
+
+    def residual(self, s: _NewtonState) -> jax.Array:
+        return _max_abs(s.g)
+
+    def minimise(self, fun, x0):
+        return _run(self, fun, x0)
+
+
+class _FireState(NamedTuple):
+    x: jax.Array
+    v: jax.Array
+    g: jax.Array
+    dt: jax.Array
+    a: jax.Array
+    n_pos: jax.Array
+    it: jax.Array
+    nev: jax.Array
+
+
+class FIRE(NamedTuple):
+    """Fast inertial relaxation engine (Bitzek et al., PRL 97, 170201, 2006), unit masses.
+
+    Attributes:
+        tol: convergence threshold on max |gradient|.
+        max_iter: maximum MD steps.
+        dt_start, dt_max: initial and maximum time step (stable for stiffness ≲ 4/dt_max²).
+        n_min, f_inc, f_dec, alpha_start, f_alpha: the standard FIRE constants.
+    """
+
+    tol: float = 1e-8
+    max_iter: int = 20000
+    dt_start: float = 0.05
+    dt_max: float = 0.2
+    n_min: int = 5
+    f_inc: float = 1.1
+    f_dec: float = 0.5
+    alpha_start: float = 0.1
+    f_alpha: float = 0.99
+
+    def init(self, fun, x0) -> _FireState:
+        g = jax.grad(fun)(x0)
+        z = jnp.zeros((), x0.dtype)
+        return _FireState(
+            x0,
+            jnp.zeros_like(x0),
+            g,
+            z + self.dt_start,
+            z + self.alpha_start,
+            jnp.array(0),
+            jnp.array(0),
+            jnp.array(1),
+        )
+
+    def step(self, fun, s: _FireState) -> _FireState:
+        force = -s.g
+        power = _dot(force, s.v)
+        fnorm = jnp.sqrt(_dot(force, force))
+        vnorm = jnp.sqrt(_dot(s.v, s.v))
+        v = (1 - s.a) * s.v + s.a * force * vnorm / jnp.where(fnorm > 0, fnorm, 1.0)
+        up = power > 0
+        n_pos = jnp.where(up, s.n_pos + 1, 0)
+        grow = up & (n_pos > self.n_min)
+        dt = jnp.where(grow, jnp.minimum(s.dt * self.f_inc, self.dt_max), s.dt)
+        dt = jnp.where(up, dt, s.dt * self.f_dec)
+        a = jnp.where(grow, s.a * self.f_alpha, s.a)
+        a = jnp.where(up, a, self.alpha_start)
+        v = jnp.where(up, v, 0.0)
+        # semi-implicit Euler
+        v = v + dt * force
+        x = s.x + dt * v
+        g = jax.grad(fun)(x)
+        return _FireState(x, v, g, dt, a, n_pos, s.it + 1, s.nev + 1)
+
+    def residual(self, s: _FireState) -> jax.Array:
+        return _max_abs(s.g)
+
+    def minimise(self, fun, x0):
+        return _run(self, fun, x0)
+
+
+class _LbfgsState(NamedTuple):
+    x: jax.Array
+    opt: Any
+    g: jax.Array
+    it: jax.Array
+    nev: jax.Array
+
+
+class LBFGS(NamedTuple):
+    """Limited-memory BFGS from optax (``optax.lbfgs``, zoom line search).
+
+    Attributes:
+        tol: convergence threshold on max |gradient|.
+        max_iter: maximum iterations.
+        memory_size: number of stored curvature pairs.
+    """
+
+    tol: float = 1e-8
+    max_iter: int = 2000
+    memory_size: int = 10
+
+    def _opt(self):
+        return optax.lbfgs(memory_size=self.memory_size)
+
+    def init(self, fun, x0) -> _LbfgsState:
+        opt_state = self._opt().init(x0)
+        g = jax.grad(fun)(x0)
+        return _LbfgsState(x0, opt_state, g, jnp.array(0), jnp.array(1))
+
+    def step(self, fun, s: _LbfgsState) -> _LbfgsState:
+        opt = self._opt()
+        value_and_grad = optax.value_and_grad_from_state(fun)
+        value, g = value_and_grad(s.x, state=s.opt)
+        updates, opt_state = opt.update(g, s.opt, s.x, value=value, grad=g, value_fn=fun)
+        x = optax.apply_updates(s.x, updates)
+        g_new = optax.tree.get(opt_state, "grad")
+        nls = optax.tree.get(opt_state, "num_linesearch_steps")
+        return _LbfgsState(x, opt_state, g_new, s.it + 1, s.nev + 1 + nls)
+
+    def residual(self, s: _LbfgsState) -> jax.Array:
+        return _max_abs(s.g)
+
+    def minimise(self, fun, x0):
+        return _run(self, fun, x0)
+
+
+def _run(solver, fun, x0):
+    """Drive ``solver.step`` in a while loop until the residual is ≤ tol or max_iter."""
+    s0 = solver.init(fun, x0)
+
+    def cond(s):
+        res = solver.residual(s)
+        return (res > solver.tol) & (s.it < solver.max_iter) & jnp.isfinite(res)
+
+    s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s), s0)
+    res = solver.residual(s)
+    info = SolverInfo(
+        iterations=jnp.asarray(s.it),
+        evaluations=jnp.asarray(s.nev),
+        residual=res,
+        converged=res <= solver.tol,
+    )
+    return s.x, info

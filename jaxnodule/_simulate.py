@@ -1,0 +1,494 @@
+"""Event-driven simulation: Gillespie events, deterministic drift, mechanical equilibrium.
+
+One jitted ``lax.while_loop`` runs the whole rule set with no Python per event:
+
+1. Rates, in log space: removal of link l at log A + F^t_l/F0 (eqs. link_removal, fl);
+   insertion between unlinked Voronoi neighbours closer than d_max at
+   log B + log(1 − d/d_max) (eq. link_insert). ``exp`` is never taken of a rate, so huge
+   tensions cannot overflow.
+2. Waiting time τ = E/R with E ~ Exp(1) and log R = logsumexp(log rates); the event is
+   chosen by Gumbel-max on the log rates (exact categorical sampling).
+3. The step is Δt = min(τ, Δt_cap, time to the next frame). If it is cut short, no event
+   happens (exact for frozen rates by memorylessness) and the rates are refreshed.
+4. Over Δt, with the geometry frozen, rest lengths follow eq. (link_adjust) with noise
+   (eq. noise) and anchors drift (eq. alpha and its angular twin). Both are integrated
+   exactly for frozen geometry (see :func:`adapt_rest_lengths`, :func:`drift_anchors`),
+   which equals the paper's Euler update to first order in Δt and stays stable for any
+   C or α.
+5. The event is applied, and mechanical equilibrium is solved again (warm start).
+
+Choices where the paper is silent (documented in ``docs/model.md``):
+
+* Links are removed only by the Bell rule. A link that stops being a Voronoi edge or
+  stretches past d_max persists: links are cytoskeletal connections, and d_max limits only
+  where *new* links can form. Strands of links spanning holes are part of the patterns.
+* Rest lengths never drop below ``ell_min``; volume exclusion is a soft core of diameter
+  ``d_core`` between any two particles (``Mechanisms.repulsion``).
+
+Nothing is dropped silently: a full link table, a geometry capacity problem, a failed
+equilibrium or a non-finite value stops the loop and sets a flag in :class:`Status`; the
+host raises :class:`SimulationError` naming the cause and the fix.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._energy import Mechanisms, link_tension, pack
+from ._equilibrium import equilibrate
+from ._geometry import CellGrid, cell_grid, delaunay_mask, neighbor_list
+from ._minimise import NewtonCG
+from ._observables import density_std
+from ._params import Params
+from ._state import Links, State
+
+# Status bits (Status.error)
+ERR_LINK_CAPACITY = 1
+ERR_GEOMETRY = 2
+ERR_EQUILIBRIUM = 4
+ERR_NONFINITE = 8
+
+_ERROR_TEXT = {
+    ERR_LINK_CAPACITY: "the link table is full: an insertion found no free slot; rerun with "
+    "a larger link capacity (init_state(capacity=...))",
+    ERR_GEOMETRY: "the Voronoi-neighbour search overflowed or could not certify a pair "
+    "(cell capacity, particles outside the grid, or witness coverage); rerun with a larger "
+    "cell capacity or per_sector (SimConfig(cell_capacity=..., per_sector=...))",
+    ERR_EQUILIBRIUM: "the mechanical equilibrium did not converge to the tolerance; raise "
+    "SimConfig.solver max_iter or relax its tol",
+    ERR_NONFINITE: "a non-finite value (NaN/inf) appeared in positions, rest lengths or "
+    "tensions",
+}
+
+
+class SimulationError(RuntimeError):
+    """A run stopped because a flag was raised; the message names the cause and the fix."""
+
+
+class SimConfig(NamedTuple):
+    """Static settings of a run (hashable; changing them recompiles).
+
+    Attributes:
+        box: side length L, d0 (sets the cell grid and the S bins).
+        mechanisms: switches; a switched-off mechanism is not traced at all.
+        solver: equilibrium minimiser (its fields are static here).
+        dt_cap: optional cap on the waiting time Δt (time units); ``None`` = no cap.
+        save_every: frame interval, time units (default 1 = 10 min).
+        cell_capacity: particles per grid cell of the neighbour search.
+        per_sector: witnesses per angular sector of the neighbour search.
+        s_bin: bin size of the density S, d0.
+        grid_cell: cell size of the neighbour-search grid, d0; must be ≥ d_max
+            (1.5 d_max lets the empty circles of edges along holes be certified).
+    """
+
+    box: float = 20.0
+    mechanisms: Mechanisms = Mechanisms()
+    solver: NewtonCG = NewtonCG()
+    dt_cap: float | None = None
+    save_every: float = 1.0
+    cell_capacity: int = 48
+    per_sector: int = 3
+    s_bin: float = 2.0
+    grid_cell: float = 3.0
+
+
+class Counters(NamedTuple):
+    """Cumulative event counts (int32 scalars)."""
+
+    removals: jax.Array
+    insertions: jax.Array
+    refreshes: jax.Array
+    solves: jax.Array
+    solver_evaluations: jax.Array
+
+
+class Frames(NamedTuple):
+    """Saved frames; leading axis F = number of frames, at t = k · save_every.
+
+    Attributes:
+        t: (F,) time, units of 1/B.
+        r: (F, N, 2) positions, d0.
+        phi: (F, N) angles.
+        link_i, link_j: (F, M) link endpoints.
+        active: (F, M) active link slots.
+        tension: (F, M) Hooke force F∥ per slot, F0 (0 in free slots).
+        S: (F,) coarse-grained density standard deviation.
+        n_links: (F,) number of active links.
+        removals, insertions, refreshes: (F,) cumulative event counts by kind.
+        residual: (F,) equilibrium residual (max |force|, |torque|) of the saved state.
+    """
+
+    t: jax.Array
+    r: jax.Array
+    phi: jax.Array
+    link_i: jax.Array
+    link_j: jax.Array
+    active: jax.Array
+    tension: jax.Array
+    S: jax.Array
+    n_links: jax.Array
+    removals: jax.Array
+    insertions: jax.Array
+    refreshes: jax.Array
+    residual: jax.Array
+
+
+class Status(NamedTuple):
+    """Loop diagnostics: ``error`` is a bit set of ``ERR_*``; ``t_stop`` its time."""
+
+    error: jax.Array
+    t_stop: jax.Array
+    residual: jax.Array
+
+
+class Carry(NamedTuple):
+    state: State
+    tension: jax.Array
+    residual: jax.Array
+    counters: Counters
+    status: Status
+
+
+def make_grid(config: SimConfig) -> CellGrid | None:
+    """Neighbour-search grid over the box plus a 0.5 d0 margin (static).
+
+    The margin is kept small on purpose: outside the grid nothing exists (a particle there
+    raises ``out_of_grid``), which certifies the empty circles of hull edges; margin cells
+    that are never inside a particle's 3x3 block would be unseen space instead.
+    """
+    m = config.mechanisms
+    if not (m.insertion or m.repulsion):
+        return None
+    lo, hi = -0.5, config.box + 0.5
+    return cell_grid((lo, lo), (hi, hi), config.grid_cell, config.cell_capacity)
+
+
+def adapt_rest_lengths(ell, d, params: Params, dt):
+    """Rest lengths after Δt of eq. (link_adjust) with the link length d frozen.
+
+    dℓ/dt = C d0 (F^t − F*)/F* with F^t = k max(d − ℓ, 0). For ℓ < d it relaxes
+    exponentially to ℓ* = d − F*/k at rate λ = C d0 k/F*; for ℓ ≥ d (compressed, F^t = 0)
+    it shrinks at C d0 until ℓ = d, then relaxes. This is the exact solution for frozen d,
+    equal to the paper's Euler step (eq. noise without ξ) to O(Δt²), and unconditionally
+    stable in C.
+
+    Args:
+        ell: (M,) rest lengths, d0.
+        d: (M,) current link lengths, d0.
+        params: uses C, k, F_star.
+        dt: scalar step, time units.
+    """
+    rate = params.C  # × d0 = 1
+    lam = rate * params.k / params.F_star
+    ell_star = d - params.F_star / params.k
+    t_lin = jnp.where(rate > 0, (ell - d) / jnp.where(rate > 0, rate, 1.0), jnp.inf)
+    t_lin = jnp.maximum(t_lin, 0.0)
+    lin_part = jnp.minimum(dt, t_lin)
+    ell_a = ell - rate * lin_part  # = d if the compressed phase ended inside dt
+    rest = dt - lin_part
+    return ell_star + (ell_a - ell_star) * jnp.exp(-lam * rest)
+
+
+def drift_anchors(particles, params: Params, dt):
+    """Anchors after Δt of eq. (alpha) and its angular twin, with r, φ frozen.
+
+    dr⁰/dt = α d0/F0 · k0 (r − r⁰) relaxes r⁰ toward r at rate α k0 d0/F0; the exact
+    solution uses −expm1(−rate Δt), consistent in Δt and stable for any α.
+    """
+    fr = -jnp.expm1(-params.alpha * params.k0 / params.F0 * dt)
+    fphi = -jnp.expm1(-params.beta * params.g0 / params.F0 * dt)
+    return particles._replace(
+        r0=particles.r0 + fr * (particles.r - particles.r0),
+        phi0=particles.phi0 + fphi * (particles.phi - particles.phi0),
+    )
+
+
+def _link_lengths(r, links: Links):
+    dvec = r[links.j] - r[links.i]
+    return jnp.sqrt(jnp.sum(dvec**2, axis=-1))
+
+
+def _geometry(state: State, params: Params, config: SimConfig, grid):
+    """Neighbour list and insertion candidates at the current positions."""
+    r = state.particles.r
+    n = r.shape[0]
+    nbrs = neighbor_list(r, grid, per_sector=config.per_sector)
+    bad = nbrs.cell_overflow | nbrs.out_of_grid
+    cand = None
+    if config.mechanisms.insertion:
+        dm = delaunay_mask(r, nbrs, params.d_max)
+        links = state.links
+        # (M, K): slot l links i to its k-th witness; pairs are stored with i < j
+        eq = (nbrs.idx[links.i] == links.j[:, None]) & links.active[:, None]
+        linked = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq)
+        cand = dm.mask & ~linked
+        bad = bad | dm.insufficient_witnesses | jnp.any(dm.incomplete)
+        del n
+    return nbrs, cand, bad
+
+
+def _save(frames: Frames, k, carry: Carry, config: SimConfig, save) -> Frames:
+    st = carry.state
+    c = carry.counters
+    row = Frames(
+        t=st.t,
+        r=st.particles.r,
+        phi=st.particles.phi,
+        link_i=st.links.i,
+        link_j=st.links.j,
+        active=st.links.active,
+        tension=carry.tension,
+        S=density_std(st.particles.r, config.box, config.s_bin),
+        n_links=jnp.sum(st.links.active, dtype=jnp.int32),
+        removals=c.removals,
+        insertions=c.insertions,
+        refreshes=c.refreshes,
+        residual=carry.residual,
+    )
+    return jax.tree_util.tree_map(
+        lambda buf, v: buf.at[k].set(jnp.where(save, v, buf[k])), frames, row
+    )
+
+
+def _empty_frames(n_frames: int, carry: Carry) -> Frames:
+    st = carry.state
+    n, m = st.particles.r.shape[0], st.links.i.shape[0]
+    f = st.particles.r.dtype
+    z = jnp.zeros
+    return Frames(
+        t=z((n_frames,), f),
+        r=z((n_frames, n, 2), f),
+        phi=z((n_frames, n), f),
+        link_i=z((n_frames, m), jnp.int32),
+        link_j=z((n_frames, m), jnp.int32),
+        active=z((n_frames, m), bool),
+        tension=z((n_frames, m), f),
+        S=z((n_frames,), f),
+        n_links=z((n_frames,), jnp.int32),
+        removals=z((n_frames,), jnp.int32),
+        insertions=z((n_frames,), jnp.int32),
+        refreshes=z((n_frames,), jnp.int32),
+        residual=z((n_frames,), f),
+    )
+
+
+def _equilibrate(state: State, params, config: SimConfig, nbrs):
+    m = config.mechanisms
+    neighbors = nbrs.idx if m.repulsion else None
+    particles, info = equilibrate(
+        state.particles, state.links, params, m, neighbors=neighbors, solver=config.solver
+    )
+    return particles, info
+
+
+def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
+    """Equilibrate the initial state and set up counters (jittable)."""
+    grid = make_grid(config)
+    nbrs = neighbor_list(state.particles.r, grid, per_sector=config.per_sector) if grid else None
+    particles, info = _equilibrate(state, params, config, nbrs)
+    state = state._replace(particles=particles)
+    x = pack(particles.r, particles.phi)
+    zero = jnp.zeros((), jnp.int32)
+    err = jnp.where(info.converged, 0, ERR_EQUILIBRIUM).astype(jnp.int32)
+    return Carry(
+        state=state,
+        tension=link_tension(x, state.links, params.k),
+        residual=info.residual,
+        counters=Counters(zero, zero, zero, zero + 1, info.evaluations.astype(jnp.int32)),
+        status=Status(err, state.t, info.residual),
+    )
+
+
+def run_frames(
+    carry: Carry, params: Params, config: SimConfig, n_frames: int, t_first, n_valid=None
+):
+    """Advance until ``n_frames`` more frames are saved, the first at time ``t_first``.
+
+    Args:
+        carry: loop state (from :func:`initial_carry` or a previous call).
+        params: physical parameters (leaves; no recompilation when they change).
+        config: static settings.
+        n_frames: static number of frames to produce.
+        t_first: time of the first frame to save (≥ carry.state.t).
+        n_valid: dynamic number of frames to produce (≤ n_frames; default n_frames), so
+            that a shorter last chunk reuses the same compiled loop.
+
+    Returns:
+        (carry, frames). If the run stopped early (``carry.status.error != 0``), frames
+        after the stop are left zero; check :func:`check_status`.
+    """
+    mech = config.mechanisms
+    grid = make_grid(config)
+    frames = _empty_frames(n_frames, carry)
+    save_every = config.save_every
+    log_a = jnp.log(params.A)
+    log_b = jnp.log(params.B)
+
+    n_valid = n_frames if n_valid is None else n_valid
+
+    def cond(c):
+        carry, frames, k = c
+        return (k < n_valid) & (carry.status.error == 0)
+
+    def body(c):
+        carry, frames, k = c
+        st = carry.state
+        r = st.particles.r
+        t_frame = t_first + k * save_every
+        # a frame due now (t == t_frame) is saved before any further step
+        key, k_tau, k_evt, k_noise = jax.random.split(st.key, 4)
+
+        need_geom = mech.insertion or mech.repulsion
+        nbrs, cand, geom_bad = _geometry(st, params, config, grid) if need_geom else (
+            None,
+            None,
+            jnp.array(False),
+        )
+        logs = []
+        if mech.removal:
+            ft = jnp.maximum(carry.tension, 0.0)
+            logs.append(jnp.where(st.links.active, log_a + ft / params.F0, -jnp.inf))
+        if mech.insertion:
+            n, kk = nbrs.idx.shape
+            j_idx = jnp.minimum(nbrs.idx, n - 1)
+            dij = jnp.sqrt(jnp.sum((r[j_idx] - r[:, None, :]) ** 2, axis=-1))
+            ok = cand & (dij < params.d_max)
+            frac = jnp.where(ok, dij / params.d_max, 0.0)
+            logs.append(jnp.where(ok, log_b + jnp.log1p(-frac), -jnp.inf).reshape(-1))
+        if logs:
+            all_log = jnp.concatenate(logs)
+            log_total = jax.nn.logsumexp(all_log)
+            e1 = jax.random.exponential(k_tau, dtype=r.dtype)
+            tau = jnp.where(jnp.isfinite(log_total), e1 * jnp.exp(-log_total), jnp.inf)
+        else:
+            tau = jnp.asarray(jnp.inf, r.dtype)
+        dt_limit = t_frame - st.t
+        if config.dt_cap is not None:
+            dt_limit = jnp.minimum(dt_limit, config.dt_cap)
+        event = tau < dt_limit
+        dt = jnp.where(event, tau, dt_limit)
+        hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by the cap
+
+        # --- deterministic parts over dt, geometry frozen ---
+        links = st.links
+        particles = st.particles
+        if mech.rest_length_adaptation or mech.noise:
+            ell = links.ell
+            if mech.rest_length_adaptation:
+                ell = adapt_rest_lengths(ell, _link_lengths(r, links), params, dt)
+            if mech.noise:
+                xi = jax.random.normal(k_noise, ell.shape, ell.dtype)
+                ell = ell + jnp.sqrt(params.D * dt) * xi
+            ell = jnp.maximum(ell, params.ell_min)
+            links = links._replace(ell=jnp.where(links.active, ell, links.ell))
+        if mech.anchor_drift and mech.substrate:
+            particles = drift_anchors(particles, params, dt)
+
+        # --- the event ---
+        removals, insertions = carry.counters.removals, carry.counters.insertions
+        overflow = jnp.array(False)
+        if logs:
+            g = jax.random.gumbel(k_evt, all_log.shape, all_log.dtype)
+            choice = jnp.argmax(all_log + g)
+            m_slots = links.i.shape[0]
+            n_rem = m_slots if mech.removal else 0
+            is_rem = event & (choice < n_rem)
+            is_ins = event & (choice >= n_rem)
+            if mech.removal:
+                slot = jnp.minimum(choice, m_slots - 1)
+                links = links._replace(
+                    active=links.active.at[slot].set(links.active[slot] & ~is_rem)
+                )
+                removals = removals + is_rem.astype(jnp.int32)
+            if mech.insertion:
+                flat = jnp.clip(choice - n_rem, 0, nbrs.idx.size - 1)
+                a = (flat // nbrs.idx.shape[1]).astype(jnp.int32)
+                b = nbrs.idx.reshape(-1)[flat].astype(jnp.int32)
+                b = jnp.minimum(b, r.shape[0] - 1)
+                free_slot = jnp.argmin(links.active)
+                has_free = ~links.active[free_slot]
+                overflow = is_ins & ~has_free
+                do = is_ins & has_free
+                dvec = particles.r[b] - particles.r[a]
+                ang = jnp.arctan2(dvec[1], dvec[0])
+                new = (
+                    a,
+                    b,
+                    jnp.sqrt(jnp.sum(dvec**2)),
+                    ang - particles.phi[a],
+                    ang + jnp.pi - particles.phi[b],
+                    jnp.array(True),
+                )
+
+                def put(arr, v):
+                    return arr.at[free_slot].set(jnp.where(do, v, arr[free_slot]))
+
+                links = Links(*(put(arr, v) for arr, v in zip(links, new, strict=True)))
+                insertions = insertions + do.astype(jnp.int32)
+
+        st = st._replace(particles=particles, links=links, key=key)
+        st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
+        particles, info = _equilibrate(st, params, config, nbrs)
+        st = st._replace(particles=particles)
+        x = pack(particles.r, particles.phi)
+        tension = link_tension(x, st.links, params.k)
+
+        finite = (
+            jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(tension)) & jnp.all(
+                jnp.isfinite(st.links.ell)
+            )
+        )
+        err = (
+            jnp.where(overflow, ERR_LINK_CAPACITY, 0)
+            | jnp.where(geom_bad, ERR_GEOMETRY, 0)
+            | jnp.where(info.converged, 0, ERR_EQUILIBRIUM)
+            | jnp.where(finite, 0, ERR_NONFINITE)
+        ).astype(jnp.int32)
+        c = carry.counters
+        counters = Counters(
+            removals=removals,
+            insertions=insertions,
+            refreshes=c.refreshes + (~event).astype(jnp.int32),
+            solves=c.solves + 1,
+            solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
+        )
+        st = st._replace(overflow=st.overflow | overflow)
+        ok = err == 0
+        new_carry = Carry(st, tension, info.residual, counters, carry.status)
+        # on failure keep the last good state, so that the report and any saved output
+        # describe a valid configuration
+        new_carry = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(ok, a, b), new_carry, carry
+        )._replace(status=Status(err, st.t, info.residual))
+        save = hits_frame & ok
+        frames = _save(frames, k, new_carry, config, save)
+        return new_carry, frames, k + save.astype(k.dtype)
+
+    k0 = jnp.zeros((), jnp.int32)
+    # a frame due exactly at the current time is saved without stepping
+    due = jnp.abs(t_first - carry.state.t) <= 1e-12 * jnp.maximum(1.0, jnp.abs(t_first))
+    frames = _save(frames, 0, carry, config, due)
+    k0 = k0 + due.astype(jnp.int32)
+    carry, frames, _ = jax.lax.while_loop(cond, body, (carry, frames, k0))
+    return carry, frames
+
+
+def check_status(carry: Carry) -> None:
+    """Host side: raise :class:`SimulationError` if the loop stopped on a flag."""
+    err = int(carry.status.error)
+    if err == 0:
+        return
+    reasons = [text for bit, text in _ERROR_TEXT.items() if err & bit]
+    raise SimulationError(
+        f"simulation stopped at t = {float(carry.status.t_stop):.4g} (time units of 1/B): "
+        + "; ".join(reasons)
+    )
+
+
+def n_frames_for(t_end: float, save_every: float) -> int:
+    """Number of frames at 0, save_every, …, ≤ t_end (inclusive)."""
+    return int(math.floor(t_end / save_every + 1e-9)) + 1

@@ -1,0 +1,49 @@
+"""Command-line interface: ``jaxnodule run | dispersion``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _run(argv: list[str]) -> int:
+    from ._run import main as run_main
+
+    return run_main(argv)
+
+
+def _dispersion(argv: list[str]) -> int:
+    from continuum._cli import main as dispersion_main
+
+    return dispersion_main(argv)
+
+
+COMMANDS = {
+    "run": (_run, "run the default paper scene (N=400, L=20, 16 h) or a scene file"),
+    "dispersion": (_dispersion, "continuum model: analytic and numeric growth rates s±(q)"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``jaxnodule`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        lines = [f"  {name:12s} {help_}" for name, (_, help_) in COMMANDS.items()]
+        print("usage: jaxnodule COMMAND [options]\n\ncommands:\n" + "\n".join(lines))
+        return 0 if argv else 2
+    cmd, rest = argv[0], argv[1:]
+    if cmd not in COMMANDS:
+        print(
+            f"jaxnodule: unknown command {cmd!r}; choose one of {', '.join(COMMANDS)}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
+        return int(COMMANDS[cmd][0](rest) or 0)
+    except (ValueError, RuntimeError) as exc:  # documented, user-facing errors
+        print(f"jaxnodule {cmd}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

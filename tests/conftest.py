@@ -1,0 +1,15 @@
+"""Test configuration.
+
+Accuracy tests run in float64; ``jax_enable_x64`` must be set before any jax array is created,
+so it is done here at import time. Tests that measure float32 error build float32 arrays
+explicitly.
+"""
+
+import os
+
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)

@@ -1,0 +1,118 @@
+"""Mechanical equilibrium: convergence, warm starts, failure reporting, implicit gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _layers import small_layer
+
+from jaxnodule._energy import Mechanisms, energy_fn, forces_and_torques, pack
+from jaxnodule._equilibrium import equilibrate
+from jaxnodule._minimise import FIRE, LBFGS, NewtonCG
+from jaxnodule._params import Params
+
+MECH = Mechanisms(repulsion=False)
+
+
+@pytest.fixture(scope="module")
+def layer():
+    return small_layer(seed=3)
+
+
+@pytest.mark.parametrize("solver", [NewtonCG(), FIRE(), LBFGS()], ids=lambda s: type(s).__name__)
+def test_converges_from_shortened_rest_lengths(layer, solver):
+    particles, links = layer
+    p = Params()
+    links = links._replace(ell=links.ell * 0.9)
+    out, info = jax.jit(lambda P, L: equilibrate(P, L, p, MECH, solver=solver))(particles, links)
+    assert bool(info.converged)
+    assert float(info.residual) <= 1e-8
+    # independent check of force and torque balance on free particles
+    f, m = forces_and_torques(energy_fn(MECH), pack(out.r, out.phi), out, links, p)
+    free = ~np.asarray(out.fixed)
+    assert np.abs(np.asarray(f)[free]).max() <= 1e-8
+    assert np.abs(np.asarray(m)[free]).max() <= 1e-8
+    # the fixed band did not move, the interior did (it contracted)
+    np.testing.assert_array_equal(np.asarray(out.r)[~free], np.asarray(particles.r)[~free])
+    assert np.abs(np.asarray(out.r - particles.r)[free]).max() > 1e-3
+
+
+def test_solvers_agree_on_the_equilibrium(layer):
+    particles, links = layer
+    p = Params()
+    links = links._replace(ell=links.ell * 0.9)
+    outs = [equilibrate(particles, links, p, MECH, solver=s)[0] for s in (NewtonCG(), LBFGS())]
+    # residual 1e-8 and smallest stiffness ~k0 bound the position error by ~1e-8/k0
+    np.testing.assert_allclose(outs[0].r, outs[1].r, atol=1e-8)
+
+
+def test_warm_start_after_single_link_change_is_cheaper(layer):
+    particles, links = layer
+    p = Params()
+    solve = jax.jit(lambda P, L: equilibrate(P, L, p, MECH))
+    # the previous equilibrium carries a 20 % contraction; one link then changes by 2 %
+    base, first = solve(particles, links._replace(ell=links.ell * 0.8))
+    again, repeat = solve(base, links._replace(ell=links.ell * 0.8))
+    assert int(repeat.iterations) == 0  # already at equilibrium: nothing to do
+    np.testing.assert_array_equal(again.r, base.r)
+    changed = links._replace(ell=(links.ell * 0.8).at[7].multiply(0.98))
+    _, cold = solve(particles, changed)
+    _, warm = solve(base, changed)
+    assert bool(warm.converged) and bool(cold.converged)
+    assert int(warm.evaluations) < int(cold.evaluations), (warm, cold)
+
+
+def test_non_convergence_is_reported(layer):
+    particles, links = layer
+    links = links._replace(ell=links.ell * 0.8)
+    _, info = equilibrate(particles, links, Params(), MECH, solver=NewtonCG(max_iter=1))
+    assert not bool(info.converged)
+    assert float(info.residual) > 1e-8
+
+
+def _objective(particles, links, p, w):
+    out, _ = equilibrate(particles, links, p, MECH, solver=NewtonCG(tol=1e-12))
+    return jnp.sum(w * pack(out.r, out.phi))
+
+
+def test_implicit_gradient_wrt_parameters_matches_finite_differences(layer):
+    particles, links = layer
+    links = links._replace(ell=links.ell * 0.9)
+    w = jnp.asarray(np.random.default_rng(0).normal(size=(particles.r.shape[0], 3)))
+    p = jax.tree_util.tree_map(jnp.asarray, Params())
+
+    @jax.jit
+    def j_of(params):
+        return _objective(particles, links, params, w)
+
+    grad = jax.jit(jax.grad(j_of))(p)
+    for name in ["k", "g", "k0", "g0"]:
+        v = getattr(p, name)
+        h = 1e-4 * v
+        fd = (j_of(p._replace(**{name: v + h})) - j_of(p._replace(**{name: v - h}))) / (2 * h)
+        np.testing.assert_allclose(getattr(grad, name), fd, rtol=1e-5, err_msg=name)
+        assert abs(float(getattr(grad, name))) > 1e-6, name
+
+
+def test_implicit_gradient_wrt_rest_lengths_and_anchors(layer):
+    particles, links = layer
+    links = links._replace(ell=links.ell * 0.9)
+    rng = np.random.default_rng(1)
+    w = jnp.asarray(rng.normal(size=(particles.r.shape[0], 3)))
+    p = Params()
+
+    @jax.jit
+    def j_of(ell, r0):
+        return _objective(particles._replace(r0=r0), links._replace(ell=ell), p, w)
+
+    g_ell, g_r0 = jax.jit(jax.grad(j_of, argnums=(0, 1)))(links.ell, particles.r0)
+    h = 1e-5
+    for l in rng.choice(int(jnp.sum(links.active)), 4, replace=False):
+        e = jnp.zeros_like(links.ell).at[l].set(h)
+        fd = (j_of(links.ell + e, particles.r0) - j_of(links.ell - e, particles.r0)) / (2 * h)
+        np.testing.assert_allclose(g_ell[l], fd, rtol=1e-5, atol=1e-9)
+    free = np.flatnonzero(~np.asarray(particles.fixed))
+    for a in rng.choice(free, 3, replace=False):
+        e = jnp.zeros_like(particles.r0).at[a, 0].set(h)
+        fd = (j_of(links.ell, particles.r0 + e) - j_of(links.ell, particles.r0 - e)) / (2 * h)
+        np.testing.assert_allclose(g_r0[a, 0], fd, rtol=1e-5, atol=1e-9)

@@ -1,0 +1,185 @@
+"""Mechanics from one energy function: Hooke, bending/shear, substrate, soft core."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxnodule._energy import (
+    Mechanisms,
+    energy_fn,
+    forces_and_torques,
+    link_tension,
+    pack,
+)
+from jaxnodule._params import Params
+from jaxnodule._state import Links, Particles, make_links
+
+NO_SUBSTRATE = Mechanisms(substrate=False, repulsion=False)
+
+
+def two_particles(r_i, r_j, phi_i=0.0, phi_j=0.0, ell=None, theta=None):
+    """A single link between particles 0 and 1; preferred directions given or stress-free."""
+    r = jnp.array([r_i, r_j], dtype=float)
+    phi = jnp.array([phi_i, phi_j], dtype=float)
+    links, _ = make_links(r, phi, [0], [1], 1)
+    if ell is not None:
+        links = links._replace(ell=jnp.array([ell]))
+    if theta is not None:
+        links = links._replace(theta_i=jnp.array([theta[0]]), theta_j=jnp.array([theta[1]]))
+    particles = Particles(r, phi, r, phi, jnp.zeros(2, bool))
+    return particles, links
+
+
+def random_link(seed):
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(-1, 1, (2, 2)) + np.array([[0.0, 0.0], [1.2, 0.3]])
+    phi = rng.uniform(-np.pi, np.pi, 2)
+    particles, links = two_particles(r[0], r[1], phi[0], phi[1])
+    links = links._replace(
+        ell=links.ell * rng.uniform(0.7, 1.3),
+        theta_i=links.theta_i + rng.uniform(-0.5, 0.5),
+        theta_j=links.theta_j + rng.uniform(-0.5, 0.5),
+    )
+    return particles, links
+
+
+def test_stretched_link_has_hooke_tension():
+    p = Params(k=7.0)
+    particles, links = two_particles([0.0, 0.0], [1.0, 0.0], ell=0.8)
+    links = links._replace(ell=jnp.array([0.8]))
+    # rotate the pair so that the link is not axis-aligned
+    c, s = np.cos(0.7), np.sin(0.7)
+    rot = jnp.array([[c, -s], [s, c]])
+    r = particles.r @ rot.T
+    particles, links = two_particles(r[0], r[1], ell=0.8)
+    x = pack(particles.r, particles.phi)
+    f, _ = forces_and_torques(energy_fn(NO_SUBSTRATE), x, particles, links, p)
+    u = (r[1] - r[0]) / jnp.linalg.norm(r[1] - r[0])
+    expected = 7.0 * (1.0 - 0.8)  # k (d − ℓ)
+    # tension pulls i toward j and j toward i
+    np.testing.assert_allclose(f[0], expected * u, rtol=1e-12)
+    np.testing.assert_allclose(f[1], -expected * u, rtol=1e-12)
+    np.testing.assert_allclose(link_tension(x, links, p.k), [expected], rtol=1e-12)
+
+
+@pytest.mark.parametrize("delta", [0.05, -0.3, 1.0])
+def test_single_bent_link_torque_is_g_t_cross_u(delta):
+    """Eq. (Mbend): M_i = g (t_i × u_ij) for a particle rotated by δ from its link."""
+    p = Params(g=2.5)
+    particles, links = two_particles([0.0, 0.0], [1.0, 0.0])
+    particles = particles._replace(phi=jnp.array([delta, 0.0]))
+    x = pack(particles.r, particles.phi)
+    _, torque = forces_and_torques(energy_fn(NO_SUBSTRATE), x, particles, links, p)
+    t_i = np.array([np.cos(delta), np.sin(delta)])
+    u = np.array([1.0, 0.0])
+    expected = 2.5 * (t_i[0] * u[1] - t_i[1] * u[0])
+    np.testing.assert_allclose(torque[0], expected, rtol=1e-12)
+    np.testing.assert_allclose(torque[1], 0.0, atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_link_obeys_newton_third_law_and_angular_momentum(seed):
+    particles, links = random_link(seed)
+    x = pack(particles.r, particles.phi)
+    f, m = forces_and_torques(energy_fn(NO_SUBSTRATE), x, particles, links, Params())
+    assert np.abs(f).max() > 1e-3  # the link is loaded
+    np.testing.assert_allclose(f[0] + f[1], 0.0, atol=1e-12)
+    r = particles.r
+    orbital = r[:, 0] * f[:, 1] - r[:, 1] * f[:, 0]
+    np.testing.assert_allclose(jnp.sum(m) + jnp.sum(orbital), 0.0, atol=1e-12)
+
+
+def test_shear_force_from_lateral_misalignment():
+    """Fig. model d: a lateral offset gives torques and balancing shear forces."""
+    p = Params(g=1.0, k=10.0)
+    particles, links = two_particles([0.0, 0.0], [1.0, 0.0])
+    particles = particles._replace(r=jnp.array([[0.0, 0.0], [1.0, 0.1]]))
+    x = pack(particles.r, particles.phi)
+    f, m = forces_and_torques(energy_fn(NO_SUBSTRATE), x, particles, links, p)
+    d = np.hypot(1.0, 0.1)
+    u = np.array([1.0, 0.1]) / d
+    perp = np.array([-u[1], u[0]])
+    # both ends feel torque g sin(angle) = g * 0.1/d; torque balance M_i + M_j = d * F_shear
+    np.testing.assert_allclose(m, [p.g * 0.1 / d] * 2, rtol=1e-12)
+    shear = np.dot(f[1], perp)
+    np.testing.assert_allclose(shear * d, -(m[0] + m[1]), rtol=1e-12)
+
+
+def _random_layer(seed, n=12):
+    from scipy.spatial import Delaunay
+
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(3)), -1).reshape(-1, 2)[:n]
+    r = g + rng.uniform(-0.2, 0.2, g.shape)
+    tri = Delaunay(r)
+    e = {tuple(sorted((s[a], s[b]))) for s in tri.simplices for a, b in ((0, 1), (1, 2), (0, 2))}
+    e = np.array(sorted(e))
+    rj = jnp.asarray(r)
+    phi = jnp.asarray(rng.uniform(-1, 1, n))
+    links, _ = make_links(rj, phi, e[:, 0], e[:, 1], len(e) + 3)
+    links = links._replace(
+        ell=links.ell * jnp.asarray(rng.uniform(0.8, 1.2, links.ell.shape)),
+        theta_i=links.theta_i + jnp.asarray(rng.uniform(-0.3, 0.3, links.ell.shape)),
+    )
+    r0 = rj + jnp.asarray(rng.normal(0, 0.1, r.shape))
+    particles = Particles(rj, phi, r0, phi + 0.1, jnp.zeros(n, bool))
+    return particles, links
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_gradient_matches_central_finite_differences(seed):
+    particles, links = _random_layer(seed)
+    p = Params()
+    energy = energy_fn(Mechanisms(repulsion=False))
+    x = pack(particles.r, particles.phi)
+    grad = jax.grad(energy)(x, particles, links, p)
+    h = 1e-6
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        a, b = rng.integers(x.shape[0]), rng.integers(3)
+        e = jnp.zeros_like(x).at[a, b].set(h)
+        fd = (energy(x + e, particles, links, p) - energy(x - e, particles, links, p)) / (2 * h)
+        np.testing.assert_allclose(grad[a, b], fd, rtol=1e-6, atol=1e-8)
+
+
+def test_inactive_slots_contribute_nothing_and_stay_nan_free():
+    particles, links = _random_layer(0)
+    p = Params()
+    energy = energy_fn(Mechanisms(repulsion=False))
+    x = pack(particles.r, particles.phi)
+    # free slots (the padding) point at particle 0 twice: a zero-length "link"
+    assert not bool(links.active[-1])
+    e1 = energy(x, particles, links, p)
+    g1 = jax.grad(energy)(x, particles, links, p)
+    dead = links._replace(ell=links.ell.at[-3:].set(123.0))
+    e2 = energy(x, particles, dead, p)
+    assert float(e1) == float(e2)
+    assert bool(jnp.all(jnp.isfinite(g1)))
+
+
+def test_soft_core_repels_only_inside_core():
+    p = Params(k_rep=4.0, d_core=0.5)
+    r = jnp.array([[0.0, 0.0], [0.3, 0.0], [5.0, 0.0]])
+    phi = jnp.zeros(3)
+    nbrs = jnp.array([[1, 3], [0, 3], [3, 3]])  # padded with N = 3
+    links = Links(*(jnp.zeros((1,), t) for t in (jnp.int32, jnp.int32)), *(jnp.zeros(1),) * 3,
+                  jnp.zeros(1, bool))
+    particles = Particles(r, phi, r, phi, jnp.zeros(3, bool))
+    mech = Mechanisms(bending=False, substrate=False, repulsion=True)
+    f, _ = forces_and_torques(energy_fn(mech), pack(r, phi), particles, links, p, nbrs)
+    np.testing.assert_allclose(f[0], [-4.0 * 0.2, 0.0], rtol=1e-12)  # pushed apart
+    np.testing.assert_allclose(f[1], [4.0 * 0.2, 0.0], rtol=1e-12)
+    np.testing.assert_allclose(f[2], 0.0, atol=0)
+
+
+def test_substrate_spring_forces():
+    p = Params(k0=3.0, g0=0.5)
+    r = jnp.array([[1.0, 2.0]])
+    particles = Particles(r, jnp.array([0.2]), jnp.array([[0.5, 2.5]]), jnp.array([0.0]),
+                          jnp.zeros(1, bool))
+    links = Links(*(jnp.zeros((1,), jnp.int32),) * 2, *(jnp.zeros(1),) * 3, jnp.zeros(1, bool))
+    mech = Mechanisms(repulsion=False)
+    f, m = forces_and_torques(energy_fn(mech), pack(r, particles.phi), particles, links, p)
+    np.testing.assert_allclose(f[0], [-1.5, 1.5], rtol=1e-12)  # −k0 (r − r0)
+    np.testing.assert_allclose(m[0], -0.1, rtol=1e-12)  # −g0 (φ − φ0)
