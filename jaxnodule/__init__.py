@@ -5,6 +5,11 @@ Implements the 2D cell-resolved elasto-plastic particle model of Tárnoki-Zách 
 mesothelioma cells". Units: length d0 = 10 µm, time 1/B = 10 min, force F0.
 """
 
+from ._api import Trajectory as Trajectory
+from ._api import init_ensemble as init_ensemble
+from ._api import simulate as simulate
+from ._api import simulate_ensemble as simulate_ensemble
+from ._api import stack as stack
 from ._energy import Mechanisms as Mechanisms
 from ._energy import bending_energy as bending_energy
 from ._energy import energy_fn as energy_fn
@@ -33,12 +38,19 @@ from ._minimise import FIRE as FIRE
 from ._minimise import LBFGS as LBFGS
 from ._minimise import NewtonCG as NewtonCG
 from ._minimise import SolverInfo as SolverInfo
+from ._observables import density_counts as density_counts
+from ._observables import density_std as density_std
 from ._params import D0_UM as D0_UM
 from ._params import PER_HOUR as PER_HOUR
 from ._params import TIME_UNIT_MIN as TIME_UNIT_MIN
 from ._params import Params as Params
 from ._params import replace_params as replace_params
 from ._params import validate_params as validate_params
+from ._simulate import Counters as Counters
+from ._simulate import Frames as Frames
+from ._simulate import SimConfig as SimConfig
+from ._simulate import SimulationError as SimulationError
+from ._simulate import Status as Status
 from ._state import Links as Links
 from ._state import Particles as Particles
 from ._state import State as State

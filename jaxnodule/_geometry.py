@@ -191,9 +191,9 @@ class NeighborList(NamedTuple):
         coverage: (N, S) squared distance of the nearest candidate of each sector that is
             *not* a witness (``inf`` if none): every particle in sector ``s`` closer than
             this and inside the block is a witness.
-        block_lo: (N, 2) lower corner of the region where all particles are known
-            (the 3x3 cell block), relative to the particle, shrunk by a rounding
-            tolerance; ``-inf`` at the grid border or for the brute-force path.
+        block_lo: (N, 2) lower corner of the region where all particles were known at
+            build time (the 3x3 cell block), absolute, shrunk by a rounding tolerance;
+            ``-inf`` at the grid border or for the brute-force path.
         block_hi: (N, 2) upper corner, as ``block_lo``.
         cell_overflow: () bool, some cell held more than ``capacity`` particles (some
             candidates were dropped: results are unreliable).
@@ -204,6 +204,10 @@ class NeighborList(NamedTuple):
             outside the box (else ``out_of_grid``), so that space counts as seen.
             ``-inf`` for the brute-force path.
         grid_hi: (2,) upper corner, as ``grid_lo``.
+        reference: (N, 2) positions the list was built from. :func:`delaunay_mask` may be
+            called with moved positions: it widens every bound by the largest displacement
+            (like a neighbour-list skin), so a stale list is never wrong, only flagged more
+            often; rebuild when ``insufficient_witnesses`` fires.
     """
 
     idx: jax.Array
@@ -215,6 +219,7 @@ class NeighborList(NamedTuple):
     candidates: jax.Array
     grid_lo: jax.Array
     grid_hi: jax.Array
+    reference: jax.Array
 
 
 def _sector(x, y, sectors: int):
@@ -267,8 +272,8 @@ def _cell_candidates(positions, grid: CellGrid):
     hi = jnp.where(ci <= nvec - 3, origin + (cif + 2) * cs, jnp.inf)
     eps = jnp.finfo(dt).eps
     tol = 16 * eps * (jnp.abs(origin) + (jnp.max(nvec) + 2) * cs + jnp.abs(positions))
-    block_lo = lo - positions + tol
-    block_hi = hi - positions - tol
+    block_lo = lo + tol
+    block_hi = hi - tol
     overflow = jnp.any(counts > cap)
     return cand, block_lo, block_hi, overflow, ~jnp.all(inside)
 
@@ -361,6 +366,7 @@ def neighbor_list(
         candidates=cand,
         grid_lo=grid_lo,
         grid_hi=grid_hi,
+        reference=positions,
     )
 
 
@@ -468,30 +474,50 @@ def delaunay_mask(
     w = pos_pad[idx] - positions[:, None, :]
     wx, wy = w[..., 0], w[..., 1]
 
+    # Stale list: a non-witness q was at distance >= coverage in its sector; after moves of
+    # at most delta each it is >= that - 2 delta away and, if 2 delta < sin(2 pi / S) times
+    # its distance, at most one sector over. Particles outside the block moved <= delta in.
+    disp = positions - nbrs.reference.astype(dt)
+    delta = jnp.sqrt(jnp.max(disp[:, 0] ** 2 + disp[:, 1] ** 2, initial=0.0))
+    delta = jnp.where(
+        delta > 0, delta * (1 + 64 * eps) + 8 * eps * jnp.max(jnp.abs(positions)), 0
+    )
+    cov_r = jnp.sqrt(nbrs.coverage)
+    cov3 = jnp.minimum(jnp.minimum(jnp.roll(cov_r, 1, -1), cov_r), jnp.roll(cov_r, -1, -1))
+    cov_moved = jnp.maximum(cov3 - 2 * delta, 0) ** 2
+    angle_ok = 2 * delta < math.sin(2 * math.pi / sectors) * jnp.min(cov_r, -1, keepdims=True)
+    coverage = jnp.where(delta > 0, jnp.where(angle_ok, cov_moved, 0), nbrs.coverage)
+    block_lo = nbrs.block_lo.astype(dt) + delta - positions  # relative to each particle
+    block_hi = nbrs.block_hi.astype(dt) - delta - positions
+    glo = nbrs.grid_lo.astype(dt) - positions  # grid box relative to each particle
+    ghi = nbrs.grid_hi.astype(dt) - positions
+    out_of_grid = nbrs.out_of_grid | ~jnp.all(
+        (positions >= nbrs.grid_lo) & (positions <= nbrs.grid_hi)
+    )
+
     # Every witness j as an edge (axis 1) against every other witness k (axis 2).
     pvalid = valid[:, None, :] & ~jnp.eye(kk, dtype=bool)[None]
-    et = _edge_test(wx, wy, wx[:, None, :], wy[:, None, :], pvalid)
+    et = _edge_test(wx, wy, wx[:, None, :], wy[:, None, :], pvalid, refine=False)
     yes = valid & et.yes
     no = ~valid | et.no
 
     # Edge certificate: the smallest empty circle must lie where all particles are known.
     cx, cy = _centre(wx, wy, et.t_star)
     star_ok = jnp.all(
-        (_extent(cx, cy, sectors) * safe) ** 2 < nbrs.coverage[:, None, :], axis=-1
+        (_extent(cx, cy, sectors) * safe) ** 2 < coverage[:, None, :], axis=-1
     )
-    glo = nbrs.grid_lo - positions  # (N, 2) grid corners relative to each particle
-    ghi = nbrs.grid_hi - positions
     certified = star_ok & _in_known(
-        cx, cy, nbrs.block_lo[:, None], nbrs.block_hi[:, None], glo[:, None], ghi[:, None]
+        cx, cy, block_lo[:, None], block_hi[:, None], glo[:, None], ghi[:, None]
     )
 
     d2 = wx * wx + wy * wy
     pair = valid & (d2 < dmax * dmax) & (idx > rows[:, None])
 
-    # Second chance: pairs the sector coverage could not certify are re-tested against all
-    # candidates of the block (then only the block itself limits what is known).
+    # Second chance: near-degenerate pairs and pairs the sector coverage could not certify
+    # are re-tested (with the in-circle refinement) against all candidates of the block;
+    # then only the block itself limits what is known.
     cands = nbrs.candidates
-    flat = (pair & yes & ~certified).reshape(-1)
+    flat = (pair & ~no & ~(yes & certified)).reshape(-1)
     (sel,) = jnp.nonzero(flat, size=nb_cap, fill_value=n * kk)
     sel_c = jnp.minimum(sel, n * kk - 1)
     br, bk = sel_c // kk, sel_c % kk
@@ -501,7 +527,7 @@ def delaunay_mask(
     et_b = _edge_test(wx[br, bk], wy[br, bk], q[..., 0], q[..., 1], qvalid)
     bcx, bcy = _centre(wx[br, bk], wy[br, bk], et_b.t_star)
     cert_b = et_b.yes & _in_known(
-        bcx, bcy, nbrs.block_lo[br], nbrs.block_hi[br], glo[br], ghi[br]
+        bcx, bcy, block_lo[br], block_hi[br], glo[br], ghi[br]
     )
     yes = yes.at[br, bk].set(jnp.where(sel < n * kk, et_b.yes, yes[br, bk]), mode="drop")
     no = no.at[br, bk].set(jnp.where(sel < n * kk, et_b.no, no[br, bk]), mode="drop")
@@ -525,9 +551,9 @@ def delaunay_mask(
         f_ext = jnp.maximum(f_ext, jnp.where(has[..., None], _extent(ecx, ecy, sectors), half))
     f_ext = jnp.max(jnp.where(maybe[..., None], f_ext, 0), axis=1) * safe  # (N, S)
     need = jnp.minimum(f_ext, dmax)
-    block_dist = jnp.min(jnp.minimum(-nbrs.block_lo, nbrs.block_hi), -1)
+    block_dist = jnp.min(jnp.minimum(-block_lo, block_hi), -1)
     block_bad = jnp.max(need, -1) > block_dist
-    incomplete = jnp.any(need * need > nbrs.coverage, -1) | block_bad
+    incomplete = jnp.any(need * need > coverage, -1) | block_bad
 
     # Second chance for rows: test the actual non-witness candidates against the flower.
     (rsel,) = jnp.nonzero(incomplete, size=nb_cap, fill_value=n)
@@ -562,7 +588,7 @@ def delaunay_mask(
         degenerate=jnp.any(pair & amb),
         insufficient_witnesses=jnp.any(pair & yes & ~certified) | jnp.any(incomplete),
         cell_overflow=nbrs.cell_overflow,
-        out_of_grid=nbrs.out_of_grid,
+        out_of_grid=out_of_grid,
     )
 
 
@@ -609,10 +635,12 @@ def _in_known(cx, cy, lo, hi, glo, ghi):
     )
 
 
-def _edge_test(vx, vy, px, py, pvalid) -> _EdgeTest:
+def _edge_test(vx, vy, px, py, pvalid, refine: bool = True) -> _EdgeTest:
     """Filtered Voronoi-edge test of (0, v) against witnesses p (last axis of px, py).
 
-    ``vx, vy`` have shape (...); ``px, py, pvalid`` broadcast to (..., M).
+    ``vx, vy`` have shape (...); ``px, py, pvalid`` broadcast to (..., M). With
+    ``refine=False`` only the interval test runs (4 reductions; near-degenerate cases come
+    back as neither yes nor no, and ``t_l``/``t_r`` are interval bounds).
     """
     dt = vx.dtype
     eps = jnp.finfo(dt).eps
@@ -631,29 +659,51 @@ def _edge_test(vx, vy, px, py, pvalid) -> _EdgeTest:
     e_a = 4 * eps * (apx * (apx + avx) + apy * (apy + avy))
     e_b = 8 * eps * (avx * apy + avy * apx)
 
-    left = pvalid & (b > e_b)
-    right = pvalid & (b < -e_b)
+    # A witness has a known side if |b| > 2 e_b; then 1/(|b| - e_b) <= (1 + 2 e_b/|b|)/|b|
+    # and one reciprocal per element suffices (divisions dominate the cost).
+    left = pvalid & (b > 2 * e_b)
+    right = pvalid & (b < -2 * e_b)
     online = pvalid & ~left & ~right
-    sided = left | right
-    t = a / jnp.where(sided, b, 1)
+    rb = 1 / jnp.where(left | right, b, 1)
+    t = a * rb
     at = jnp.abs(t)
-    err = (e_a + at * e_b) / jnp.where(sided, jnp.abs(b) - e_b, 1) + 2 * eps * at
-    # Witnesses on the line (side unknown): if certainly outside the segment their ratio is
-    # at least tt in magnitude, on either side; otherwise they may block anything.
-    tt = (a - e_a) / jnp.maximum(e_b, jnp.finfo(dt).tiny)
+    arb = jnp.abs(rb)
+    err = (e_a + at * e_b) * arb * (1 + 2 * e_b * arb) + 3 * eps * at
+    # Witnesses on the line (side unknown, |b| <= 3 e_b): if certainly outside the segment
+    # their ratio is at least tt in magnitude on either side (tt uses e_b <= 8 eps sv sp, so
+    # the reciprocals are per witness); otherwise they may block anything.
+    inv_v = 1 / (jnp.abs(ex) + jnp.abs(ey))
+    inv_v = inv_v[..., None]
+    tt = (a - e_a) * inv_v * (1 / (apx + apy)) * (1 / (24 * eps))
     on_far = online & (tt > 0)
-    any_near = jnp.any(online & ~(tt > 0), -1)
-    far_min = jnp.min(jnp.where(on_far, tt, inf), -1)
+    on_near = online & ~(tt > 0)
 
+    if not refine:
+        # XLA:CPU recomputes a shared producer once per reduction; materialise it.
+        t, err, tt, left, right, on_far, on_near = jax.lax.optimization_barrier(
+            (t, err, tt, left, right, on_far, on_near)
+        )
     # Interval bounds on t_hi = min_left t and t_lo = max_right t.
-    lo_l = jnp.minimum(jnp.min(jnp.where(left, t - err, inf), -1), far_min)
-    lo_l = jnp.where(any_near, -inf, lo_l)
+    lo_l = jnp.min(
+        jnp.where(left, t - err, jnp.where(on_far, tt, jnp.where(on_near, -inf, inf))), -1
+    )
     hi_l = jnp.min(jnp.where(left, t + err, inf), -1)
     lo_r = jnp.max(jnp.where(right, t - err, -inf), -1)
-    hi_r = jnp.maximum(jnp.max(jnp.where(right, t + err, -inf), -1), -far_min)
-    hi_r = jnp.where(any_near, inf, hi_r)
+    hi_r = jnp.max(
+        jnp.where(right, t + err, jnp.where(on_far, -tt, jnp.where(on_near, inf, -inf))), -1
+    )
     yes_r = lo_l > hi_r
     no_r = hi_l <= lo_r
+    zero = (ex == 0) & (ey == 0)
+    if not refine:
+        yes = ~zero & yes_r
+        t_star = jnp.clip(0, hi_r, jnp.maximum(hi_r, lo_l))
+        t_star = jnp.where(yes & jnp.isfinite(t_star), t_star, 0)
+        return _EdgeTest(
+            yes, ~zero & no_r, hi_l, lo_r, jnp.isfinite(hi_l), jnp.isfinite(lo_r), t_star
+        )
+    far_min = jnp.min(jnp.where(on_far, tt, inf), -1)
+    any_near = jnp.any(on_near, -1)
 
     # Near-degenerate band: decide with the in-circle determinant of the extreme witnesses,
     # provided they are provably the true extremes (their intervals stand apart).
@@ -688,7 +738,6 @@ def _edge_test(vx, vy, px, py, pvalid) -> _EdgeTest:
         + (jnp.abs(ex * ly) + jnp.abs(lx * ey)) * rl
     )
     det_err = (10 + 96 * u) * u * perm  # Shewchuk's iccerrboundA
-    zero = (ex == 0) & (ey == 0)
     yes = ~zero & (yes_r | (near & (det > det_err)))
     no = ~zero & (no_r | (near & (det < -det_err)))
 

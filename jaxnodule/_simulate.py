@@ -97,13 +97,24 @@ class SimConfig(NamedTuple):
 
 
 class Counters(NamedTuple):
-    """Cumulative event counts (int32 scalars)."""
+    """Cumulative event counts (int32 scalars) and integrated rates.
+
+    Attributes:
+        removals, insertions: events applied, by kind.
+        refreshes: steps cut short (Δt cap or frame time) without an event.
+        solves: equilibrium solves; solver_evaluations: their gradient/HVP evaluations.
+        removal_rate_integral, insertion_rate_integral: ∫ R dt of each kind's total rate
+            over the steps taken; the event counts minus these are martingales with
+            variance equal to the integrals (used by the tests).
+    """
 
     removals: jax.Array
     insertions: jax.Array
     refreshes: jax.Array
     solves: jax.Array
     solver_evaluations: jax.Array
+    removal_rate_integral: jax.Array
+    insertion_rate_integral: jax.Array
 
 
 class Frames(NamedTuple):
@@ -207,6 +218,12 @@ def drift_anchors(particles, params: Params, dt):
     )
 
 
+def _bounded_exp(log_x):
+    """exp for diagnostics only, clamped so that exp(...) * 0 can never be inf * 0."""
+    cap = 0.5 * math.log(jnp.finfo(log_x.dtype).max)
+    return jnp.exp(jnp.minimum(log_x, cap))
+
+
 def _link_lengths(r, links: Links):
     dvec = r[links.j] - r[links.i]
     return jnp.sqrt(jnp.sum(dvec**2, axis=-1))
@@ -298,7 +315,15 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
         state=state,
         tension=link_tension(x, state.links, params.k),
         residual=info.residual,
-        counters=Counters(zero, zero, zero, zero + 1, info.evaluations.astype(jnp.int32)),
+        counters=Counters(
+            zero,
+            zero,
+            zero,
+            zero + 1,
+            info.evaluations.astype(jnp.int32),
+            jnp.zeros((), x.dtype),
+            jnp.zeros((), x.dtype),
+        ),
         status=Status(err, state.t, info.residual),
     )
 
@@ -349,9 +374,12 @@ def run_frames(
             jnp.array(False),
         )
         logs = []
+        zero_rate = jnp.zeros((), r.dtype)
+        r_rem, r_ins = zero_rate, zero_rate
         if mech.removal:
             ft = jnp.maximum(carry.tension, 0.0)
             logs.append(jnp.where(st.links.active, log_a + ft / params.F0, -jnp.inf))
+            r_rem = _bounded_exp(jax.nn.logsumexp(logs[-1]))
         if mech.insertion:
             n, kk = nbrs.idx.shape
             j_idx = jnp.minimum(nbrs.idx, n - 1)
@@ -359,6 +387,7 @@ def run_frames(
             ok = cand & (dij < params.d_max)
             frac = jnp.where(ok, dij / params.d_max, 0.0)
             logs.append(jnp.where(ok, log_b + jnp.log1p(-frac), -jnp.inf).reshape(-1))
+            r_ins = _bounded_exp(jax.nn.logsumexp(logs[-1]))
         if logs:
             all_log = jnp.concatenate(logs)
             log_total = jax.nn.logsumexp(all_log)
@@ -455,6 +484,8 @@ def run_frames(
             refreshes=c.refreshes + (~event).astype(jnp.int32),
             solves=c.solves + 1,
             solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
+            removal_rate_integral=c.removal_rate_integral + r_rem * dt,
+            insertion_rate_integral=c.insertion_rate_integral + r_ins * dt,
         )
         st = st._replace(overflow=st.overflow | overflow)
         ok = err == 0

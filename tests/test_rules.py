@@ -1,0 +1,239 @@
+"""Statistical and exact checks of the stochastic rule set (DSMTS-style tolerances).
+
+Tolerances: means and proportions are compared with Z-scores |Z| < 4 (a false alarm
+probability of 6e-5 per check for a correct implementation); exact deterministic
+solutions to 1e-9 relative.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxnodule import Mechanisms, Params, simulate
+from jaxnodule._simulate import SimConfig, SimulationError
+from jaxnodule._state import Particles, State, make_links
+
+Z = 4.0
+QUIET = Mechanisms(
+    bending=True,
+    substrate=True,
+    anchor_drift=False,
+    rest_length_adaptation=False,
+    noise=False,
+    removal=False,
+    insertion=False,
+    fixed_boundary=True,
+    repulsion=False,
+)
+
+
+def pair_state(dists, ells=None, linked=True, fixed_second=True, seed=0, spacing=5.0,
+               capacity=None):
+    """Isolated pairs (i=2p, j=2p+1) on a jittered lattice, pair separation ``dists``.
+
+    Lattice spacing 5 > d_max + max(d) + jitter: only pair partners can be Voronoi neighbours
+    closer than d_max.
+    """
+    dists = np.asarray(dists, float)
+    npair = dists.size
+    side = int(np.ceil(np.sqrt(npair)))
+    rng = np.random.default_rng(seed)
+    a, b = np.divmod(np.arange(npair), side)
+    centre = spacing * np.stack([a, b], 1) + 2.0 + rng.uniform(-0.3, 0.3, (npair, 2))
+    r = np.empty((2 * npair, 2))
+    r[0::2] = centre - np.stack([dists / 2, 0 * dists], 1)
+    r[1::2] = centre + np.stack([dists / 2, 0 * dists], 1)
+    box = spacing * side + 2.0
+    rj = jnp.asarray(r)
+    phi = jnp.zeros(2 * npair)
+    i = np.arange(0, 2 * npair, 2)
+    cap = capacity or npair + 8
+    if linked:
+        links, _ = make_links(rj, phi, i, i + 1, cap)
+        if ells is not None:
+            links = links._replace(ell=links.ell.at[:npair].set(jnp.asarray(ells, float)))
+    else:
+        links, _ = make_links(rj, phi, i[:0], i[:0], cap)
+    fixed = np.ones(2 * npair, bool)
+    if not fixed_second:
+        fixed[1::2] = False
+    particles = Particles(rj, phi, rj, phi, jnp.asarray(fixed))
+    state = State(particles, links, jnp.zeros(()), jax.random.PRNGKey(seed), jnp.array(False))
+    return state, box
+
+
+def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A():
+    n, a = 600, 0.5
+    state, box = pair_state(np.ones(n))
+    p = Params(A=a)
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(removal=True), save_every=0.1)
+    traj = simulate(p, state, t_end=16.0, config=cfg)
+    alive = traj.frames.active[:, :n].mean(axis=1)  # survival S(t)
+    t = traj.frames.t
+    assert np.all(traj.frames.tension == 0)  # links stay unloaded
+    # mean = ∫S dt, E[T²] = 2∫ t S dt (trapezoid; the tail beyond t_end is e^{-8})
+    mean = np.trapezoid(alive, t)
+    m2 = 2 * np.trapezoid(t * alive, t)
+    var = m2 - mean**2
+    assert abs(mean - 1 / a) < Z * (1 / a) / np.sqrt(n)
+    assert abs(var - 1 / a**2) < Z * np.sqrt(8 / n) / a**2
+    # exponential shape: survival at 1/A and 2/A
+    for tk, expect in ((1 / a, np.exp(-1)), (2 / a, np.exp(-2))):
+        s = alive[np.argmin(np.abs(t - tk))]
+        assert abs(s - expect) < Z * np.sqrt(expect * (1 - expect) / n)
+
+
+def test_removal_rate_under_constant_tension_is_bell_rule():
+    groups = [0.0, 1.0, 2.0]  # F/F0
+    per, a, t_end = 300, 0.2, 1.0
+    p = Params(A=a)
+    f = np.repeat(groups, per)
+    ells = 1.0 - f / p.k  # k (d − ℓ) = F with d = 1
+    state, box = pair_state(np.ones(f.size), ells=ells)
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(removal=True), save_every=t_end)
+    traj = simulate(p, state, t_end=t_end, config=cfg)
+    np.testing.assert_allclose(traj.frames.tension[0, : f.size], f, atol=1e-12)
+    gone = ~traj.frames.active[-1, : f.size]
+    for g, force in enumerate(groups):
+        frac = gone[g * per : (g + 1) * per].mean()
+        expect = 1 - np.exp(-a * np.exp(force / p.F0) * t_end)
+        assert abs(frac - expect) < Z * np.sqrt(expect * (1 - expect) / per), (force, frac)
+
+
+def test_insertion_rate_follows_linear_distance_law():
+    groups = [0.5, 1.0, 1.5, 2.5]  # the last is beyond d_max = 2
+    per, t_end = 200, 0.5
+    p = Params(B=1.0)
+    d = np.repeat(groups, per)
+    state, box = pair_state(d, linked=False, capacity=d.size + 8)
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(insertion=True), save_every=t_end)
+    traj = simulate(p, state, t_end=t_end, config=cfg)
+    fr = traj.frames
+    act = fr.active[-1]
+    # which pairs got linked (links are created with i < j)
+    linked_pair = np.zeros(d.size, bool)
+    pairs = fr.link_i[-1][act] // 2
+    assert np.all(fr.link_j[-1][act] == fr.link_i[-1][act] + 1)  # only partners link
+    linked_pair[pairs] = True
+    assert np.all(np.abs(fr.tension[-1][act]) < 1e-12)  # new links are stress-free
+    for g, dist in enumerate(groups):
+        frac = linked_pair[g * per : (g + 1) * per].mean()
+        rate = max(p.B * (1 - dist / p.d_max), 0.0)
+        expect = 1 - np.exp(-rate * t_end)
+        if rate == 0:
+            assert frac == 0.0
+        else:
+            assert abs(frac - expect) < Z * np.sqrt(expect * (1 - expect) / per), (dist, frac)
+
+
+def test_rest_length_relaxes_to_target_tension_exactly():
+    """Frozen geometry (both ends fixed): tension → F* at rate λ = C d0 k / F*."""
+    p = Params(C=0.3, F_star=2.0)
+    f0 = np.array([0.0, 0.5, 1.0, 4.0, -1.0])  # the last is compressed
+    ells = 1.0 - f0 / p.k
+    state, box = pair_state(np.ones(f0.size), ells=ells)
+    cfg = SimConfig(
+        box=box, mechanisms=QUIET._replace(rest_length_adaptation=True), save_every=0.5
+    )
+    traj = simulate(p, state, t_end=5.0, config=cfg)
+    t = traj.frames.t[:, None]
+    lam = p.C * p.k / p.F_star
+    # tensile links: exponential relaxation of the tension
+    expect = p.F_star + (f0[None, :4] - p.F_star) * np.exp(-lam * t)
+    np.testing.assert_allclose(traj.frames.tension[:, :4], expect, rtol=1e-9, atol=1e-12)
+    # compressed link: ℓ shrinks at C d0 until tension-free (t1 = 0.1/C/10·k...), then relaxes
+    t1 = (ells[4] - 1.0) / p.C
+    f = np.where(
+        t[:, 0] < t1,
+        -p.k * (ells[4] - p.C * t[:, 0] - 1.0),
+        p.F_star * (1 - np.exp(-lam * (t[:, 0] - t1))),
+    )
+    np.testing.assert_allclose(traj.frames.tension[:, 4], f, rtol=1e-9, atol=1e-12)
+    # the paper's rate at t = 0 for the tensile links: dℓ/dt = C d0 (F_t − F*)/F*
+    h = 1e-4
+    short = simulate(p, state, t_end=h, config=cfg._replace(save_every=h))
+    dl = -(short.frames.tension[1, :4] - short.frames.tension[0, :4]) / p.k / h
+    np.testing.assert_allclose(dl, p.C * (f0[:4] - p.F_star) / p.F_star, rtol=1e-3)
+
+
+def test_rest_length_noise_has_variance_D_t():
+    n, d_noise, t_end = 1000, 0.01, 2.0
+    p = Params(D=d_noise)
+    state, box = pair_state(np.ones(n))
+    cfg = SimConfig(
+        box=box, mechanisms=QUIET._replace(noise=True), save_every=t_end, dt_cap=0.1
+    )
+    traj = simulate(p, state, t_end=t_end, config=cfg)
+    dl = -(traj.frames.tension[-1, :n] - traj.frames.tension[0, :n]) / p.k
+    var = d_noise * t_end
+    assert abs(dl.mean()) < Z * np.sqrt(var / n)
+    assert abs(dl.var() - var) < Z * var * np.sqrt(2 / n)
+
+
+def test_anchor_drift_under_a_pulling_link():
+    """A free particle pulled by a stretched link to a fixed one; anchors follow.
+
+    In 1D (link along x, fixed end at 0, rest length ℓ): equilibrium x = (kℓ + k0 x0)/(k+k0)
+    and eq. (alpha) gives dx0/dt = α k0 (x − x0) = α k0 k (ℓ − x0)/(k + k0).
+    """
+    p = Params(alpha=0.2)
+    n = 20
+    ell = 0.7
+    state, box = pair_state(np.ones(n), ells=np.full(n, ell), fixed_second=False)
+    cfg = SimConfig(
+        box=box,
+        mechanisms=QUIET._replace(anchor_drift=True),
+        save_every=0.5,
+        dt_cap=0.005,
+    )
+    traj = simulate(p, state, t_end=5.0, config=cfg)
+    x = traj.frames.r[:, 1::2, 0] - traj.frames.r[:, 0::2, 0]
+    t = traj.frames.t[:, None]
+    rate = p.alpha * p.k0 * p.k / (p.k + p.k0)
+    x0 = ell + (1.0 - ell) * np.exp(-rate * t)  # anchor offset from the fixed partner
+    x_expect = (p.k * ell + p.k0 * x0) / (p.k + p.k0)
+    # frozen-geometry steps of 0.005 give O(rate * dt) = 0.2 % relative error
+    np.testing.assert_allclose(x, np.broadcast_to(x_expect, x.shape), rtol=3e-3)
+
+
+def test_event_counts_agree_with_integrated_rates():
+    from jaxnodule import init_state
+
+    p = Params(A=1 / 30)  # more removals per unit time in a short test
+    state = init_state(1, n=64, box=8.0, params=p)
+    traj = simulate(p, state, t_end=12.0, config=SimConfig(box=8.0, save_every=4.0))
+    c = traj.final.counters
+    for count, lam in (
+        (c.removals, c.removal_rate_integral),
+        (c.insertions, c.insertion_rate_integral),
+    ):
+        lam = float(lam)
+        assert lam > 20
+        assert abs(int(count) - lam) < Z * np.sqrt(lam), (int(count), lam)
+
+
+def test_same_seed_same_trajectory_bit_for_bit():
+    from jaxnodule import init_state
+
+    p = Params()
+    cfg = SimConfig(box=8.0, save_every=2.0)
+    runs = [simulate(p, init_state(5, n=64, box=8.0, params=p), t_end=6.0, config=cfg)
+            for _ in range(2)]
+    for name in runs[0].frames._fields:
+        np.testing.assert_array_equal(getattr(runs[0].frames, name),
+                                      getattr(runs[1].frames, name))
+    other = simulate(p, init_state(6, n=64, box=8.0, params=p), t_end=6.0, config=cfg)
+    assert not np.array_equal(other.frames.r, runs[0].frames.r)
+
+
+def test_link_capacity_overflow_raises_a_clear_error():
+    n = 50
+    state, box = pair_state(np.ones(n), linked=False, capacity=3)
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(insertion=True), save_every=5.0)
+    with pytest.raises(SimulationError, match="link table is full.*capacity"):
+        simulate(Params(), state, t_end=5.0, config=cfg)
+    # nothing was dropped: the run stopped with exactly the capacity used
+    traj = simulate(Params(), state, t_end=5.0, config=cfg, check=False)
+    assert int(traj.final.status.error) & 1
+    assert int(traj.final.counters.insertions) == 3
