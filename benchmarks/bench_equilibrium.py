@@ -73,7 +73,9 @@ def main(argv=None):
     t_eg = statistics.median(t)
     print(f"energy+gradient evaluation (N=400, M={links.i.shape[0]}): {t_eg * 1e6:.1f} us")
     print()
-    header = f"{'solver':24s} {'case':12s} {'median ms':>10s} {'iters':>6s} {'evals':>6s} {'resid':>9s}"
+    header = (
+        f"{'solver':24s} {'case':12s} {'median ms':>10s} {'iters':>6s} {'evals':>6s} {'resid':>9s}"
+    )
     print(header)
     print("-" * len(header))
     for name, solver in solvers.items():

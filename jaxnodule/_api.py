@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
-from functools import lru_cache
+from functools import cache
 from typing import NamedTuple
 
 import jax
@@ -24,6 +25,10 @@ from ._simulate import (
 from ._state import State
 
 
+class GeometryWarning(UserWarning):
+    """Some steps used an uncertified Voronoi-neighbour row (see Counters)."""
+
+
 class Trajectory(NamedTuple):
     """Result of :func:`simulate`.
 
@@ -36,7 +41,7 @@ class Trajectory(NamedTuple):
     final: Carry
 
 
-@lru_cache(maxsize=None)
+@cache
 def _jitted(config: SimConfig, n_frames: int, batched: bool):
     def run(carry, params, t_first, n_valid):
         return run_frames(carry, params, config, n_frames, t_first, n_valid)
@@ -105,6 +110,15 @@ def simulate(
             break
     if check:
         check_status(carry)
+    n_unc = int(carry.counters.geometry_uncertain)
+    if n_unc:
+        warnings.warn(
+            f"{n_unc} of {int(carry.counters.solves)} steps had Voronoi-neighbour rows that "
+            "could not be certified (insertion candidates at hole edges may be incomplete "
+            "there); raise SimConfig.per_sector to reduce it",
+            GeometryWarning,
+            stacklevel=2,
+        )
     frames = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *chunks)
     return Trajectory(frames=frames, final=carry)
 
@@ -132,9 +146,7 @@ def simulate_ensemble(
     """
     b = states.particles.r.shape[0]
     dtype = states.particles.r.dtype
-    params = jax.tree_util.tree_map(
-        lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (b,)), params
-    )
+    params = jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (b,)), params)
     total = n_frames_for(t_end, config.save_every)
     init, run = _jitted(config, total, True)
     carry = init(states, params)

@@ -150,7 +150,11 @@ def equilibrate(
     else:
         free = jnp.ones_like(particles.fixed)
     x, info = solve_equilibrium(
-        energy, pack(particles.r, particles.phi), free, (particles, links, params, neighbors), solver
+        energy,
+        pack(particles.r, particles.phi),
+        free,
+        (particles, links, params, neighbors),
+        solver,
     )
     r, phi = unpack(x)
     return particles._replace(r=r, phi=phi), info

@@ -29,8 +29,15 @@ Pipeline (all shapes static):
    region where *all* particles are known (witnesses, plus coverage per sector, plus the
    cell block), and (b) row ``i`` is *complete*: the "flower" of ``i`` (union of the
    circumcircles of its witness-Voronoi cell, which contains every point that could still be
-   a Voronoi neighbour) holds no unseen particle closer than ``max_distance``. Failures set
-   ``insufficient_witnesses`` (raise ``per_sector`` or the cell size).
+   a Voronoi neighbour) holds no unseen particle closer than ``max_distance``.
+5. **Second chance.** Up to ``fallback_capacity`` pairs (near-degenerate or uncertified)
+   are re-tested against all candidates of both ends' cell blocks, and up to as many
+   incomplete rows have their actual unseen candidates checked against the flower (the
+   nearest few tested as edges). What still fails sets ``insufficient_witnesses`` (raise
+   ``per_sector`` or the cell size); nothing is dropped silently.
+6. **Reuse.** A :class:`NeighborList` stays usable after particles move: bounds are widened
+   by the largest displacement (a skin), so the per-event call is :func:`delaunay_mask`
+   alone, and the list is rebuilt only when flags rise.
 
 Floating-point robustness (w.r.t. the input coordinates taken as exact):
 
@@ -352,8 +359,11 @@ def neighbor_list(
     picks = jnp.stack(picks, axis=-1)  # (N, S, m+1)
     found = picks < big
     slot = (picks & low).astype(jnp.int32)
-    widx = jnp.where(found[..., :m], jnp.take_along_axis(cand, slot[..., :m].reshape(n, -1), 1)
-                     .reshape(n, sectors, m), n).astype(jnp.int32)
+    widx = jnp.where(
+        found[..., :m],
+        jnp.take_along_axis(cand, slot[..., :m].reshape(n, -1), 1).reshape(n, sectors, m),
+        n,
+    ).astype(jnp.int32)
     cov_d2 = jax.lax.bitcast_convert_type(picks[..., m] & ~low, dt)
     coverage = jnp.where(found[..., m], cov_d2, jnp.inf)
     return NeighborList(
@@ -449,8 +459,8 @@ def delaunay_mask(
             stale list is never wrong, only more often flagged).
         nbrs: :class:`NeighborList` from :func:`neighbor_list`.
         max_distance: scalar ``d_max`` (length units); pairs with distance ``< d_max``.
-        fallback_capacity: static B, default ``max(16, N // 16)``; exhausting it only
-            raises ``insufficient_witnesses``.
+        fallback_capacity: static B, default ``max(16, N // 16)`` (pairs, and rows);
+            exhausting it only raises ``insufficient_witnesses``.
 
     Returns:
         :class:`DelaunayMask`; ``mask[i, k]`` refers to the pair ``(i, nbrs.idx[i, k])``.
@@ -479,9 +489,7 @@ def delaunay_mask(
     # its distance, at most one sector over. Particles outside the block moved <= delta in.
     disp = positions - nbrs.reference.astype(dt)
     delta = jnp.sqrt(jnp.max(disp[:, 0] ** 2 + disp[:, 1] ** 2, initial=0.0))
-    delta = jnp.where(
-        delta > 0, delta * (1 + 64 * eps) + 8 * eps * jnp.max(jnp.abs(positions)), 0
-    )
+    delta = jnp.where(delta > 0, delta * (1 + 64 * eps) + 8 * eps * jnp.max(jnp.abs(positions)), 0)
     cov_r = jnp.sqrt(nbrs.coverage)
     cov3 = jnp.minimum(jnp.minimum(jnp.roll(cov_r, 1, -1), cov_r), jnp.roll(cov_r, -1, -1))
     cov_moved = jnp.maximum(cov3 - 2 * delta, 0) ** 2
@@ -503,9 +511,7 @@ def delaunay_mask(
 
     # Edge certificate: the smallest empty circle must lie where all particles are known.
     cx, cy = _centre(wx, wy, et.t_star)
-    star_ok = jnp.all(
-        (_extent(cx, cy, sectors) * safe) ** 2 < coverage[:, None, :], axis=-1
-    )
+    star_ok = jnp.all((_extent(cx, cy, sectors) * safe) ** 2 < coverage[:, None, :], axis=-1)
     certified = star_ok & _in_known(
         cx, cy, block_lo[:, None], block_hi[:, None], glo[:, None], ghi[:, None]
     )
@@ -521,13 +527,19 @@ def delaunay_mask(
     (sel,) = jnp.nonzero(flat, size=nb_cap, fill_value=n * kk)
     sel_c = jnp.minimum(sel, n * kk - 1)
     br, bk = sel_c // kk, sel_c % kk
-    bc = cands[br]
+    # Witnesses: the candidates of both ends; the circle must lie in either end's block.
+    bj = jnp.minimum(idx[br, bk], n - 1)
+    bc = jnp.concatenate([cands[br], cands[bj]], axis=1)
     q = pos_pad[bc] - positions[br][:, None, :]
-    qvalid = (bc < n) & (bc != idx[br, bk][:, None])
+    qvalid = (bc < n) & (bc != idx[br, bk][:, None]) & (bc != br[:, None])
     et_b = _edge_test(wx[br, bk], wy[br, bk], q[..., 0], q[..., 1], qvalid)
     bcx, bcy = _centre(wx[br, bk], wy[br, bk], et_b.t_star)
-    cert_b = et_b.yes & _in_known(
-        bcx, bcy, block_lo[br], block_hi[br], glo[br], ghi[br]
+    shift = positions[bj] - positions[br]  # circle centre relative to j
+    cert_b = et_b.yes & (
+        _in_known(bcx, bcy, block_lo[br], block_hi[br], glo[br], ghi[br])
+        | _in_known(
+            bcx - shift[:, 0], bcy - shift[:, 1], block_lo[bj], block_hi[bj], glo[bj], ghi[bj]
+        )
     )
     yes = yes.at[br, bk].set(jnp.where(sel < n * kk, et_b.yes, yes[br, bk]), mode="drop")
     no = no.at[br, bk].set(jnp.where(sel < n * kk, et_b.no, no[br, bk]), mode="drop")
@@ -575,7 +587,32 @@ def delaunay_mask(
         in_half = qw > -64 * eps * jnp.sqrt(qq * (vx_ * vx_ + vy_ * vy_))
         inside = jnp.where(has[rs][:, None, :], in_disk, in_half) & maybe[rs][:, None, :]
         hit = hit | jnp.any(inside, axis=-1)
-    still = jnp.any(close & hit, axis=-1) | block_bad[rs]
+    # The few nearest offending candidates are tested as edges (i, q): if each is certainly
+    # not one, the row is complete after all.
+    suspect = close & hit
+    n_try = min(4, rc.shape[1])
+    kd = jnp.where(suspect, qq[..., 0], inf)
+    tried = []
+    for _ in range(n_try):
+        s_k = jnp.argmin(kd, axis=-1)
+        tried.append(s_k)
+        kd = kd.at[jnp.arange(kd.shape[0]), s_k].set(inf)
+    tried = jnp.stack(tried, axis=-1)  # (B, n_try)
+    t_ok = jnp.take_along_axis(suspect, tried, -1)
+    tq = jnp.take_along_axis(rq, tried[..., None], 1)  # (B, n_try, 2)
+    tq_id = jnp.take_along_axis(rc, tried, -1)
+    wvalid = (rc < n)[:, None, :] & (rc[:, None, :] != tq_id[..., None])
+    et_q = _edge_test(
+        tq[..., 0], tq[..., 1], rq[:, None, :, 0], rq[:, None, :, 1], wvalid, refine=False
+    )
+    # A true edge (i, q) missing here is still reported by row q if q < i lists i (row q
+    # then decides it, certified or flagged).
+    rows_b = rs[:, None]
+    q_id = jnp.minimum(tq_id, n - 1)
+    by_q = (tq_id < rows_b) & jnp.any(idx[q_id] == rows_b[..., None], axis=-1)
+    cleared = jnp.sum(suspect, -1) <= n_try
+    cleared = cleared & jnp.all(~t_ok | et_q.no | by_q, axis=-1)
+    still = (jnp.any(suspect, axis=-1) & ~cleared) | block_bad[rs]
     incomplete = incomplete.at[rs].set(jnp.where(rsel < n, still, incomplete[rs]), mode="drop")
 
     amb = ~yes & ~no
@@ -717,9 +754,7 @@ def _edge_test(vx, vy, px, py, pvalid, refine: bool = True) -> _EdgeTest:
     t_r, e_r = pick(t, k_r), pick(err, k_r)
     has_l = jnp.any(left, -1)
     has_r = jnp.any(right, -1)
-    uniq_l = (jnp.sum(left & (t - err <= (t_l + e_l)[..., None]), -1) == 1) & (
-        far_min > t_l + e_l
-    )
+    uniq_l = (jnp.sum(left & (t - err <= (t_l + e_l)[..., None]), -1) == 1) & (far_min > t_l + e_l)
     uniq_r = (jnp.sum(right & (t + err >= (t_r - e_r)[..., None]), -1) == 1) & (
         -far_min < t_r - e_r
     )
@@ -887,9 +922,7 @@ def raise_on_overflow(result, *, degenerate: str = "ignore") -> None:
     """
     msgs = []
     if bool(np.any(getattr(result, "pair_overflow", False))):
-        msgs.append(
-            f"pair capacity exceeded (count={int(np.max(result.count))}): raise `capacity`"
-        )
+        msgs.append(f"pair capacity exceeded (count={int(np.max(result.count))}): raise `capacity`")
     if bool(np.any(result.cell_overflow)):
         msgs.append("a grid cell exceeded CellGrid.capacity: raise `capacity` of the grid")
     if bool(np.any(result.out_of_grid)):

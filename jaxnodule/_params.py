@@ -60,7 +60,8 @@ class Params(NamedTuple):
         fixed_band: width of the fixed boundary band, d0. Particles closer than this to the
             square's perimeter are fixed in position and angle; 1 d0 is one cell row.
         k_rep: stiffness of the soft core (volume exclusion), F0/d0. Not in the printed
-            rules; see ``d_core``.
+            rules; see ``d_core``. 50 = 5 k: a core overlap of 0.05 d0 already resists a
+            full link tension of F* = 2.5 F0, so clusters compress but never collapse.
         d_core: soft-core diameter, d0: any two particles, linked or not, closer than this
             repel with energy k_rep (d_core − d)²/2. The printed rules let compressed links
             shrink without bound (F_t = 0 < F*), so cells would collapse onto each other;
@@ -83,7 +84,7 @@ class Params(NamedTuple):
     d_min: float = 0.8
     d_max: float = 2.0
     fixed_band: float = 1.0
-    k_rep: float = 10.0
+    k_rep: float = 50.0
     d_core: float = 0.5
     ell_min: float = 0.1
 
@@ -170,8 +171,7 @@ def parse_assignments(assignments: list[str] | tuple[str, ...]) -> dict[str, flo
         name = name.strip()
         if name not in Params._fields:
             raise ValueError(
-                f"unknown parameter {name!r} in --set; valid names are: "
-                f"{', '.join(Params._fields)}"
+                f"unknown parameter {name!r} in --set; valid names are: {', '.join(Params._fields)}"
             )
         try:
             value = float(text)

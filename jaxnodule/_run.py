@@ -24,9 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     ap.add_argument("--n", type=int, default=400, help="number of particles N (default 400)")
     ap.add_argument("--box", type=float, default=20.0, help="side length L in d0 (default 20)")
-    ap.add_argument(
-        "--out", default="out/run.npz", help="output .npz (a PNG is written beside it)"
-    )
+    ap.add_argument("--out", default="out/run.npz", help="output .npz (a PNG is written beside it)")
     ap.add_argument(
         "--set",
         action="append",
@@ -43,9 +41,7 @@ def _progress(done_h: float, total_h: float, t0: float, extra: str = "") -> None
     width = 30
     frac = 0.0 if total_h <= 0 else min(done_h / total_h, 1.0)
     bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-    sys.stderr.write(
-        f"\r[{bar}] {done_h:5.1f}/{total_h:.1f} h  {time.time() - t0:6.1f} s  {extra}"
-    )
+    sys.stderr.write(f"\r[{bar}] {done_h:5.1f}/{total_h:.1f} h  {time.time() - t0:6.1f} s  {extra}")
     sys.stderr.flush()
 
 

@@ -55,13 +55,12 @@ ERR_NONFINITE = 8
 _ERROR_TEXT = {
     ERR_LINK_CAPACITY: "the link table is full: an insertion found no free slot; rerun with "
     "a larger link capacity (init_state(capacity=...))",
-    ERR_GEOMETRY: "the Voronoi-neighbour search overflowed or could not certify a pair "
-    "(cell capacity, particles outside the grid, or witness coverage); rerun with a larger "
-    "cell capacity or per_sector (SimConfig(cell_capacity=..., per_sector=...))",
+    ERR_GEOMETRY: "the neighbour search overflowed: a grid cell held more than "
+    "SimConfig.cell_capacity particles, or a particle left the grid (box + 0.5 d0); rerun "
+    "with a larger SimConfig(cell_capacity=...) or box",
     ERR_EQUILIBRIUM: "the mechanical equilibrium did not converge to the tolerance; raise "
     "SimConfig.solver max_iter or relax its tol",
-    ERR_NONFINITE: "a non-finite value (NaN/inf) appeared in positions, rest lengths or "
-    "tensions",
+    ERR_NONFINITE: "a non-finite value (NaN/inf) appeared in positions, rest lengths or tensions",
 }
 
 
@@ -103,6 +102,10 @@ class Counters(NamedTuple):
         removals, insertions: events applied, by kind.
         refreshes: steps cut short (Δt cap or frame time) without an event.
         solves: equilibrium solves; solver_evaluations: their gradient/HVP evaluations.
+        geometry_uncertain: steps at which some Voronoi-neighbour row could not be
+            certified (a pair at a hole edge may be missing from the insertion candidates
+            of that step). Reported as a warning by :func:`jaxnodule.simulate`; a known
+            limitation of the witness search, see ``docs/model.md``.
         removal_rate_integral, insertion_rate_integral: ∫ R dt of each kind's total rate
             over the steps taken; the event counts minus these are martingales with
             variance equal to the integrals (used by the tests).
@@ -113,6 +116,7 @@ class Counters(NamedTuple):
     refreshes: jax.Array
     solves: jax.Array
     solver_evaluations: jax.Array
+    geometry_uncertain: jax.Array
     removal_rate_integral: jax.Array
     insertion_rate_integral: jax.Array
 
@@ -243,9 +247,11 @@ def _geometry(state: State, params: Params, config: SimConfig, grid):
         eq = (nbrs.idx[links.i] == links.j[:, None]) & links.active[:, None]
         linked = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq)
         cand = dm.mask & ~linked
-        bad = bad | dm.insufficient_witnesses | jnp.any(dm.incomplete)
+        uncertain = dm.insufficient_witnesses | jnp.any(dm.incomplete)
         del n
-    return nbrs, cand, bad
+    else:
+        uncertain = jnp.array(False)
+    return nbrs, cand, bad, uncertain
 
 
 def _save(frames: Frames, k, carry: Carry, config: SimConfig, save) -> Frames:
@@ -321,6 +327,7 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
             zero,
             zero + 1,
             info.evaluations.astype(jnp.int32),
+            zero,
             jnp.zeros((), x.dtype),
             jnp.zeros((), x.dtype),
         ),
@@ -368,11 +375,10 @@ def run_frames(
         key, k_tau, k_evt, k_noise = jax.random.split(st.key, 4)
 
         need_geom = mech.insertion or mech.repulsion
-        nbrs, cand, geom_bad = _geometry(st, params, config, grid) if need_geom else (
-            None,
-            None,
-            jnp.array(False),
-        )
+        if need_geom:
+            nbrs, cand, geom_bad, uncertain = _geometry(st, params, config, grid)
+        else:
+            nbrs, cand, geom_bad, uncertain = None, None, jnp.array(False), jnp.array(False)
         logs = []
         zero_rate = jnp.zeros((), r.dtype)
         r_rem, r_ins = zero_rate, zero_rate
@@ -467,9 +473,9 @@ def run_frames(
         tension = link_tension(x, st.links, params.k)
 
         finite = (
-            jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(tension)) & jnp.all(
-                jnp.isfinite(st.links.ell)
-            )
+            jnp.all(jnp.isfinite(x))
+            & jnp.all(jnp.isfinite(tension))
+            & jnp.all(jnp.isfinite(st.links.ell))
         )
         err = (
             jnp.where(overflow, ERR_LINK_CAPACITY, 0)
@@ -484,6 +490,7 @@ def run_frames(
             refreshes=c.refreshes + (~event).astype(jnp.int32),
             solves=c.solves + 1,
             solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
+            geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
             removal_rate_integral=c.removal_rate_integral + r_rem * dt,
             insertion_rate_integral=c.insertion_rate_integral + r_ins * dt,
         )

@@ -163,8 +163,11 @@ def test_soft_core_repels_only_inside_core():
     r = jnp.array([[0.0, 0.0], [0.3, 0.0], [5.0, 0.0]])
     phi = jnp.zeros(3)
     nbrs = jnp.array([[1, 3], [0, 3], [3, 3]])  # padded with N = 3
-    links = Links(*(jnp.zeros((1,), t) for t in (jnp.int32, jnp.int32)), *(jnp.zeros(1),) * 3,
-                  jnp.zeros(1, bool))
+    links = Links(
+        *(jnp.zeros((1,), t) for t in (jnp.int32, jnp.int32)),
+        *(jnp.zeros(1),) * 3,
+        jnp.zeros(1, bool),
+    )
     particles = Particles(r, phi, r, phi, jnp.zeros(3, bool))
     mech = Mechanisms(bending=False, substrate=False, repulsion=True)
     f, _ = forces_and_torques(energy_fn(mech), pack(r, phi), particles, links, p, nbrs)
@@ -176,8 +179,9 @@ def test_soft_core_repels_only_inside_core():
 def test_substrate_spring_forces():
     p = Params(k0=3.0, g0=0.5)
     r = jnp.array([[1.0, 2.0]])
-    particles = Particles(r, jnp.array([0.2]), jnp.array([[0.5, 2.5]]), jnp.array([0.0]),
-                          jnp.zeros(1, bool))
+    particles = Particles(
+        r, jnp.array([0.2]), jnp.array([[0.5, 2.5]]), jnp.array([0.0]), jnp.zeros(1, bool)
+    )
     links = Links(*(jnp.zeros((1,), jnp.int32),) * 2, *(jnp.zeros(1),) * 3, jnp.zeros(1, bool))
     mech = Mechanisms(repulsion=False)
     f, m = forces_and_torques(energy_fn(mech), pack(r, particles.phi), particles, links, p)

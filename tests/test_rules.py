@@ -28,8 +28,9 @@ QUIET = Mechanisms(
 )
 
 
-def pair_state(dists, ells=None, linked=True, fixed_second=True, seed=0, spacing=5.0,
-               capacity=None):
+def pair_state(
+    dists, ells=None, linked=True, fixed_second=True, seed=0, spacing=5.0, capacity=None
+):
     """Isolated pairs (i=2p, j=2p+1) on a jittered lattice, pair separation ``dists``.
 
     Lattice spacing 5 > d_max + max(d) + jitter: only pair partners can be Voronoi neighbours
@@ -133,9 +134,7 @@ def test_rest_length_relaxes_to_target_tension_exactly():
     f0 = np.array([0.0, 0.5, 1.0, 4.0, -1.0])  # the last is compressed
     ells = 1.0 - f0 / p.k
     state, box = pair_state(np.ones(f0.size), ells=ells)
-    cfg = SimConfig(
-        box=box, mechanisms=QUIET._replace(rest_length_adaptation=True), save_every=0.5
-    )
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(rest_length_adaptation=True), save_every=0.5)
     traj = simulate(p, state, t_end=5.0, config=cfg)
     t = traj.frames.t[:, None]
     lam = p.C * p.k / p.F_star
@@ -161,9 +160,7 @@ def test_rest_length_noise_has_variance_D_t():
     n, d_noise, t_end = 1000, 0.01, 2.0
     p = Params(D=d_noise)
     state, box = pair_state(np.ones(n))
-    cfg = SimConfig(
-        box=box, mechanisms=QUIET._replace(noise=True), save_every=t_end, dt_cap=0.1
-    )
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(noise=True), save_every=t_end, dt_cap=0.1)
     traj = simulate(p, state, t_end=t_end, config=cfg)
     dl = -(traj.frames.tension[-1, :n] - traj.frames.tension[0, :n]) / p.k
     var = d_noise * t_end
@@ -218,11 +215,11 @@ def test_same_seed_same_trajectory_bit_for_bit():
 
     p = Params()
     cfg = SimConfig(box=8.0, save_every=2.0)
-    runs = [simulate(p, init_state(5, n=64, box=8.0, params=p), t_end=6.0, config=cfg)
-            for _ in range(2)]
+    runs = [
+        simulate(p, init_state(5, n=64, box=8.0, params=p), t_end=6.0, config=cfg) for _ in range(2)
+    ]
     for name in runs[0].frames._fields:
-        np.testing.assert_array_equal(getattr(runs[0].frames, name),
-                                      getattr(runs[1].frames, name))
+        np.testing.assert_array_equal(getattr(runs[0].frames, name), getattr(runs[1].frames, name))
     other = simulate(p, init_state(6, n=64, box=8.0, params=p), t_end=6.0, config=cfg)
     assert not np.array_equal(other.frames.r, runs[0].frames.r)
 

@@ -1,0 +1,77 @@
+"""End-to-end: the CLI writes a self-describing output; notebooks execute at small size."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_cli_run_writes_npz_and_png(tmp_path):
+    out = tmp_path / "run.npz"
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxnodule.cli",
+        "run",
+        "--t-end",
+        "0.5",
+        "--n",
+        "64",
+        "--box",
+        "8",
+        "--seed",
+        "3",
+        "--quiet",
+        "--out",
+        str(out),
+        "--set",
+        "F_star=3",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    data = np.load(out)
+    meta = json.loads(str(data["meta"]))
+    assert meta["seed"] == 3 and meta["params"]["F_star"] == 3.0
+    assert "platform" in meta and "jax" in meta
+    assert data["S"].shape == (4,)  # frames at 0, 10, 20, 30 min
+    assert np.all(np.isfinite(data["r"]))
+    assert (tmp_path / "run.png").stat().st_size > 10_000
+
+
+def test_cli_rejects_unknown_parameter(tmp_path):
+    cmd = [
+        sys.executable,
+        "-m",
+        "jaxnodule.cli",
+        "run",
+        "--set",
+        "Fstar=3",
+        "--quiet",
+        "--out",
+        str(tmp_path / "x.npz"),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 1
+    assert "unknown parameter 'Fstar'" in proc.stderr and "F_star" in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "notebooks").glob("*.ipynb")))
+def test_notebook_executes(name):
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(ROOT / "notebooks" / name, as_version=4)
+    os.environ["JAXNODULE_SMALL"] = "1"
+    NotebookClient(
+        nb,
+        timeout=600,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(ROOT / "notebooks")}},
+    ).execute()

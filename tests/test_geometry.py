@@ -1,0 +1,236 @@
+"""Voronoi (Delaunay) neighbour pairs inside jit, checked against scipy.spatial.Delaunay."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.spatial import Delaunay
+
+from jaxnodule._geometry import (
+    cell_grid,
+    delaunay_mask,
+    delaunay_pairs,
+    neighbor_list,
+    raise_on_overflow,
+)
+
+DMAX = 2.0
+BOX = 20.0
+N = 300
+
+# Shared jitted entry points (one compile per shape/grid across the module).
+nl_fn = jax.jit(neighbor_list, static_argnames=("per_sector", "sectors"))
+mask_fn = jax.jit(lambda x, nb: delaunay_mask(x, nb, DMAX))
+
+
+def nl_mask(x, grid):
+    nb = nl_fn(x, grid)
+    return nb, mask_fn(x, nb)
+
+
+def rsa(n, box, dmin, rng, exclude=(), lo=0.0):
+    """Random sequential adsorption of n points (min spacing dmin), avoiding discs."""
+    pts = np.empty((0, 2))
+    while len(pts) < n:
+        c = rng.uniform(lo, lo + box, (64, 2))
+        for cen, r in exclude:
+            c = c[np.sum((c - cen) ** 2, axis=1) >= r * r]
+        for p in c:
+            if len(pts) == 0 or np.min(np.sum((pts - p) ** 2, axis=1)) >= dmin * dmin:
+                pts = np.vstack([pts, p])
+                if len(pts) == n:
+                    break
+    return pts
+
+
+def compress(p, centre, radius):
+    """Halve the spacing inside a disc: a cluster at 0.4 surrounded by a gap (hole ring)."""
+    d = np.linalg.norm(p - centre, axis=1)
+    q = p.copy()
+    q[d < radius] = centre + (p[d < radius] - centre) / 2
+    return q
+
+
+def scipy_pairs(p, dmax=DMAX):
+    out = set()
+    for s in Delaunay(p).simplices:
+        for a, b in ((0, 1), (1, 2), (0, 2)):
+            i, j = sorted((int(s[a]), int(s[b])))
+            if np.sum((p[i] - p[j]) ** 2) < dmax * dmax:
+                out.add((i, j))
+    return out
+
+
+def as_set(res, b=None):
+    i, j, m = (np.asarray(x) for x in (res.i, res.j, res.mask))
+    if b is not None:
+        i, j, m = i[b], j[b], m[b]
+    return set(zip(i[m].tolist(), j[m].tolist(), strict=True))
+
+
+def mask_sets(nbrs, res):
+    idx = np.asarray(nbrs.idx)
+    out = []
+    for m in (np.asarray(res.mask), np.asarray(res.ambiguous)):
+        r, k = np.nonzero(m)
+        out.append(set(zip(r.tolist(), idx[r, k].tolist(), strict=True)))
+    return out
+
+
+def configurations(seed=0):
+    """20 configurations of N particles in the box: uniform, clusters, holes, mixed."""
+    rng = np.random.default_rng(seed)
+    confs = []
+    for kind in ["uniform"] * 5 + ["cluster"] * 6 + ["holes"] * 6 + ["mixed"] * 3:
+        holes = []
+        if kind in ("holes", "mixed"):
+            holes = [(rng.uniform(3, BOX - 3, 2), rng.uniform(1.5, 3.5)) for _ in range(3)]
+        p = rsa(N, BOX, 0.8, rng, exclude=holes)
+        if kind in ("cluster", "mixed"):
+            p = compress(p, rng.uniform(6, BOX - 6, 2), rng.uniform(2.5, 4.5))
+        confs.append(p)
+    return np.stack(confs)
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return configurations()
+
+
+@pytest.fixture(scope="module")
+def grid():
+    # Clusters at half spacing reach ~4.5 particles per unit area: 9 * 4.5 = 40 per cell.
+    return cell_grid((0, 0), (BOX, BOX), 1.5 * DMAX, capacity=56)
+
+
+def test_matches_scipy_20_configurations_jit_vmap(batch, grid):
+    fn = jax.jit(jax.vmap(lambda x: delaunay_pairs(x, DMAX, grid=grid)))
+    res = fn(jnp.asarray(batch))
+    assert not np.any(np.asarray(res.overflow))
+    assert not np.any(np.asarray(res.degenerate))
+    for b, p in enumerate(batch):
+        ref = scipy_pairs(p)
+        assert as_set(res, b) == ref, f"configuration {b}"
+        assert int(res.count[b]) == len(ref)
+    raise_on_overflow(res)  # no flag set: must not raise
+
+
+def test_brute_force_and_auto_grid(batch):
+    p = batch[7][:144]
+    ref = scipy_pairs(p)
+    nbrs, res = nl_mask(jnp.asarray(p), None)  # O(N^2) candidates
+    assert mask_sets(nbrs, res)[0] == ref and not bool(res.insufficient_witnesses)
+    eager = delaunay_pairs(jnp.asarray(p), DMAX)  # concrete: grid fitted to the data
+    assert as_set(eager) == ref and not bool(eager.overflow)
+    traced = jax.jit(lambda x: delaunay_pairs(x, DMAX, capacity=10))(jnp.asarray(p))
+    # traced positions: brute-force path; capacity 10 overflows
+    assert bool(traced.pair_overflow) and int(traced.count) == len(ref)
+    assert as_set(traced) <= ref and int(traced.mask.sum()) == 10
+    with pytest.raises(RuntimeError, match="raise `capacity`"):
+        raise_on_overflow(traced)
+
+
+@pytest.mark.parametrize("noise", [1e-3, 1e-9, 0.0])
+def test_lattice_near_degenerate(noise):
+    rng = np.random.default_rng(3)
+    g = np.stack(np.meshgrid(np.arange(12.0), np.arange(12.0)), -1).reshape(-1, 2)
+    p = g + noise * rng.standard_normal(g.shape)
+    nbrs, res = nl_mask(jnp.asarray(p), None)
+    certain, ambiguous = mask_sets(nbrs, res)
+    ref = scipy_pairs(p)
+    if noise >= 1e-3:
+        assert certain == ref and not bool(res.degenerate)
+    else:
+        # Every certified pair is a true edge; what scipy adds was flagged as ambiguous.
+        assert certain <= ref
+        assert ref - certain <= ambiguous
+        assert bool(res.degenerate) == bool(ambiguous)
+    if noise == 0.0:
+        # Exact squares: the diagonals are not Voronoi neighbours (4 cells meet in a point).
+        assert bool(res.degenerate) and len(certain) == 2 * 12 * 11
+
+
+def test_cell_overflow_flag(batch):
+    small = cell_grid((0, 0), (BOX, BOX), 1.5 * DMAX, capacity=8)
+    nbrs = nl_fn(jnp.asarray(batch[6]), small)  # cluster at half spacing
+    assert bool(nbrs.cell_overflow)
+    with pytest.raises(RuntimeError, match="CellGrid.capacity"):
+        raise_on_overflow(_flags(nbrs))
+
+
+def _flags(nbrs):
+    from jaxnodule._geometry import DelaunayMask
+
+    f = jnp.array(False)
+    return DelaunayMask(None, None, None, f, f, nbrs.cell_overflow, nbrs.out_of_grid)
+
+
+def test_out_of_grid_flag(batch, grid):
+    p = jnp.asarray(batch[0]).at[0].set(jnp.array([BOX + 1.0, 3.0]))
+    _, res = nl_mask(p, grid)
+    assert bool(res.out_of_grid)
+    with pytest.raises(RuntimeError, match="outside the cell grid"):
+        raise_on_overflow(res)
+
+
+def test_large_hole_needs_bigger_radius():
+    """An edge on the rim of a big hole whose empty circle reaches beyond the cell block."""
+    g = np.stack(np.meshgrid(np.arange(0.0, 16.0), np.arange(0.0, 16.0)), -1).reshape(-1, 2)
+    g = g + 0.05 * np.random.default_rng(5).standard_normal(g.shape)
+    centre = np.array([7.5, 8.5])
+    g = g[np.linalg.norm(g - centre, axis=1) > 4.0]
+    # Nearly flat triangle at the hole rim: the empty circle through i, j has radius ~4.5.
+    tri = np.array([[6.55, 4.6], [8.45, 4.6], [7.5, 4.5]])
+    g = g[np.min(np.linalg.norm(g[:, None] - tri[None], axis=-1), axis=1) > 0.6]
+    p = np.concatenate([g, tri])
+    x = jnp.asarray(p)
+    tight = cell_grid((-1, -1), (16, 16), 1.05 * DMAX, capacity=12)
+    nbrs, res = nl_mask(x, tight)
+    assert bool(res.insufficient_witnesses)
+    with pytest.raises(RuntimeError, match="per_sector"):
+        raise_on_overflow(res)
+    ref = scipy_pairs(p)
+    certain, ambiguous = mask_sets(nbrs, res)
+    assert certain <= ref  # nothing wrong was reported, something was left undecided
+    assert (len(p) - 3, len(p) - 2) in ambiguous  # the rim edge i-j
+    nbrs, res = nl_mask(x, None)  # exact candidates: no unseen space
+    assert mask_sets(nbrs, res)[0] == ref and not bool(res.insufficient_witnesses)
+
+
+def test_float32_inputs(batch, grid):
+    p32 = batch[12].astype(np.float32)
+    nbrs, res = nl_mask(jnp.asarray(p32), grid)
+    assert nbrs.idx.dtype == jnp.int32 and nbrs.coverage.dtype == jnp.float32
+    ref = scipy_pairs(p32.astype(np.float64))
+    certain, ambiguous = mask_sets(nbrs, res)
+    # float32 predicates are exact w.r.t. the float32 inputs, or flagged.
+    assert not bool(res.insufficient_witnesses) and not bool(res.cell_overflow)
+    assert certain <= ref and ref - certain <= ambiguous
+    assert certain == ref or bool(res.degenerate)
+
+
+def test_stale_list_after_small_moves(batch, grid):
+    p = batch[14]
+    nbrs = nl_fn(jnp.asarray(p), grid)
+    moved = p + 0.02 * np.random.default_rng(7).standard_normal(p.shape)
+    res = mask_fn(jnp.asarray(moved), nbrs)
+    certain, ambiguous = mask_sets(nbrs, res)
+    ref = scipy_pairs(moved)
+    assert certain <= ref and ref - certain <= ambiguous
+    assert not bool(res.insufficient_witnesses) and certain == ref
+    # A large move is never wrong either (flags rise instead).
+    far = p + 0.6 * np.random.default_rng(8).standard_normal(p.shape)
+    far = np.clip(far, 0, BOX)
+    res = mask_fn(jnp.asarray(far), nbrs)
+    certain, _ = mask_sets(nbrs, res)
+    assert certain <= scipy_pairs(far)
+
+
+def test_each_pair_once(batch, grid):
+    nbrs, res = nl_mask(jnp.asarray(batch[2]), grid)
+    r, k = np.nonzero(np.asarray(res.mask))
+    j = np.asarray(nbrs.idx)[r, k]
+    assert np.all(r < j)
+    assert len(set(zip(r.tolist(), j.tolist(), strict=True))) == len(r)

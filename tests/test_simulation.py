@@ -1,0 +1,62 @@
+"""Whole-model runs: volume exclusion over 16 h, long links, ensembles via vmap."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_rules import QUIET, pair_state
+
+from jaxnodule import Params, SimConfig, init_ensemble, init_state, simulate, simulate_ensemble
+
+
+@pytest.mark.slow
+def test_sixteen_hours_at_default_parameters_keep_every_pair_apart():
+    """The printed rules alone collapse linked pairs within hours; the soft core and the
+    rest-length floor must keep every pair apart and every rest length physical."""
+    p = Params()
+    box = 8.0
+    state = init_state(2, n=64, box=box, params=p)
+    traj = simulate(p, state, t_end=96.0, config=SimConfig(box=box, save_every=4.0))
+    f = traj.frames
+    assert f.t[-1] == 96.0
+    r = f.r
+    d = np.linalg.norm(r[:, :, None, :] - r[:, None, :, :], axis=-1)
+    d[:, np.arange(64), np.arange(64)] = np.inf
+    assert d.min() > 0.5 * p.d_core, d.min()
+    # rest lengths: tension = k (d − ℓ) ⇒ ℓ = d − F/k ≥ ell_min on active links
+    li, lj, act = f.link_i, f.link_j, f.active
+    dl = np.linalg.norm(
+        np.take_along_axis(r, li[..., None], 1) - np.take_along_axis(r, lj[..., None], 1), axis=-1
+    )
+    ell = dl - f.tension / p.k
+    assert ell[act].min() >= p.ell_min - 1e-12
+    assert f.residual.max() <= 1e-8
+    assert int(traj.final.counters.removals) > 100  # the layer really remodelled
+
+
+def test_links_beyond_d_max_persist_and_keep_their_tension():
+    """Choice: only the Bell rule removes links; d_max limits where new links form."""
+    p = Params()
+    state, box = pair_state(np.array([3.0, 1.0]), ells=np.array([2.9, 0.95]))
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(insertion=True), save_every=5.0)
+    traj = simulate(p, state, t_end=10.0, config=cfg)
+    f = traj.frames
+    assert np.all(f.active[:, :2])
+    np.testing.assert_allclose(f.tension[-1, :2], [p.k * 0.1, p.k * 0.05], rtol=1e-12)
+
+
+def test_ensemble_via_vmap_matches_individual_runs():
+    p = Params()
+    box, seeds = 8.0, [11, 12]
+    cfg = SimConfig(box=box, save_every=2.0)
+    states = init_ensemble(seeds, n=64, box=box, params=p)
+    batch = simulate_ensemble(p, states, t_end=4.0, config=cfg)
+    for b, s in enumerate(seeds):
+        single = simulate(p, init_state(s, n=64, box=box, params=p), t_end=4.0, config=cfg)
+        np.testing.assert_array_equal(batch.frames.active[b], single.frames.active)
+        np.testing.assert_allclose(batch.frames.r[b], single.frames.r, atol=1e-9)
+    # parameters can be batched too: no recompilation, different physics
+    pb = p._replace(F_star=jnp.array([1.0, 4.0]))
+    two = simulate_ensemble(
+        pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end=2.0, config=cfg
+    )
+    assert not np.allclose(two.frames.tension[0, -1], two.frames.tension[1, -1])
