@@ -128,13 +128,14 @@ def validate_params(params: Params) -> Params:
     if not isinstance(params, Params):
         raise TypeError(f"expected jaxnodule.Params, got {type(params).__name__}")
     for name, (lo, inclusive, what) in _RANGES.items():
-        value = np.asarray(getattr(params, name))
+        value = np.asarray(getattr(params, name), dtype=float)
+        shown = value.item() if value.ndim == 0 else value.tolist()
         if not np.all(np.isfinite(value)):
-            raise ValueError(f"parameter {name}={value!r} ({what}) must be finite")
+            raise ValueError(f"parameter {name}={shown} ({what}) must be finite")
         bad = value < lo if inclusive else value <= lo
         if np.any(bad):
             rel = ">=" if inclusive else ">"
-            raise ValueError(f"parameter {name}={value!r} ({what}) must be {rel} {lo}")
+            raise ValueError(f"parameter {name}={shown} ({what}) must be {rel} {lo}")
     if np.any(np.asarray(params.d_min) >= np.asarray(params.d_max)):
         raise ValueError(
             f"parameter d_min={params.d_min!r} must be smaller than d_max={params.d_max!r}"

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 
 from ._energy import Mechanisms, link_tension, pack
 from ._equilibrium import equilibrate
-from ._geometry import CellGrid, cell_grid, delaunay_mask, neighbor_list
+from ._geometry import CellGrid, NeighborList, cell_grid, delaunay_mask, neighbor_list
 from ._minimise import NewtonCG
 from ._observables import density_std
 from ._params import Params
@@ -82,6 +82,10 @@ class SimConfig(NamedTuple):
         s_bin: bin size of the density S, d0.
         grid_cell: cell size of the neighbour-search grid, d0; must be ≥ d_max
             (1.5 d_max lets the empty circles of edges along holes be certified).
+        skin: the witness list is rebuilt when a particle moved more than this (d0)
+            since it was built, or when the stale list cannot certify a row. A stale list
+            is never wrong (its bounds are widened by the displacement), only more often
+            uncertain, so the skin trades list rebuilds against re-tests.
     """
 
     box: float = 20.0
@@ -93,6 +97,7 @@ class SimConfig(NamedTuple):
     per_sector: int = 3
     s_bin: float = 2.0
     grid_cell: float = 3.0
+    skin: float = 0.2
 
 
 class Counters(NamedTuple):
@@ -162,6 +167,7 @@ class Status(NamedTuple):
 
 class Carry(NamedTuple):
     state: State
+    nbrs: NeighborList | None
     tension: jax.Array
     residual: jax.Array
     counters: Counters
@@ -233,24 +239,42 @@ def _link_lengths(r, links: Links):
     return jnp.sqrt(jnp.sum(dvec**2, axis=-1))
 
 
-def _geometry(state: State, params: Params, config: SimConfig, grid):
-    """Neighbour list and insertion candidates at the current positions."""
+def _build(r, config: SimConfig, grid):
+    return neighbor_list(r, grid, per_sector=config.per_sector)
+
+
+def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfig, grid):
+    """Witness list (reused while valid) and insertion candidates at current positions.
+
+    Returns:
+        (nbrs, cand, bad, uncertain): the list, the (N, K) candidate mask (None without
+        insertion), a capacity problem flag and an uncertified-row flag.
+    """
     r = state.particles.r
-    n = r.shape[0]
-    nbrs = neighbor_list(r, grid, per_sector=config.per_sector)
+    disp = jnp.max(jnp.abs(r - nbrs.reference))
+    nbrs = jax.lax.cond(disp > config.skin, lambda: _build(r, config, grid), lambda: nbrs)
+    if not config.mechanisms.insertion:
+        return nbrs, None, nbrs.cell_overflow | nbrs.out_of_grid, jnp.array(False)
+
+    def mask(nb):
+        return delaunay_mask(r, nb, params.d_max)
+
+    dm = mask(nbrs)
+    unsure = dm.insufficient_witnesses | jnp.any(dm.incomplete)
+    stale = jnp.any(nbrs.reference != r)
+
+    def retry():
+        fresh = _build(r, config, grid)
+        return fresh, mask(fresh)
+
+    nbrs, dm = jax.lax.cond(unsure & stale, retry, lambda: (nbrs, dm))
+    links = state.links
+    # (M, K): slot l links i to its k-th witness; pairs are stored with i < j
+    eq = (nbrs.idx[links.i] == links.j[:, None]) & links.active[:, None]
+    linked = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq)
+    cand = dm.mask & ~linked
     bad = nbrs.cell_overflow | nbrs.out_of_grid
-    cand = None
-    if config.mechanisms.insertion:
-        dm = delaunay_mask(r, nbrs, params.d_max)
-        links = state.links
-        # (M, K): slot l links i to its k-th witness; pairs are stored with i < j
-        eq = (nbrs.idx[links.i] == links.j[:, None]) & links.active[:, None]
-        linked = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq)
-        cand = dm.mask & ~linked
-        uncertain = dm.insufficient_witnesses | jnp.any(dm.incomplete)
-        del n
-    else:
-        uncertain = jnp.array(False)
+    uncertain = dm.insufficient_witnesses | jnp.any(dm.incomplete)
     return nbrs, cand, bad, uncertain
 
 
@@ -311,7 +335,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs):
 def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     """Equilibrate the initial state and set up counters (jittable)."""
     grid = make_grid(config)
-    nbrs = neighbor_list(state.particles.r, grid, per_sector=config.per_sector) if grid else None
+    nbrs = _build(state.particles.r, config, grid) if grid else None
     particles, info = _equilibrate(state, params, config, nbrs)
     state = state._replace(particles=particles)
     x = pack(particles.r, particles.phi)
@@ -319,6 +343,7 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     err = jnp.where(info.converged, 0, ERR_EQUILIBRIUM).astype(jnp.int32)
     return Carry(
         state=state,
+        nbrs=nbrs,
         tension=link_tension(x, state.links, params.k),
         residual=info.residual,
         counters=Counters(
@@ -376,7 +401,7 @@ def run_frames(
 
         need_geom = mech.insertion or mech.repulsion
         if need_geom:
-            nbrs, cand, geom_bad, uncertain = _geometry(st, params, config, grid)
+            nbrs, cand, geom_bad, uncertain = _geometry(st, carry.nbrs, params, config, grid)
         else:
             nbrs, cand, geom_bad, uncertain = None, None, jnp.array(False), jnp.array(False)
         logs = []
@@ -496,7 +521,7 @@ def run_frames(
         )
         st = st._replace(overflow=st.overflow | overflow)
         ok = err == 0
-        new_carry = Carry(st, tension, info.residual, counters, carry.status)
+        new_carry = Carry(st, nbrs, tension, info.residual, counters, carry.status)
         # on failure keep the last good state, so that the report and any saved output
         # describe a valid configuration
         new_carry = jax.tree_util.tree_map(
