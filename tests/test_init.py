@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from _layers import scipy_pairs
 
-from jaxnodule import Mechanisms, Params, PackingError, forces_and_torques, init_state, pack
+from jaxnodule import Mechanisms, PackingError, Params, forces_and_torques, init_state, pack
 from jaxnodule._energy import energy_fn
 from jaxnodule._init import RSA_JAMMING_COVERAGE, random_packing
 from jaxnodule._state import default_capacity
