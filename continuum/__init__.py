@@ -22,3 +22,4 @@ from ._solve import SOLVERS as SOLVERS
 from ._solve import ConcentrationReport as ConcentrationReport
 from ._solve import Solution as Solution
 from ._solve import solve as solve
+from ._threads import limit_blas_threads as limit_blas_threads

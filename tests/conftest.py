@@ -9,6 +9,9 @@ import os
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# jaxlib's CPU LU calls scipy's OpenBLAS; on a small shared machine its threads oversubscribe
+# the cores and make the implicit diffrax solvers ~100x slower (see continuum/_threads.py).
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import jax  # noqa: E402
 

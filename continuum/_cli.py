@@ -1,0 +1,117 @@
+"""``jaxnodule dispersion``: plot analytic s±(q) with measured points and print the table."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._params import PARAM_NAMES
+
+__all__ = ["main", "build_parser"]
+
+_Q_ANALYTIC = (1e-3, 1e3, 400)
+_Q_NUMERIC = (1e-2, 1e-1, 1.0, 1e1, 1e2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="jaxnodule dispersion",
+        description=(
+            "Dispersion relation of the 1D self-tensioned Maxwell fluid: analytic s±(q) "
+            "curves with growth rates measured from diffrax simulations."
+        ),
+    )
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"override a parameter (repeatable); names: {', '.join(PARAM_NAMES)}",
+    )
+    ap.add_argument("--out", required=True, metavar="FILE.png", help="output figure")
+    return ap
+
+
+def _parse_sets(ap, items):
+    out = {}
+    for item in items:
+        if "=" not in item:
+            ap.error(f"--set {item!r}: expected NAME=VALUE, e.g. --set E=5")
+        name, _, value = item.partition("=")
+        name = name.strip()
+        if name not in PARAM_NAMES:
+            ap.error(
+                f"--set {item!r}: unknown parameter {name!r}; valid names are "
+                f"{', '.join(PARAM_NAMES)}"
+            )
+        try:
+            out[name] = float(value)
+        except ValueError:
+            ap.error(f"--set {item!r}: value {value!r} of {name} is not a number")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point. Returns 0 on success, 2 on invalid parameter values."""
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    overrides = _parse_sets(ap, args.set)
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from ._dispersion import dispersion_relation
+    from ._growth import measure_growth_rates
+    from ._params import MaxwellParams
+    from ._threads import limit_blas_threads
+
+    limit_blas_threads(1)
+    try:
+        params = MaxwellParams(**overrides)
+    except ValueError as err:
+        print(f"jaxnodule dispersion: error: {err}", file=sys.stderr)
+        return 2
+
+    qa = np.logspace(np.log10(_Q_ANALYTIC[0]), np.log10(_Q_ANALYTIC[1]), _Q_ANALYTIC[2])
+    sp_a, sm_a = (np.asarray(a) for a in dispersion_relation(qa, params))
+    qn = np.asarray(_Q_NUMERIC)
+    sp_n, sm_n = (np.asarray(a) for a in measure_growth_rates(qn, params))
+    sp_c, sm_c = (np.asarray(a) for a in dispersion_relation(qn, params))
+
+    desc = ", ".join(f"{k}={float(getattr(params, k)):g}" for k in PARAM_NAMES[:5])
+    if params.D_rho is not None:
+        desc += f", D_rho={float(params.D_rho):g}"
+    print(f"# dispersion relation ({desc})")
+    print(
+        f"{'q':>10} {'s+ analytic':>14} {'s+ numeric':>14} {'s- analytic':>14} {'s- numeric':>14}"
+    )
+    for row in zip(qn, sp_c, sp_n, sm_c, sm_n, strict=True):
+        print(" ".join(f"{v:>14.6e}" if i else f"{v:>10.3e}" for i, v in enumerate(row)))
+
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    pos = sp_a > 0
+    ax.loglog(qa[pos], sp_a[pos], "C0-", label=r"$s_+$ analytic")
+    if np.any(~pos):
+        ax.loglog(qa[~pos], -sp_a[~pos], "C0:", label=r"$-s_+$ analytic ($s_+<0$)")
+    ax.loglog(qa, -sm_a, "C1-", label=r"$-s_-$ analytic")
+    ax.loglog(qn, np.abs(sp_n), "C0o", mfc="none", label=r"$|s_+|$ numeric")
+    ax.loglog(qn, -sm_n, "C1s", mfc="none", label=r"$-s_-$ numeric")
+    ax.set_xlabel("wavenumber q")
+    ax.set_ylabel("|growth rate|")
+    ax.set_title("Maxwell fluid: " + desc, fontsize=8)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    plt.close(fig)
+    print(f"# wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

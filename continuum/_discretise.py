@@ -1,0 +1,195 @@
+"""Finite-volume semi-discretisation (method of lines) of the Maxwell-fluid model.
+
+Grid: N uniform cells of width dx on [0, L]; ρ_i and σ_i are cell averages at
+x_i = (i + 1/2) dx; velocities live on the N + 1 faces x_{i+1/2} = i dx (index f = 0..N,
+face f sits between cells f−1 and f).
+
+    v_f        = (σ_f − σ_{f−1}) / (α̃ dx)                      (∂σ/∂x = α̃ v)
+    dσ_i/dt    = Ẽ (v_{i+1} − v_i)/dx − C̃ (σ_i − σ*(ρ_i))      (Maxwell stress law)
+    dρ_i/dt    = −(F_{i+1} − F_i)/dx                            (conservation)
+    F_f        = v_f⁺ ρ^E_{f−1} + v_f⁻ ρ^W_f − D_ρ (ρ_f − ρ_{f−1})/dx
+
+with v⁺ = max(v, 0), v⁻ = min(v, 0) and ρ^E, ρ^W the east/west point values of a
+minmod-limited piecewise-linear reconstruction (generalised minmod with parameter
+θ ∈ [1, 2]), as in the positivity-preserving upwind schemes of Chertock & Kurganov for
+Keller–Segel systems (here v = ∂xσ/α̃ plays the role of the chemotactic velocity).
+
+Why this scheme:
+* Conservative: ρ changes only by face-flux differences, so Σ ρ_i dx is conserved to
+  rounding (wall fluxes are exactly zero for no-flux, wrap-around fluxes are bitwise
+  equal for periodic).
+* Positive: for θ ≤ 2 the reconstructed point values are ≥ 0; if ρ_i = 0 its slope is 0,
+  its outgoing fluxes vanish and dρ_i/dt ≥ 0, so the semi-discrete flow keeps ρ ≥ 0.
+* Exact linear analysis: about the uniform state v = 0 and all slopes vanish, so the
+  linearisation is the 3-point Laplacian in every term; see
+  :func:`continuum.semi_discrete_dispersion_relation`.
+
+Boundary conditions: ``"periodic"`` (wrap-around ghost cells) or ``"noflux"`` (mirror
+ghost cells: v = 0, ∂ρ/∂x = 0 and zero flux at both walls).
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from ._params import MaxwellParams
+
+__all__ = ["Grid", "rhs", "rhs_explicit", "rhs_implicit", "face_velocity", "BCS"]
+
+BCS = ("periodic", "noflux")
+MIN_CELLS = 8
+
+
+class Grid(eqx.Module):
+    """Uniform 1D grid.
+
+    Attributes:
+        n: number of cells N (>= 8), static.
+        length: domain length L, an array leaf (so grids of different sizes share one
+            compiled program, e.g. under ``vmap`` over wavenumbers).
+        bc: ``"periodic"`` or ``"noflux"``, static.
+        theta: generalised-minmod parameter θ ∈ [1, 2] (1 = most dissipative, 2 =
+            least; positivity needs θ ≤ 2), static.
+    """
+
+    n: int = eqx.field(static=True)
+    length: jax.Array
+    bc: str = eqx.field(static=True)
+    theta: float = eqx.field(static=True)
+
+    def __init__(self, n: int, length, bc: str = "periodic", theta: float = 1.5):
+        if int(n) != n or n < MIN_CELLS:
+            raise ValueError(f"Grid: n={n!r} cells is too small; use an integer n >= {MIN_CELLS}.")
+        if not isinstance(length, jax.core.Tracer):
+            L = float(length)
+            if not (L > 0 and math.isfinite(L)):
+                raise ValueError(f"Grid: length={length!r} must be a finite number > 0.")
+        if bc not in BCS:
+            raise ValueError(f"Grid: bc={bc!r} is not supported; use one of {BCS}.")
+        if not (1.0 <= float(theta) <= 2.0):
+            raise ValueError(f"Grid: theta={theta!r} must lie in [1, 2] (positivity needs <= 2).")
+        self.n = int(n)
+        self.length = jnp.asarray(length)
+        self.bc = bc
+        self.theta = float(theta)
+
+    @property
+    def dx(self):
+        return self.length / self.n
+
+    @property
+    def x(self):
+        """Cell centres, shape (N,)."""
+        return (jnp.arange(self.n, dtype=self.length.dtype) + 0.5) * self.dx
+
+    @property
+    def x_faces(self):
+        """Faces 0, dx, ..., L, shape (N + 1,)."""
+        return jnp.arange(self.n + 1, dtype=self.length.dtype) * self.dx
+
+
+def _pad(u, width: int, bc: str):
+    # Mirror ghosts give zero gradients at the wall, i.e. v = 0 and zero diffusive flux.
+    return jnp.pad(u, width, mode="wrap" if bc == "periodic" else "edge")
+
+
+def _minmod3(a, b, c):
+    # Where the three slopes disagree in sign (extrema, including the uniform state) the
+    # slope is 0: that is what keeps the linearisation exact and ρ ≥ 0.
+    pos = (a > 0) & (b > 0) & (c > 0)
+    neg = (a < 0) & (b < 0) & (c < 0)
+    return jnp.where(
+        pos,
+        jnp.minimum(jnp.minimum(a, b), c),
+        jnp.where(neg, jnp.maximum(jnp.maximum(a, b), c), 0.0),
+    )
+
+
+def face_velocity(sigma, params: MaxwellParams, grid: Grid):
+    """Face velocities v_f = (σ_f − σ_{f−1})/(α̃ dx), shape (..., N + 1); 0 at no-flux walls."""
+    width = [(0, 0)] * (sigma.ndim - 1) + [(1, 1)]
+    sp = jnp.pad(sigma, width, mode="wrap" if grid.bc == "periodic" else "edge")
+    return (sp[..., 1:] - sp[..., :-1]) / (params.alpha * grid.dx)
+
+
+def _stress_laplacian_and_v(sigma, params, grid):
+    sp = _pad(sigma, 1, grid.bc)  # length N + 2
+    v = (sp[1:] - sp[:-1]) / (params.alpha * grid.dx)  # N + 1 faces
+    div_v = (v[1:] - v[:-1]) / grid.dx
+    return v, div_v
+
+
+def _advective_flux(rho, v, grid):
+    theta = grid.theta
+    rp = _pad(rho, 2, grid.bc)  # cells −2 .. N+1
+    d = rp[1:] - rp[:-1]  # differences between consecutive padded cells, length N + 3
+    # Slopes (times dx) of cells −1 .. N, length N + 2.
+    slope = _minmod3(theta * d[:-1], 0.5 * (d[:-1] + d[1:]), theta * d[1:])
+    centre = rp[1:-1]
+    rho_e = centre + 0.5 * slope  # east value of cells −1 .. N
+    rho_w = centre - 0.5 * slope  # west value of cells −1 .. N
+    # Face f (0..N) sits between cell f−1 (index f in these arrays) and cell f (index f+1).
+    return jnp.maximum(v, 0.0) * rho_e[:-1] + jnp.minimum(v, 0.0) * rho_w[1:]
+
+
+def _diffusive_flux(rho, params, grid):
+    rp = _pad(rho, 1, grid.bc)
+    return -params.D_rho * (rp[1:] - rp[:-1]) / grid.dx
+
+
+def rhs_explicit(t, y, args):
+    """Non-stiff part for IMEX solvers: the advective flux minus its linear part ρ̄ v.
+
+    ρ̄ is the mean density (conserved). Returns (dρ/dt, 0).
+    """
+    params, grid = args
+    rho, sigma = y
+    v, _ = _stress_laplacian_and_v(sigma, params, grid)
+    flux = _advective_flux(rho, v, grid) - jnp.mean(rho) * v
+    drho = -(flux[1:] - flux[:-1]) / grid.dx
+    return drho, jnp.zeros_like(sigma)
+
+
+def rhs_implicit(t, y, args):
+    """Stiff part for IMEX solvers: stress diffusion Ẽ∂x(∂xσ/α̃), relaxation
+    −C̃(σ − σ*(ρ)), D_ρ ∂²ρ and the linear advective flux ρ̄ v.
+
+    The linear flux ρ̄ v = ρ̄ ∂xσ/α̃ couples ρ to the stiff stress Laplacian with a
+    coefficient ρ̄ q²/α̃; left in the explicit part it makes the IMEX scheme unstable at
+    the implicit step sizes.
+    """
+    params, grid = args
+    rho, sigma = y
+    v, div_v = _stress_laplacian_and_v(sigma, params, grid)
+    dsigma = params.E * div_v - params.C * (sigma - params.sigma_star(rho))
+    flux = jnp.mean(rho) * v
+    if params.D_rho is not None:
+        flux = flux + _diffusive_flux(rho, params, grid)
+    drho = -(flux[1:] - flux[:-1]) / grid.dx
+    return drho, dsigma
+
+
+def rhs(t, y, args):
+    """Full method-of-lines right-hand side.
+
+    Args:
+        t: time (unused; autonomous system).
+        y: ``(rho, sigma)``, each shape (N,): density (cells/length) and stress (force).
+        args: ``(params, grid)``.
+
+    Returns:
+        ``(drho_dt, dsigma_dt)``, each shape (N,).
+    """
+    params, grid = args
+    rho, sigma = y
+    v, div_v = _stress_laplacian_and_v(sigma, params, grid)
+    flux = _advective_flux(rho, v, grid)
+    if params.D_rho is not None:
+        flux = flux + _diffusive_flux(rho, params, grid)
+    drho = -(flux[1:] - flux[:-1]) / grid.dx
+    dsigma = params.E * div_v - params.C * (sigma - params.sigma_star(rho))
+    return drho, dsigma

@@ -1,0 +1,138 @@
+"""Dispersion relation of the uniform state, continuous and semi-discrete.
+
+Linearising about ρ = ρ0, σ = σ*(ρ0), v = 0 with perturbations ∝ exp(st + iqx)
+(derivation in ``docs/continuum.md``) gives for (ρ̂, σ̂)
+
+    s ρ̂ = −D q² ρ̂ + (ρ0 q²/α̃) σ̂
+    s σ̂ = C̃ σ*'(ρ0) ρ̂ − (C̃ + Ẽ q²/α̃) σ̂
+
+so, with a = C̃ σ*'(ρ0) ρ0/α̃ (length²/time²) and b(q) = C̃ + Ẽ q²/α̃ (1/time),
+
+    s² + s (b + D q²) + q² (D b − a) = 0,
+    s± = ( −(b + Dq²) ± sqrt((b − Dq²)² + 4 a q²) ) / 2.
+
+For D = 0 this is the paper's quadratic with its typos corrected:
+s² + s (C̃ + Ẽ q²/α̃) − q² C̃ σ*'(ρ0) ρ0/α̃ = 0.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ._params import MaxwellParams
+
+__all__ = [
+    "dispersion_relation",
+    "semi_discrete_dispersion_relation",
+    "discrete_wavenumber_squared",
+    "growth_rate_plateau",
+]
+
+
+def _rates_from_q2(q2, params: MaxwellParams):
+    """Stable roots of s² + s(b + Dq²) + q²(Db − a) = 0 as functions of q² (any dtype).
+
+    Cancellation-free forms (the textbook −b + sqrt(b² + ...) loses all digits when
+    4aq² ≪ b², i.e. at small q and in the stiff regime):
+
+        r  = sqrt((b − Dq²)² + 4aq²)     (evaluated with hypot, no overflow)
+        s− = −(b + Dq² + r)/2
+        s+ = 2q² (a − D b)/(b + Dq² + r) (= det/s−, Vieta)
+
+    b + Dq² + r is a sum of non-negative terms whenever the roots are real, so neither
+    root suffers cancellation. For extensile laws (a < 0) the roots may be complex; then
+    both outputs are the common real part −(b + Dq²)/2.
+    """
+    dtype = q2.dtype
+    E = params.E.astype(dtype)
+    C = params.C.astype(dtype)
+    alpha = params.alpha.astype(dtype)
+    rho0 = params.rho0.astype(dtype)
+    sp = params.dsigma_star(rho0).astype(dtype)
+    D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
+    kappa = E / alpha  # elastic stress diffusivity Ẽ/α̃, length²/time
+    a = C * sp * rho0 / alpha
+    # b − Dq² regrouped so that the q-independent part is never subtracted.
+    bmd = C + (kappa - D) * q2
+    B = C + (kappa + D) * q2
+    two_sqrt_a_q = 2.0 * jnp.sqrt(jnp.abs(a) * q2)
+    r_real = jnp.hypot(bmd, two_sqrt_a_q)
+    abmd = jnp.abs(bmd)
+    disc_neg = (abmd - two_sqrt_a_q) * (abmd + two_sqrt_a_q)  # (b−Dq²)² − 4|a|q², factored
+    r_ext = jnp.sqrt(jnp.maximum(disc_neg, 0.0))
+    r = jnp.where(a >= 0, r_real, r_ext)
+    complex_roots = (a < 0) & (disc_neg < 0)
+    denom = B + r
+    s_minus = -0.5 * denom
+    # a − D b with D b expanded, so that D = 0 leaves a untouched.
+    num = (a - D * C) - D * kappa * q2
+    s_plus = 2.0 * q2 * num / jnp.where(denom == 0, 1.0, denom)
+    s_plus = jnp.where(denom == 0, 0.0, s_plus)
+    half_tr = -0.5 * B
+    s_plus = jnp.where(complex_roots, half_tr, s_plus)
+    s_minus = jnp.where(complex_roots, half_tr, s_minus)
+    return s_plus, s_minus
+
+
+def _as_q(q, params):
+    q = jnp.asarray(q)
+    if not jnp.issubdtype(q.dtype, jnp.floating):
+        q = q.astype(params.E.dtype if jnp.issubdtype(params.E.dtype, jnp.floating) else float)
+    return q
+
+
+def dispersion_relation(q, params: MaxwellParams):
+    """Continuous growth rates s±(q) of the uniform state.
+
+    Args:
+        q: wavenumber(s), 1/length, any shape; the output dtype follows ``q`` (pass float32
+            ``q`` and float32 params for float32 evaluation).
+        params: model parameters. ``D_rho`` (if set) and the stress law's slope σ*'(ρ0)
+            enter the extended relation.
+
+    Returns:
+        ``(s_plus, s_minus)``, 1/time, same shape as ``q``: the roots of
+        s² + s(C̃ + Ẽq²/α̃ + D q²) + q²(D(C̃ + Ẽq²/α̃) − C̃σ*'(ρ0)ρ0/α̃) = 0.
+        For D = 0 and σ*' > 0, s+ > 0 for all q > 0 and s+ → C̃σ*'(ρ0)ρ0/Ẽ as q → ∞.
+    """
+    q = _as_q(q, params)
+    return _rates_from_q2(q * q, params)
+
+
+def discrete_wavenumber_squared(q, dx):
+    """Symbol of the 3-point Laplacian: q_h² = (2/dx · sin(q dx/2))² (1/length²)."""
+    q = jnp.asarray(q)
+    dx = jnp.asarray(dx, q.dtype)
+    h = 2.0 / dx * jnp.sin(0.5 * q * dx)
+    return h * h
+
+
+def semi_discrete_dispersion_relation(q, params: MaxwellParams, dx):
+    """Exact growth rates of the linearised finite-volume system of :mod:`continuum`.
+
+    On a uniform grid with cell-centred ρ, σ, face velocities
+    v_{i+1/2} = (σ_{i+1} − σ_i)/(α̃ dx) and 3-point diffusion, every term of the
+    linearisation about the uniform state is the 3-point Laplacian (upwind/limiter terms
+    are multiplied by the base velocity v = 0), whose eigenvalue on the Fourier mode
+    cos(q x_i) is −q_h². Hence s±_h(q) = s±(q² → q_h²). Valid for periodic grids
+    (q = 2πk/L) and no-flux grids (q = πk/L, mode cos(q x_i) with x_i = (i+1/2) dx).
+
+    Args:
+        q: wavenumber(s), 1/length.
+        params: model parameters.
+        dx: grid spacing (length), scalar or broadcastable to ``q``.
+
+    Returns:
+        ``(s_plus, s_minus)`` as in :func:`dispersion_relation`.
+    """
+    q = _as_q(q, params)
+    return _rates_from_q2(discrete_wavenumber_squared(q, dx), params)
+
+
+def growth_rate_plateau(params: MaxwellParams):
+    """lim_{q→∞} s+(q) = C̃ σ*'(ρ0) ρ0/Ẽ for D = 0 (1/time); −inf with diffusion."""
+    sp = params.dsigma_star(params.rho0)
+    plateau = params.C * sp * params.rho0 / params.E
+    if params.D_rho is None:
+        return plateau
+    return jnp.where(params.D_rho > 0, -jnp.inf, plateau)

@@ -1,0 +1,177 @@
+"""Parameters of the 1D self-tensioned Maxwell fluid (paper, "Linear stability analysis").
+
+The model (paper eqs. for σ, v and ρ; symbols with a tilde are macroscopic):
+
+    ∂σ/∂t = Ẽ ∂v/∂x − C̃ (σ − σ*(ρ))
+    ∂σ/∂x = α̃ v
+    ∂ρ/∂t + ∂(vρ)/∂x = D_ρ ∂²ρ/∂x²       (D_ρ = 0 in the paper; optional here)
+
+Units: 1D stress σ is a force (tension carried through a cross-section); ρ is cells per
+length; Ẽ is a force; C̃ a rate; α̃ a friction per length (force·time/length²); D_ρ a
+diffusivity (length²/time). The default values are the particle-model bridge of
+``docs/continuum.md`` in units d0 = 10 µm, F0, 1/B = 10 min:
+Ẽ = k d0 = 10, C̃ = C k d0 / F* = 5/6, α̃ = F0 ρ0/(α d0) = 10, ρ0 = 1, F* = 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["MaxwellParams", "LinearStress", "SaturatingStress", "PARAM_NAMES"]
+
+
+@dataclasses.dataclass(frozen=True)
+class LinearStress:
+    """Paper default σ*(ρ) = F*·ρ. Hashable, so it can be a static field."""
+
+    def __call__(self, rho, F_star):
+        return F_star * rho
+
+
+@dataclasses.dataclass(frozen=True)
+class SaturatingStress:
+    """Saturating target stress σ*(ρ) = F*·ρ / (1 + ρ/ρ_sat).
+
+    σ*'(ρ) = F* / (1 + ρ/ρ_sat)², so contraction weakens in dense regions. ``rho_sat`` is a
+    static (hashable) Python float: changing it recompiles, it is not differentiated.
+    """
+
+    rho_sat: float
+
+    def __post_init__(self):
+        if not (np.isfinite(self.rho_sat) and self.rho_sat > 0):
+            raise ValueError(
+                f"SaturatingStress: rho_sat={self.rho_sat!r} must be a finite number > 0."
+            )
+
+    def __call__(self, rho, F_star):
+        return F_star * rho / (1.0 + rho / self.rho_sat)
+
+
+#: Names accepted by ``MaxwellParams.replace`` / the CLI ``--set``.
+PARAM_NAMES = ("E", "C", "alpha", "rho0", "F_star", "D_rho")
+
+_RANGES = {
+    "E": ("finite and >= 0", lambda x: np.isfinite(x) and x >= 0),
+    "C": ("finite and > 0", lambda x: np.isfinite(x) and x > 0),
+    "alpha": ("finite and > 0", lambda x: np.isfinite(x) and x > 0),
+    "rho0": ("finite and > 0", lambda x: np.isfinite(x) and x > 0),
+    "F_star": ("finite", lambda x: np.isfinite(x)),
+    "D_rho": ("finite and >= 0", lambda x: np.isfinite(x) and x >= 0),
+}
+
+
+def _check(name, value):
+    """Validates a concrete value; traced values (inside jit/grad) are passed through."""
+    if isinstance(value, jax.core.Tracer):
+        return
+    arr = np.asarray(value)
+    if arr.shape != ():
+        raise ValueError(f"MaxwellParams: {name} must be a scalar, got shape {arr.shape}.")
+    desc, ok = _RANGES[name]
+    if not ok(float(arr)):
+        raise ValueError(f"MaxwellParams: {name}={float(arr)!r} is invalid; it must be {desc}.")
+
+
+class MaxwellParams(eqx.Module):
+    """Physical parameters of the continuum model. Physical values are array leaves.
+
+    Attributes:
+        E: macroscopic elastic modulus Ẽ (force; 1D stress units). Must be >= 0.
+        C: stress relaxation rate C̃ (1/time). Must be > 0.
+        alpha: substrate drag α̃ (force·time/length²) in ∂σ/∂x = α̃ v. Must be > 0.
+        rho0: mean density ρ0 of the uniform state (cells/length). Must be > 0.
+        F_star: contractile stress scale F* of σ*(ρ) (force·length per cell for the linear
+            law). Negative values give an extensile, stable fluid.
+        D_rho: cell diffusivity D_ρ (length²/time), or ``None`` (static: the term is not
+            built at all, as in the paper).
+        stress_law: static callable ``sigma_star(rho, F_star)``; default
+            :class:`LinearStress` (σ* = F*ρ). Must be hashable (e.g. a frozen dataclass).
+    """
+
+    E: jax.Array
+    C: jax.Array
+    alpha: jax.Array
+    rho0: jax.Array
+    F_star: jax.Array
+    D_rho: jax.Array | None
+    stress_law: Callable = eqx.field(static=True)
+
+    def __init__(
+        self,
+        E=10.0,
+        C=5.0 / 6.0,
+        alpha=10.0,
+        rho0=1.0,
+        F_star=2.0,
+        D_rho=None,
+        stress_law: Callable | None = None,
+    ):
+        for name, val in (("E", E), ("C", C), ("alpha", alpha), ("rho0", rho0)):
+            _check(name, val)
+        _check("F_star", F_star)
+        if D_rho is not None:
+            _check("D_rho", D_rho)
+        if stress_law is None:
+            stress_law = LinearStress()
+        if not callable(stress_law):
+            raise ValueError(f"MaxwellParams: stress_law={stress_law!r} must be callable.")
+        try:
+            hash(stress_law)
+        except TypeError as err:
+            raise ValueError(
+                f"MaxwellParams: stress_law={stress_law!r} must be hashable (it is a static "
+                "field); use a frozen dataclass such as SaturatingStress."
+            ) from err
+        self.E = jnp.asarray(E)
+        self.C = jnp.asarray(C)
+        self.alpha = jnp.asarray(alpha)
+        self.rho0 = jnp.asarray(rho0)
+        self.F_star = jnp.asarray(F_star)
+        self.D_rho = None if D_rho is None else jnp.asarray(D_rho)
+        self.stress_law = stress_law
+
+    def sigma_star(self, rho):
+        """Target stress σ*(ρ) (force), elementwise."""
+        return self.stress_law(rho, self.F_star)
+
+    def dsigma_star(self, rho):
+        """σ*'(ρ), elementwise, by forward-mode differentiation of the stress law."""
+        rho = jnp.asarray(rho)
+        _, d = jax.jvp(self.sigma_star, (rho,), (jnp.ones_like(rho),))
+        return d
+
+    def replace(self, **changes) -> MaxwellParams:
+        """Returns a copy with some fields changed (validated like the constructor).
+
+        Raises:
+            ValueError: for an unknown name (the message lists valid names).
+        """
+        valid = PARAM_NAMES + ("stress_law",)
+        for name in changes:
+            if name not in valid:
+                raise ValueError(
+                    f"MaxwellParams: unknown parameter {name!r}; valid names are "
+                    f"{', '.join(valid)}."
+                )
+        kw = {
+            "E": self.E,
+            "C": self.C,
+            "alpha": self.alpha,
+            "rho0": self.rho0,
+            "F_star": self.F_star,
+            "D_rho": self.D_rho,
+            "stress_law": self.stress_law,
+        }
+        kw.update(changes)
+        return MaxwellParams(**kw)
+
+    def astype(self, dtype) -> MaxwellParams:
+        """Casts all array leaves to ``dtype`` (e.g. ``jnp.float32``)."""
+        return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), self)
