@@ -26,11 +26,13 @@ from ._equilibrium import solve_equilibrium as solve_equilibrium
 from ._geometry import CellGrid as CellGrid
 from ._geometry import DelaunayPairs as DelaunayPairs
 from ._geometry import NeighborList as NeighborList
+from ._geometry import VoronoiCandidates as VoronoiCandidates
 from ._geometry import cell_grid as cell_grid
 from ._geometry import delaunay_mask as delaunay_mask
 from ._geometry import delaunay_pairs as delaunay_pairs
 from ._geometry import neighbor_list as neighbor_list
 from ._geometry import raise_on_overflow as raise_on_overflow
+from ._geometry import voronoi_candidates as voronoi_candidates
 from ._init import PackingError as PackingError
 from ._init import init_state as init_state
 from ._init import random_packing as random_packing

@@ -113,9 +113,9 @@ def simulate(
     n_unc = int(carry.counters.geometry_uncertain)
     if n_unc:
         warnings.warn(
-            f"{n_unc} of {int(carry.counters.solves)} steps had Voronoi-neighbour rows that "
-            "could not be certified (insertion candidates at hole edges may be incomplete "
-            "there); raise SimConfig.per_sector to reduce it",
+            f"{n_unc} of {int(carry.counters.solves)} steps had Voronoi-neighbour pairs that "
+            "even the exact fallback could not settle (an insertion candidate may be "
+            "missing in those steps); raise SimConfig.per_sector or lower SimConfig.skin",
             GeometryWarning,
             stacklevel=2,
         )

@@ -75,12 +75,14 @@ __all__ = [
     "DelaunayMask",
     "DelaunayPairs",
     "NeighborList",
+    "VoronoiCandidates",
     "cell_grid",
     "cell_grid_for",
     "delaunay_mask",
     "delaunay_pairs",
     "neighbor_list",
     "raise_on_overflow",
+    "voronoi_candidates",
 ]
 
 DEFAULT_SECTORS = 8
@@ -936,3 +938,206 @@ def raise_on_overflow(result, *, degenerate: str = "ignore") -> None:
         msgs.append("near co-circular (degenerate) pairs left undecided")
     if msgs:
         raise RuntimeError("delaunay_pairs: " + "; ".join(msgs))
+
+
+# ----------------------------------------------------------------------------------------
+# Exact completion of the certified mask
+# ----------------------------------------------------------------------------------------
+
+#: Pairs per fallback row that survive the cheap pre-filter and are tested exactly.
+#: A Voronoi cell rarely has more than ~12 sides; overflowing only sets ``unresolved``.
+_ROW_SURVIVORS = 16
+#: Nearest particles added to a fallback row's own witnesses for the pre-filter.
+_ROW_NEAREST = 16
+
+
+class VoronoiCandidates(NamedTuple):
+    """Result of :func:`voronoi_candidates`: the exact Voronoi pairs closer than ``d_max``.
+
+    The pairs of ``mask`` (aligned with ``NeighborList.idx``) and the valid ``extra_*``
+    entries together are the Voronoi (Delaunay) pairs with distance ``< max_distance``,
+    each unordered pair exactly once, unless ``unresolved``, ``cell_overflow`` or
+    ``out_of_grid`` is set.
+
+    Attributes:
+        mask: (N, K) bool, ``(i, idx[i, k])`` is a Voronoi pair closer than
+            ``max_distance`` (``i < idx[i, k]``); the certified mask of
+            :func:`delaunay_mask`.
+        extra_i: (E,) int32 first particle of pairs found by the exact fallback that are not
+            in ``mask``; ``extra_i < extra_j``; padded with ``N``.
+            ``E = fallback_pairs + fallback_rows * 16``.
+        extra_j: (E,) int32 second particle, padded with ``N``.
+        extra_mask: (E,) bool, valid ``extra_*`` entries (not compacted).
+        unresolved: () bool, some pair could not be decided: a fallback capacity was
+            exceeded, or points are co-circular within float round-off. The reported pairs
+            are still all correct; some may be missing.
+        cell_overflow: () bool, propagated from the neighbour list: candidates were dropped
+            and even ``mask`` is unreliable (raise ``CellGrid.capacity``).
+        out_of_grid: () bool, a particle lies outside the grid: as ``cell_overflow``.
+    """
+
+    mask: jax.Array
+    extra_i: jax.Array
+    extra_j: jax.Array
+    extra_mask: jax.Array
+    unresolved: jax.Array
+    cell_overflow: jax.Array
+    out_of_grid: jax.Array
+
+
+def voronoi_candidates(
+    positions: jax.Array,
+    nbrs: NeighborList,
+    max_distance,
+    *,
+    fallback_rows: int = 8,
+    fallback_pairs: int = 16,
+) -> VoronoiCandidates:
+    """Exact Voronoi-neighbour pairs closer than ``max_distance`` (jittable, vmappable).
+
+    :func:`delaunay_mask` never reports a wrong pair but leaves some undecided: pairs whose
+    empty circle reaches unseen space (``ambiguous``) and rows that may miss a neighbour
+    (``incomplete``). This function settles those few cases against *all* N particles, so no
+    coverage certificate is needed and only true float degeneracy can remain:
+
+    * up to ``fallback_pairs`` ambiguous pairs ``(i, j)`` are tested as edges against all
+      other particles (``O(B_p N)``);
+    * up to ``fallback_rows`` incomplete rows ``i`` are recomputed exactly: every particle
+      ``q`` closer than ``max_distance`` (searched among all N, so neither the cell block
+      nor a stale list can hide one) is pre-filtered against row ``i``'s witnesses plus its
+      16 nearest particles (a "not an edge" against any real particles is final), and the
+      at most 16 survivors are tested against all particles (``O(B_r N (K + 16))``).
+
+    Each stage runs under ``jax.lax.cond`` and costs nothing when not needed (under ``vmap``
+    the branches become selects and always run). Gather-only. Works with a stale ``nbrs``
+    (as :func:`delaunay_mask`): the fallbacks use only current positions.
+
+    Args:
+        positions: (N, 2) current positions, float32 or float64, length units.
+        nbrs: :class:`NeighborList` built from these or earlier positions.
+        max_distance: scalar ``d_max``; only pairs with distance ``< d_max``.
+        fallback_rows: static number of incomplete rows recomputed exactly.
+        fallback_pairs: static number of ambiguous pairs (outside those rows) decided
+            exactly.
+
+    Returns:
+        :class:`VoronoiCandidates`. Pairs of a fallback row that ``mask`` already holds
+        (in either end's row) are not repeated in ``extra_*``, nor is a pair shared by two
+        fallback rows.
+    """
+    positions = jnp.asarray(positions)
+    if not jnp.issubdtype(positions.dtype, jnp.floating):
+        positions = positions.astype(jnp.result_type(float))
+    dt = positions.dtype
+    n, kk = nbrs.idx.shape
+    nr, npairs = int(fallback_rows), int(fallback_pairs)
+    m2 = min(_ROW_SURVIVORS, max(n - 1, 1))
+    res = delaunay_mask(positions, nbrs, max_distance)
+    dmax2 = jnp.asarray(max_distance, dt) ** 2
+    idx = nbrs.idx
+    ar = jnp.arange(n, dtype=jnp.int32)
+    pos_pad = jnp.concatenate([positions, jnp.zeros((1, 2), dt)], axis=0)
+
+    # Fallback rows: the first `nr` incomplete rows, in index order (as nonzero picks them).
+    inc = res.incomplete
+    processed = inc & (jnp.cumsum(inc) <= nr)
+    unresolved = jnp.sum(inc) > nr
+    proc_pad = jnp.concatenate([processed, jnp.zeros((1,), bool)])
+
+    # Ambiguous pairs with an endpoint in a fallback row are settled by that row (the exact
+    # row holds every neighbour), so only the others need the pair fallback.
+    amb = res.ambiguous & ~processed[:, None] & ~proc_pad[idx]
+    unresolved = unresolved | (jnp.sum(amb) > npairs)
+
+    ex_i, ex_j, ex_ok = [], [], []
+
+    if npairs > 0:
+        (sel,) = jnp.nonzero(amb.reshape(-1), size=npairs, fill_value=n * kk)
+        sok = sel < n * kk
+        sel_c = jnp.minimum(sel, n * kk - 1)
+        pi = (sel_c // kk).astype(jnp.int32)
+        pj = jnp.minimum(idx[pi, sel_c % kk], n - 1).astype(jnp.int32)
+
+        def pair_exact(_):
+            # Relative coordinates are one rounded subtraction from the inputs, as the error
+            # bounds of `_edge_test` assume.
+            v = positions[pj] - positions[pi]
+            p = positions[None, :, :] - positions[pi][:, None, :]  # (B_p, N, 2)
+            pvalid = (ar[None] != pi[:, None]) & (ar[None] != pj[:, None])
+            et = _edge_test(v[:, 0], v[:, 1], p[..., 0], p[..., 1], pvalid)
+            return et.yes, et.no
+
+        none = jnp.zeros((npairs,), bool)
+        p_yes, p_no = jax.lax.cond(jnp.any(sok), pair_exact, lambda _: (none, none), None)
+        unresolved = unresolved | jnp.any(sok & ~p_yes & ~p_no)
+        ex_i.append(pi)
+        ex_j.append(pj)
+        ex_ok.append(sok & p_yes)
+
+    if nr > 0:
+        (rsel,) = jnp.nonzero(processed, size=nr, fill_value=n)
+        rok = rsel < n
+        rs = jnp.minimum(rsel, n - 1).astype(jnp.int32)
+        nw = min(_ROW_NEAREST, n)
+
+        def row_exact(_):
+            rel = positions[None, :, :] - positions[rs][:, None, :]  # (B_r, N, 2)
+            rx, ry = rel[..., 0], rel[..., 1]
+            d2 = rx * rx + ry * ry
+            self_ = ar[None] == rs[:, None]
+            near = ~self_ & (d2 < dmax2)
+            # Pre-filter witnesses: the row's sector witnesses (spread over all directions)
+            # and its nearest particles (the usual blockers). A "no" against any real
+            # particles is final; survivors are tested exactly below.
+            _, nearest = jax.lax.top_k(jnp.where(self_, -jnp.inf, -d2), nw)
+            wid = jnp.concatenate([idx[rs], nearest.astype(jnp.int32)], axis=1)  # (B_r, W)
+            w = pos_pad[wid] - positions[rs][:, None, :]
+            wvalid = (wid < n) & (wid != rs[:, None])
+            wvalid = wvalid[:, None, :] & (wid[:, None, :] != ar[None, :, None])  # (B_r,N,W)
+            et1 = _edge_test(rx, ry, w[:, None, :, 0], w[:, None, :, 1], wvalid, refine=False)
+            surv = near & ~et1.no
+            over = jnp.any(rok & (jnp.sum(surv, -1) > m2))
+            key = jnp.where(surv, -d2, -jnp.inf)
+            _, qs = jax.lax.top_k(key, m2)  # (B_r, m2), survivors first
+            qs = qs.astype(jnp.int32)
+            qok = jnp.take_along_axis(surv, qs, -1)
+            v = jnp.take_along_axis(rel, qs[..., None], 1)  # (B_r, m2, 2)
+            pvalid = ~self_[:, None, :] & (ar[None, None, :] != qs[..., None])
+            et2 = _edge_test(
+                v[..., 0], v[..., 1], rx[:, None, :], ry[:, None, :], pvalid
+            )  # (B_r, m2) against all N
+            return qs, qok, et2.yes, et2.no, over
+
+        def row_skip(_):
+            z = jnp.zeros((nr, m2), bool)
+            return jnp.zeros((nr, m2), jnp.int32), z, z, z, jnp.array(False)
+
+        qs, qok, q_yes, q_no, over = jax.lax.cond(jnp.any(rok), row_exact, row_skip, None)
+        qok = qok & rok[:, None]
+        ri = jnp.broadcast_to(rs[:, None], qs.shape)
+        lo_, hi_ = jnp.minimum(ri, qs), jnp.maximum(ri, qs)
+        # Already in `mask`: the mask holds (lo, hi) in row lo only.
+        in_mask = jnp.any(res.mask[lo_] & (idx[lo_] == hi_[..., None]), axis=-1)
+        # Shared by two fallback rows: keep it in the lower row only.
+        dup = processed[qs] & (qs < ri)
+        unresolved = unresolved | over | jnp.any(qok & ~q_yes & ~q_no & ~in_mask & ~dup)
+        ex_i.append(lo_.reshape(-1))
+        ex_j.append(hi_.reshape(-1))
+        ex_ok.append((qok & q_yes & ~in_mask & ~dup).reshape(-1))
+
+    if ex_i:
+        e_ok = jnp.concatenate(ex_ok)
+        e_i = jnp.where(e_ok, jnp.concatenate(ex_i), n).astype(jnp.int32)
+        e_j = jnp.where(e_ok, jnp.concatenate(ex_j), n).astype(jnp.int32)
+    else:
+        e_ok = jnp.zeros((0,), bool)
+        e_i = e_j = jnp.zeros((0,), jnp.int32)
+    return VoronoiCandidates(
+        mask=res.mask,
+        extra_i=e_i,
+        extra_j=e_j,
+        extra_mask=e_ok,
+        unresolved=unresolved,
+        cell_overflow=res.cell_overflow,
+        out_of_grid=res.out_of_grid,
+    )

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 
 from ._energy import Mechanisms, link_tension, pack
 from ._equilibrium import equilibrate
-from ._geometry import CellGrid, NeighborList, cell_grid, delaunay_mask, neighbor_list
+from ._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
 from ._minimise import NewtonCG
 from ._observables import density_std
 from ._params import Params
@@ -107,10 +107,10 @@ class Counters(NamedTuple):
         removals, insertions: events applied, by kind.
         refreshes: steps cut short (Δt cap or frame time) without an event.
         solves: equilibrium solves; solver_evaluations: their gradient/HVP evaluations.
-        geometry_uncertain: steps at which some Voronoi-neighbour row could not be
-            certified (a pair at a hole edge may be missing from the insertion candidates
-            of that step). Reported as a warning by :func:`jaxnodule.simulate`; a known
-            limitation of the witness search, see ``docs/model.md``.
+        geometry_uncertain: steps whose Voronoi pairs could not all be settled even by
+            the exact fallback after a rebuild (more flagged rows than its capacity, or
+            float co-circularity); an insertion candidate may be missing in that step.
+            Reported as a warning by :func:`jaxnodule.simulate`.
         removal_rate_integral, insertion_rate_integral: ∫ R dt of each kind's total rate
             over the steps taken; the event counts minus these are martingales with
             variance equal to the integrals (used by the tests).
@@ -243,39 +243,70 @@ def _build(r, config: SimConfig, grid):
     return neighbor_list(r, grid, per_sector=config.per_sector)
 
 
+class Candidates(NamedTuple):
+    """Unlinked Voronoi pairs closer than d_max: the insertion candidates of one step.
+
+    Attributes:
+        ij: (P, 2) int32 pairs (i, j), i < j; the first N·K rows follow the witness list
+            ((i, nbrs.idx[i, k]) row-major), the last E are the exact fallback's extras.
+        ok: (P,) bool, valid and not linked.
+    """
+
+    ij: jax.Array
+    ok: jax.Array
+
+
 def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfig, grid):
     """Witness list (reused while valid) and insertion candidates at current positions.
 
+    The certified witness-list pairs are completed by :func:`voronoi_candidates`, which
+    settles uncertified rows and pairs against all particles; if even that cannot resolve
+    the step with a stale list, the list is rebuilt and the step recomputed.
+
     Returns:
-        (nbrs, cand, bad, uncertain): the list, the (N, K) candidate mask (None without
-        insertion), a capacity problem flag and an uncertified-row flag.
+        (nbrs, cand, bad, uncertain): the list, :class:`Candidates` (None without
+        insertion), a capacity-problem flag and an unresolved-geometry flag.
     """
     r = state.particles.r
+    n = r.shape[0]
     disp = jnp.max(jnp.abs(r - nbrs.reference))
     nbrs = jax.lax.cond(disp > config.skin, lambda: _build(r, config, grid), lambda: nbrs)
     if not config.mechanisms.insertion:
         return nbrs, None, nbrs.cell_overflow | nbrs.out_of_grid, jnp.array(False)
 
-    def mask(nb):
-        return delaunay_mask(r, nb, params.d_max)
+    def pairs(nb):
+        return voronoi_candidates(r, nb, params.d_max, fallback_rows=max(8, n // 16))
 
-    dm = mask(nbrs)
-    unsure = dm.insufficient_witnesses | jnp.any(dm.incomplete)
+    vc = pairs(nbrs)
     stale = jnp.any(nbrs.reference != r)
 
     def retry():
         fresh = _build(r, config, grid)
-        return fresh, mask(fresh)
+        return fresh, pairs(fresh)
 
-    nbrs, dm = jax.lax.cond(unsure & stale, retry, lambda: (nbrs, dm))
+    nbrs, vc = jax.lax.cond(vc.unresolved & stale, retry, lambda: (nbrs, vc))
     links = state.links
+    kk = nbrs.idx.shape[1]
+    ij = jnp.concatenate(
+        [
+            jnp.stack([jnp.repeat(jnp.arange(n, dtype=jnp.int32), kk), nbrs.idx.reshape(-1)], 1),
+            jnp.stack([vc.extra_i, vc.extra_j], 1),
+        ]
+    )
+    valid = jnp.concatenate([vc.mask.reshape(-1), vc.extra_mask])
     # (M, K): slot l links i to its k-th witness; pairs are stored with i < j
     eq = (nbrs.idx[links.i] == links.j[:, None]) & links.active[:, None]
-    linked = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq)
-    cand = dm.mask & ~linked
+    linked_w = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq).reshape(-1)
+    linked_x = jnp.any(
+        (vc.extra_i[:, None] == links.i[None, :])
+        & (vc.extra_j[:, None] == links.j[None, :])
+        & links.active[None, :],
+        axis=1,
+    )
+    ok = valid & ~jnp.concatenate([linked_w, linked_x])
+    ij = jnp.minimum(ij, n - 1)  # padding rows are never ok
     bad = nbrs.cell_overflow | nbrs.out_of_grid
-    uncertain = dm.insufficient_witnesses | jnp.any(dm.incomplete)
-    return nbrs, cand, bad, uncertain
+    return nbrs, Candidates(ij, ok), bad, vc.unresolved
 
 
 def _save(frames: Frames, k, carry: Carry, config: SimConfig, save) -> Frames:
@@ -412,12 +443,10 @@ def run_frames(
             logs.append(jnp.where(st.links.active, log_a + ft / params.F0, -jnp.inf))
             r_rem = _bounded_exp(jax.nn.logsumexp(logs[-1]))
         if mech.insertion:
-            n, kk = nbrs.idx.shape
-            j_idx = jnp.minimum(nbrs.idx, n - 1)
-            dij = jnp.sqrt(jnp.sum((r[j_idx] - r[:, None, :]) ** 2, axis=-1))
-            ok = cand & (dij < params.d_max)
+            dij = jnp.sqrt(jnp.sum((r[cand.ij[:, 1]] - r[cand.ij[:, 0]]) ** 2, axis=-1))
+            ok = cand.ok & (dij < params.d_max)
             frac = jnp.where(ok, dij / params.d_max, 0.0)
-            logs.append(jnp.where(ok, log_b + jnp.log1p(-frac), -jnp.inf).reshape(-1))
+            logs.append(jnp.where(ok, log_b + jnp.log1p(-frac), -jnp.inf))
             r_ins = _bounded_exp(jax.nn.logsumexp(logs[-1]))
         if logs:
             all_log = jnp.concatenate(logs)
@@ -465,10 +494,8 @@ def run_frames(
                 )
                 removals = removals + is_rem.astype(jnp.int32)
             if mech.insertion:
-                flat = jnp.clip(choice - n_rem, 0, nbrs.idx.size - 1)
-                a = (flat // nbrs.idx.shape[1]).astype(jnp.int32)
-                b = nbrs.idx.reshape(-1)[flat].astype(jnp.int32)
-                b = jnp.minimum(b, r.shape[0] - 1)
+                flat = jnp.clip(choice - n_rem, 0, cand.ij.shape[0] - 1)
+                a, b = cand.ij[flat, 0], cand.ij[flat, 1]
                 free_slot = jnp.argmin(links.active)
                 has_free = ~links.active[free_slot]
                 overflow = is_ins & ~has_free
