@@ -275,7 +275,9 @@ def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfi
         return nbrs, None, nbrs.cell_overflow | nbrs.out_of_grid, jnp.array(False)
 
     def pairs(nb):
-        return voronoi_candidates(r, nb, params.d_max, fallback_rows=max(8, n // 16))
+        # dense nodules leave many rows with > per_sector neighbours per sector: measured
+        # 53 such rows at N = 400 after 16 h, so the exact fallback gets N/4 rows
+        return voronoi_candidates(r, nb, params.d_max, fallback_rows=max(8, n // 4))
 
     vc = pairs(nbrs)
     stale = jnp.any(nbrs.reference != r)
