@@ -101,11 +101,6 @@ def empty_links(capacity: int, dtype=None) -> Links:
     return Links(zi, zi, zf, zf, zf, jnp.zeros((capacity,), bool))
 
 
-def link_vectors(r: jax.Array, links: Links) -> jax.Array:
-    """(M, 2) separation vectors r_j − r_i of all slots (garbage in free slots)."""
-    return r[links.j] - r[links.i]
-
-
 def make_links(r: jax.Array, phi: jax.Array, i, j, capacity: int) -> tuple[Links, bool]:
     """Stress-free links between pairs (i, j): ℓ = |r_j − r_i| and t along r_j − r_i.
 
