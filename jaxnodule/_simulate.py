@@ -86,6 +86,14 @@ class SimConfig(NamedTuple):
             since it was built, or when the stale list cannot certify a row. A stale list
             is never wrong (its bounds are widened by the displacement), only more often
             uncertain, so the skin trades list rebuilds against re-tests.
+        leap_tau: leap window τ, time units. 0 (default) is exact mode: one Gillespie
+            event, then equilibrium. τ > 0 is leap mode: with rates frozen at the start of
+            a window of length τ, every link is removed with probability
+            −expm1(−R_l τ) and every insertion candidate inserted with −expm1(−R_p τ)
+            (each at most once), then equilibrium is solved once. The event statistics
+            over a window are exact for frozen rates; the error is that rates do not
+            respond to events and tension changes inside the window (O(τ)). Measured in
+            ``benchmarks/speed_accuracy.py``.
     """
 
     box: float = 20.0
@@ -98,6 +106,7 @@ class SimConfig(NamedTuple):
     s_bin: float = 2.0
     grid_cell: float = 3.0
     skin: float = 0.2
+    leap_tau: float = 0.0
 
 
 class Counters(NamedTuple):
@@ -112,8 +121,9 @@ class Counters(NamedTuple):
             float co-circularity); an insertion candidate may be missing in that step.
             Reported as a warning by :func:`jaxnodule.simulate`.
         removal_rate_integral, insertion_rate_integral: ∫ R dt of each kind's total rate
-            over the steps taken; the event counts minus these are martingales with
-            variance equal to the integrals (used by the tests).
+            over the steps taken (in leap mode: Σ over windows and slots of the event
+            probability 1 − exp(−R τ)); the event counts minus these are martingales
+            with variance at most the integrals (used by the tests).
     """
 
     removals: jax.Array
@@ -311,6 +321,64 @@ def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfi
     return nbrs, Candidates(ij, ok), bad, vc.unresolved
 
 
+def _leap_events(links: Links, particles, logs, cand, dt, key, mech: Mechanisms):
+    """Leap mode: all events of a window of length Δt with rates frozen at its start.
+
+    Link l (active) is removed, and candidate pair p inserted, iff E < R Δt with
+    E ~ Exp(1) independent per slot/pair, i.e. with probability 1 − exp(−R Δt); the test
+    is done in log space (log E < log R + log Δt), so Bell's exp(F/F0) never overflows.
+    Removals and insertions act on disjoint sets (active links, unlinked pairs), so they
+    cannot conflict. Inserted links take free slots in slot order; more insertions than
+    free slots sets the overflow flag (the run stops; nothing is dropped).
+
+    Returns:
+        (links, n_removed, n_inserted, overflow).
+    """
+    log_dt = jnp.log(dt)
+    k_rem, k_ins = jax.random.split(key)
+    zero = jnp.zeros((), jnp.int32)
+    n_rem, n_ins, overflow = zero, zero, jnp.array(False)
+    idx = 0
+    if mech.removal:
+        log_rem = logs[idx]
+        idx += 1
+        e = jax.random.exponential(k_rem, log_rem.shape, log_rem.dtype)
+        rem = links.active & (jnp.log(e) < log_rem + log_dt)
+        links = links._replace(active=links.active & ~rem)
+        n_rem = jnp.sum(rem, dtype=jnp.int32)
+    if mech.insertion:
+        log_ins = logs[idx]
+        e = jax.random.exponential(k_ins, log_ins.shape, log_ins.dtype)
+        ins = jnp.log(e) < log_ins + log_dt
+        m = links.i.shape[0]
+        free = ~links.active
+        free_idx = jnp.nonzero(free, size=m, fill_value=m)[0]
+        n_free = jnp.sum(free, dtype=jnp.int32)
+        rank = jnp.cumsum(ins, dtype=jnp.int32) - 1
+        fits = ins & (rank < n_free)
+        overflow = jnp.any(ins & ~fits)
+        slot = jnp.where(fits, free_idx[jnp.clip(rank, 0, m - 1)], m)
+        a, b = cand.ij[:, 0], cand.ij[:, 1]
+        dvec = particles.r[b] - particles.r[a]
+        ang = jnp.arctan2(dvec[:, 1], dvec[:, 0])
+        new = (
+            a,
+            b,
+            jnp.sqrt(jnp.sum(dvec**2, axis=-1)),
+            ang - particles.phi[a],
+            ang + jnp.pi - particles.phi[b],
+            jnp.ones(a.shape, bool),
+        )
+        links = Links(
+            *(
+                arr.at[slot].set(v.astype(arr.dtype), mode="drop")
+                for arr, v in zip(links, new, strict=True)
+            )
+        )
+        n_ins = jnp.sum(fits, dtype=jnp.int32)
+    return links, n_rem, n_ins, overflow
+
+
 def _save(frames: Frames, k, carry: Carry, config: SimConfig, save) -> Frames:
     st = carry.state
     c = carry.counters
@@ -450,19 +518,33 @@ def run_frames(
             frac = jnp.where(ok, dij / params.d_max, 0.0)
             logs.append(jnp.where(ok, log_b + jnp.log1p(-frac), -jnp.inf))
             r_ins = _bounded_exp(jax.nn.logsumexp(logs[-1]))
-        if logs:
+        leap = config.leap_tau > 0
+        dt_limit = t_frame - st.t
+        if config.dt_cap is not None:
+            dt_limit = jnp.minimum(dt_limit, config.dt_cap)
+        if leap:
+            dt_limit = jnp.minimum(dt_limit, config.leap_tau)
+            tau = dt_limit
+        elif logs:
             all_log = jnp.concatenate(logs)
             log_total = jax.nn.logsumexp(all_log)
             e1 = jax.random.exponential(k_tau, dtype=r.dtype)
             tau = jnp.where(jnp.isfinite(log_total), e1 * jnp.exp(-log_total), jnp.inf)
         else:
             tau = jnp.asarray(jnp.inf, r.dtype)
-        dt_limit = t_frame - st.t
-        if config.dt_cap is not None:
-            dt_limit = jnp.minimum(dt_limit, config.dt_cap)
         event = tau < dt_limit
         dt = jnp.where(event, tau, dt_limit)
-        hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by the cap
+        hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by cap or leap
+
+        # compensators: expected events of the step (exact mode: R Δt; leap mode: the
+        # sum of the per-slot event probabilities 1 − exp(−R Δt))
+        if leap:
+            log_dt = jnp.log(dt)
+            comp = [jnp.sum(-jnp.expm1(-_bounded_exp(lg + log_dt))) for lg in logs]
+            comp_rem = comp.pop(0) if mech.removal else zero_rate
+            comp_ins = comp.pop(0) if mech.insertion else zero_rate
+        else:
+            comp_rem, comp_ins = r_rem * dt, r_ins * dt
 
         # --- deterministic parts over dt, geometry frozen ---
         links = st.links
@@ -482,7 +564,15 @@ def run_frames(
         # --- the event ---
         removals, insertions = carry.counters.removals, carry.counters.insertions
         overflow = jnp.array(False)
-        if logs:
+        if logs and leap:
+            links, n_rem, n_ins, overflow = _leap_events(
+                links, particles, logs, cand, dt, k_evt, mech
+            )
+            removals = removals + n_rem
+            insertions = insertions + n_ins
+            event = (n_rem + n_ins) > 0
+        elif logs:
+            all_log = jnp.concatenate(logs)
             g = jax.random.gumbel(k_evt, all_log.shape, all_log.dtype)
             choice = jnp.argmax(all_log + g)
             m_slots = links.i.shape[0]
@@ -545,8 +635,8 @@ def run_frames(
             solves=c.solves + 1,
             solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
             geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
-            removal_rate_integral=c.removal_rate_integral + r_rem * dt,
-            insertion_rate_integral=c.insertion_rate_integral + r_ins * dt,
+            removal_rate_integral=c.removal_rate_integral + comp_rem,
+            insertion_rate_integral=c.insertion_rate_integral + comp_ins,
         )
         st = st._replace(overflow=st.overflow | overflow)
         ok = err == 0

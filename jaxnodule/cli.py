@@ -1,4 +1,4 @@
-"""Command-line interface: ``jaxnodule run | dispersion``."""
+"""Command-line interface: ``jaxnodule run | scenes | rate | dispersion``."""
 
 from __future__ import annotations
 
@@ -17,8 +17,15 @@ def _dispersion(argv: list[str]) -> int:
     return dispersion_main(argv)
 
 
+def _rate(argv: list[str]) -> int:
+    from ._rate_cli import main as rate_main
+
+    return rate_main(argv)
+
+
 COMMANDS = {
     "run": (_run, "run the default paper scene (N=400, L=20, 16 h) or a scene file"),
+    "rate": (_rate, "contraction rate (µm/h) of aggregates in a kymograph image"),
     "dispersion": (_dispersion, "continuum model: analytic and numeric growth rates s±(q)"),
 }
 

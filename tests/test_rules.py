@@ -64,11 +64,19 @@ def pair_state(
     return state, box
 
 
-def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A():
+LEAP = pytest.mark.parametrize("leap_tau", [0.0, 0.05], ids=["exact", "leap"])
+
+
+@LEAP
+def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A(leap_tau):
+    # leap mode: survival over each window is exactly exp(−A τ), so the frame-time
+    # survival is exp(−A t) for any τ dividing the frame interval
     n, a = 600, 0.5
     state, box = pair_state(np.ones(n))
     p = Params(A=a)
-    cfg = SimConfig(box=box, mechanisms=QUIET._replace(removal=True), save_every=0.1)
+    cfg = SimConfig(
+        box=box, mechanisms=QUIET._replace(removal=True), save_every=0.1, leap_tau=leap_tau
+    )
     traj = simulate(p, state, t_end=16.0, config=cfg)
     alive = traj.frames.active[:, :n].mean(axis=1)  # survival S(t)
     t = traj.frames.t
@@ -85,14 +93,16 @@ def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A():
         assert abs(s - expect) < Z * np.sqrt(expect * (1 - expect) / n)
 
 
-def test_removal_rate_under_constant_tension_is_bell_rule():
+@LEAP
+def test_removal_rate_under_constant_tension_is_bell_rule(leap_tau):
     groups = [0.0, 1.0, 2.0]  # F/F0
     per, a, t_end = 300, 0.2, 1.0
     p = Params(A=a)
     f = np.repeat(groups, per)
     ells = 1.0 - f / p.k  # k (d − ℓ) = F with d = 1
     state, box = pair_state(np.ones(f.size), ells=ells)
-    cfg = SimConfig(box=box, mechanisms=QUIET._replace(removal=True), save_every=t_end)
+    mech = QUIET._replace(removal=True)
+    cfg = SimConfig(box=box, mechanisms=mech, save_every=t_end, leap_tau=leap_tau)
     traj = simulate(p, state, t_end=t_end, config=cfg)
     np.testing.assert_allclose(traj.frames.tension[0, : f.size], f, atol=1e-12)
     gone = ~traj.frames.active[-1, : f.size]
@@ -102,13 +112,15 @@ def test_removal_rate_under_constant_tension_is_bell_rule():
         assert abs(frac - expect) < Z * np.sqrt(expect * (1 - expect) / per), (force, frac)
 
 
-def test_insertion_rate_follows_linear_distance_law():
+@LEAP
+def test_insertion_rate_follows_linear_distance_law(leap_tau):
     groups = [0.5, 1.0, 1.5, 2.5]  # the last is beyond d_max = 2
     per, t_end = 200, 0.5
     p = Params(B=1.0)
     d = np.repeat(groups, per)
     state, box = pair_state(d, linked=False, capacity=d.size + 8)
-    cfg = SimConfig(box=box, mechanisms=QUIET._replace(insertion=True), save_every=t_end)
+    mech = QUIET._replace(insertion=True)
+    cfg = SimConfig(box=box, mechanisms=mech, save_every=t_end, leap_tau=leap_tau)
     traj = simulate(p, state, t_end=t_end, config=cfg)
     fr = traj.frames
     act = fr.active[-1]
@@ -194,12 +206,16 @@ def test_anchor_drift_under_a_pulling_link():
     np.testing.assert_allclose(x, np.broadcast_to(x_expect, x.shape), rtol=3e-3)
 
 
-def test_event_counts_agree_with_integrated_rates():
+@pytest.mark.parametrize("leap_tau", [0.0, 0.5], ids=["exact", "leap"])
+def test_event_counts_agree_with_integrated_rates(leap_tau):
+    # leap mode: the compensator is Σ (1 − exp(−R τ)) and the variance is smaller than
+    # it (Bernoulli), so the same |Z| < 4 bound is conservative
     from jaxnodule import init_state
 
     p = Params(A=1 / 30)  # more removals per unit time in a short test
     state = init_state(1, n=64, box=8.0, params=p)
-    traj = simulate(p, state, t_end=12.0, config=SimConfig(box=8.0, save_every=4.0))
+    cfg = SimConfig(box=8.0, save_every=4.0, leap_tau=leap_tau)
+    traj = simulate(p, state, t_end=12.0, config=cfg)
     c = traj.final.counters
     for count, lam in (
         (c.removals, c.removal_rate_integral),
@@ -210,11 +226,12 @@ def test_event_counts_agree_with_integrated_rates():
         assert abs(int(count) - lam) < Z * np.sqrt(lam), (int(count), lam)
 
 
-def test_same_seed_same_trajectory_bit_for_bit():
+@pytest.mark.parametrize("leap_tau", [0.0, 0.5], ids=["exact", "leap"])
+def test_same_seed_same_trajectory_bit_for_bit(leap_tau):
     from jaxnodule import init_state
 
     p = Params()
-    cfg = SimConfig(box=8.0, save_every=2.0)
+    cfg = SimConfig(box=8.0, save_every=2.0, leap_tau=leap_tau)
     runs = [
         simulate(p, init_state(5, n=64, box=8.0, params=p), t_end=6.0, config=cfg) for _ in range(2)
     ]
@@ -234,3 +251,38 @@ def test_link_capacity_overflow_raises_a_clear_error():
     traj = simulate(Params(), state, t_end=5.0, config=cfg, check=False)
     assert int(traj.final.status.error) & 1
     assert int(traj.final.counters.insertions) == 3
+
+
+def test_leap_overflow_stops_before_the_window_and_keeps_a_valid_state():
+    n = 50
+    state, box = pair_state(np.ones(n), linked=False, capacity=3)
+    cfg = SimConfig(
+        box=box, mechanisms=QUIET._replace(insertion=True), save_every=5.0, leap_tau=0.5
+    )
+    with pytest.raises(SimulationError, match="link table is full.*capacity"):
+        simulate(Params(), state, t_end=5.0, config=cfg)
+    traj = simulate(Params(), state, t_end=5.0, config=cfg, check=False)
+    fin = traj.final
+    assert int(fin.status.error) & 1
+    # the overflowing window was not applied: no partial set of insertions survives
+    n_active = int(np.sum(np.asarray(fin.state.links.active)))
+    assert n_active == int(fin.counters.insertions) <= 3
+
+
+def test_leap_mode_matches_exact_mode_statistically_at_small_tau():
+    """τ → 0: leap mode's event counts and S approach exact mode's (ensemble of 4 seeds)."""
+    from jaxnodule import init_ensemble, simulate_ensemble
+
+    p = Params(A=1 / 30)
+    states = init_ensemble(range(4), n=64, box=8.0, params=p)
+    res = {}
+    for tau in (0.0, 0.05):
+        cfg = SimConfig(box=8.0, save_every=6.0, leap_tau=tau)
+        tr = simulate_ensemble(p, states, t_end=12.0, config=cfg)
+        c = tr.final.counters
+        res[tau] = (np.asarray(c.removals), np.asarray(c.insertions), tr.frames.n_links[:, -1])
+    for a, b in zip(res[0.0], res[0.05], strict=True):
+        a, b = a.astype(float), b.astype(float)
+        # each count is Poisson-like: the difference of the means is within Z sigma
+        se = np.sqrt((a.var(ddof=1) + b.var(ddof=1)) / a.size + (a.mean() + b.mean()) / a.size)
+        assert abs(a.mean() - b.mean()) < Z * se, (a, b)

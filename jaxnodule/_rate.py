@@ -1,0 +1,704 @@
+"""Contraction rate of aggregates from kymographs (images, particle or continuum runs).
+
+What a microscopist does by hand with a kymogram of a contracting cell aggregate, done
+reproducibly: the aggregate is a bright band whose extent along the line shrinks roughly
+linearly in time; the contraction rate is minus the slope of the extent, in µm/h.
+
+Algorithm of :func:`contraction_rate`:
+
+1. Light smoothing: a Gaussian of ``smooth_px`` pixels along x in each row (rows are
+   never mixed, so every frame's edges are measured from that frame only).
+2. Threshold: Otsu's between-class-variance maximum over a 256-bin histogram of all
+   pixels (:func:`otsu_threshold`), or the caller's ``threshold``.
+3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
+   ``min_width_px`` are noise and dropped.
+4. Tracking: a run continues the aggregate whose previous-frame run it overlaps. If one
+   aggregate overlaps several runs (a noisy dip inside it), its extent spans all of them;
+   if several aggregates overlap one run (fusion), the one with the largest overlap
+   continues and the others end. Unmatched runs start new aggregates.
+5. Edges: sub-pixel, by linear interpolation of the threshold crossing between the two
+   pixels that straddle it. A run touching the image border has an unknown extent: such
+   frames are never fitted.
+6. Fit: ordinary least squares of extent against time over the window, per aggregate;
+   the standard error of the slope is sqrt(SSR / (n − 2) / Σ(t − t̄)²). Aggregates with
+   fewer than ``min_frames`` fitted frames are dropped. With several aggregates the
+   reported rate is their mean and its standard error sqrt(Σ se²) / A.
+
+:func:`soft_extent` and :func:`soft_contraction_rate` are a differentiable counterpart in
+``jax.numpy`` (sigmoid soft threshold, closed-form least squares) for use inside losses.
+
+Errors about the input are :class:`KymographError` (a ``ValueError``) naming the parameter
+at fault and the fix.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._kymograph import META_KEY, Kymograph
+
+
+class KymographError(ValueError):
+    """Bad kymograph input (file, image, parameters); the message names the cause and fix."""
+
+
+class RateResult(NamedTuple):
+    """Result of :func:`contraction_rate`. A = number of aggregates, T = number of frames.
+
+    Attributes:
+        rate_um_per_h: contraction rate, µm/h, positive = shrinking (mean over aggregates).
+        stderr_um_per_h: its standard error, µm/h.
+        t_window_h: (start, end) of the frames fitted, hours (over all aggregates).
+        extent_um: (A, T) extent right − left per frame, µm; NaN where not segmented.
+        left_um, right_um: (A, T) sub-pixel edges, µm; NaN where not segmented. At the
+            image border an edge is clipped to the border pixel (and the frame not fitted).
+        n_aggregates: A.
+        rates_um_per_h, stderrs_um_per_h: (A,) per aggregate, ordered by mean position.
+        used: (A, T) bool, frames entering each fit.
+        t_h: (T,) frame times, hours.
+        threshold: threshold applied to the smoothed data (units of ``kymo.data``).
+        n_frames: number of distinct frames fitted (over all aggregates).
+    """
+
+    rate_um_per_h: float
+    stderr_um_per_h: float
+    t_window_h: tuple[float, float]
+    extent_um: np.ndarray
+    left_um: np.ndarray
+    right_um: np.ndarray
+    n_aggregates: int
+    rates_um_per_h: np.ndarray
+    stderrs_um_per_h: np.ndarray
+    used: np.ndarray
+    t_h: np.ndarray
+    threshold: float
+    n_frames: int
+
+
+# --------------------------------------------------------------------------------------
+# Reading images
+# --------------------------------------------------------------------------------------
+
+_FIX_FORMAT = (
+    "export the kymograph as a single 8- or 16-bit grayscale PNG or TIFF (time down the "
+    "rows, position across the columns), e.g. with Fiji's Save As > Tiff"
+)
+
+
+def _positive(name: str, value, what: str, cli: str) -> float:
+    label = f"{name}={value!r} (CLI {cli})"
+    if isinstance(value, bool):
+        raise KymographError(f"{label} must be a number > 0: the {what}.")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise KymographError(f"{label} is not a number; pass the {what} (> 0).") from None
+    if not (math.isfinite(v) and v > 0):
+        raise KymographError(f"{label} must be a finite number > 0: the {what}.")
+    return v
+
+
+def _embedded_metadata(img) -> dict:
+    raw = None
+    info = getattr(img, "info", {}) or {}
+    if META_KEY in info:
+        raw = info[META_KEY]
+    else:
+        tags = getattr(img, "tag_v2", None)
+        desc = tags.get(270) if tags is not None else None
+        if isinstance(desc, bytes):
+            desc = desc.decode("utf-8", "replace")
+        if isinstance(desc, str) and META_KEY in desc:
+            try:
+                raw = json.loads(desc).get(META_KEY)
+            except (ValueError, AttributeError):
+                raw = None
+    if isinstance(raw, str):
+        try:
+            raw = json.loads(raw)
+        except ValueError:
+            raw = None
+    return raw if isinstance(raw, dict) else {}
+
+
+def _to_gray(img) -> np.ndarray:
+    mode = img.mode
+    if mode in ("L", "I", "F", "1") or mode.startswith("I;16"):
+        return np.asarray(img, dtype=np.float64)
+    if mode == "LA":
+        return np.asarray(img.getchannel("L"), dtype=np.float64)
+    if mode != "RGB":
+        img = img.convert("RGB")
+    rgb = np.asarray(img, dtype=np.float64)
+    if rgb.ndim == 3 and rgb.shape[2] >= 3:
+        if not (
+            np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2])
+        ):
+            warnings.warn(
+                f"read_kymograph_image: a colour ({mode}) image was converted to gray by "
+                "luminance 0.299 R + 0.587 G + 0.114 B. If it uses a false-colour map, "
+                "luminance is not monotonic in intensity: export the grayscale kymograph.",
+                UserWarning,
+                stacklevel=3,
+            )
+        return rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114
+    return rgb
+
+
+def read_kymograph_image(
+    path,
+    *,
+    pixel_size_um=None,
+    frame_interval_min=None,
+    dark: bool | None = None,
+) -> Kymograph:
+    """Reads a kymograph image: time down the rows (row 0 = first frame), position across.
+
+    8/16/32-bit grayscale PNG or TIFF (anything Pillow opens). Colour images are accepted
+    and converted to gray by luminance (0.299 R + 0.587 G + 0.114 B) with a
+    ``UserWarning``, since a false-colour map would make luminance non-monotonic; an
+    alpha channel is ignored. Multi-page TIFF stacks are refused (a kymograph is one
+    image).
+
+    Args:
+        path: image file.
+        pixel_size_um: pixel size along x, µm (CLI ``--pixel-size``). Default: the value
+            embedded by :func:`jaxnodule.save_kymograph`; otherwise required.
+        frame_interval_min: time between rows, minutes (CLI ``--frame-interval``).
+            Default: the embedded value; otherwise required.
+        dark: ``True`` if the aggregate is darker than the background (bright-field /
+            phase contrast); the image is inverted. ``None``: the embedded polarity,
+            else bright (fluorescence).
+
+    Returns:
+        :class:`Kymograph` with ``data`` (T, X) float64 in [0, 1] (min → 0, max → 1,
+        aggregate bright), ``t_h`` = t0 + i · frame_interval (t0 = 0 unless embedded) and
+        ``x_um`` = x0 + j · pixel_size (x0 = 0 unless embedded).
+
+    Raises:
+        KymographError: missing or unreadable file, multi-page stack, empty or constant
+            image, non-finite pixels, missing / non-positive / NaN pixel size or frame
+            interval, fewer than 3 frames (rows) or 3 pixels (columns).
+    """
+    try:
+        p = Path(path)
+        exists = p.exists()
+    except (TypeError, ValueError, OSError):
+        raise KymographError(f"path={path!r} is not a usable file path.") from None
+    if not exists:
+        raise KymographError(f"path: image file {str(p)!r} does not exist; check the IMAGE path.")
+    if not p.is_file():
+        raise KymographError(f"path: {str(p)!r} is not a file; pass the kymograph image file.")
+    from PIL import Image
+
+    try:
+        with Image.open(p) as img:
+            n_pages = int(getattr(img, "n_frames", 1) or 1)
+            if n_pages > 1:
+                raise KymographError(
+                    f"path: {str(p)!r} holds {n_pages} images (a stack or animation); a "
+                    "kymograph is one 2D image (time down, position across). Make the "
+                    "kymograph first (e.g. Fiji's Reslice / KymographBuilder) and save that."
+                )
+            img.load()
+            meta = _embedded_metadata(img)
+            gray = _to_gray(img)
+    except KymographError:
+        raise
+    except Exception as exc:  # Pillow raises many types on corrupt data
+        raise KymographError(
+            f"path: {str(p)!r} is not an image Pillow can read ({type(exc).__name__}: "
+            f"{exc}); {_FIX_FORMAT}."
+        ) from None
+    if gray.ndim != 2:
+        raise KymographError(
+            f"path: {str(p)!r} is not a 2D image (shape {gray.shape}); {_FIX_FORMAT}."
+        )
+    if gray.size == 0:
+        raise KymographError(f"path: {str(p)!r} is an empty image (shape {gray.shape}).")
+
+    def _pick(name, value, key, what, cli):
+        if value is None:
+            value = meta.get(key)
+            if value is None:
+                raise KymographError(
+                    f"{name} is required: {str(p)!r} carries no {what}; pass {name}= (CLI {cli})."
+                )
+        return _positive(name, value, what, cli)
+
+    px = _pick("pixel_size_um", pixel_size_um, "pixel_size_um", "pixel size in µm", "--pixel-size")
+    fi = _pick(
+        "frame_interval_min",
+        frame_interval_min,
+        "frame_interval_min",
+        "frame interval in minutes",
+        "--frame-interval",
+    )
+    if dark is None:
+        dark = bool(meta.get("dark", False))
+    t0 = meta.get("t0_h", 0.0)
+    x0 = meta.get("x0_um", 0.0)
+    t0 = float(t0) if isinstance(t0, (int, float)) and math.isfinite(t0) else 0.0
+    x0 = float(x0) if isinstance(x0, (int, float)) and math.isfinite(x0) else 0.0
+    T, X = gray.shape
+    _check_size(T, X, f"image {str(p)!r}")
+    data = _normalise(gray, f"image {str(p)!r}", dark)
+    kymo = Kymograph(
+        data=data,
+        t_h=t0 + np.arange(T) * (fi / 60.0),
+        x_um=x0 + np.arange(X) * px,
+        kind="image",
+        line=str(meta.get("line", p.name)),
+        units="normalised intensity (aggregate bright)",
+    )
+    return kymo
+
+
+def _check_size(T: int, X: int, what: str) -> None:
+    if T < 3:
+        raise KymographError(
+            f"{what} has {T} frame(s) (rows); at least 3 frames are needed for a rate and "
+            "its error. Time must run down the rows: transpose the image if time runs across."
+        )
+    if X < 3:
+        raise KymographError(
+            f"{what} has {X} pixel(s) along x (columns); at least 3 are needed to locate "
+            "edges. Position must run across the columns."
+        )
+
+
+def _normalise(gray: np.ndarray, what: str, dark: bool) -> np.ndarray:
+    bad = ~np.isfinite(gray)
+    if bad.any():
+        raise KymographError(
+            f"{what} has {int(bad.sum())} non-finite pixel(s) (NaN/inf); replace them "
+            "(e.g. by interpolation) before measuring."
+        )
+    lo, hi = float(gray.min()), float(gray.max())
+    if not hi > lo:
+        raise KymographError(
+            f"{what} has no contrast: every pixel equals {lo:g}. Check the exposure, the "
+            "crop and the export (a blank or saturated image cannot be segmented)."
+        )
+    data = (gray - lo) / (hi - lo)
+    return 1.0 - data if dark else data
+
+
+# --------------------------------------------------------------------------------------
+# Segmentation and fit (NumPy)
+# --------------------------------------------------------------------------------------
+
+
+def otsu_threshold(values, nbins: int = 256) -> float:
+    """Otsu's threshold: maximises the between-class variance of a two-class split.
+
+    Args:
+        values: array of any shape; non-finite entries are ignored.
+        nbins: histogram bins over [min, max].
+
+    Returns:
+        The threshold (units of ``values``): pixels ``> threshold`` are foreground. When
+        several bin edges tie (an empty gap between two classes) the middle of the tied
+        range is returned.
+
+    Raises:
+        KymographError: fewer than 2 distinct finite values.
+    """
+    v = np.asarray(values, dtype=float).ravel()
+    v = v[np.isfinite(v)]
+    if v.size == 0 or not v.max() > v.min():
+        raise KymographError(
+            "otsu_threshold: the data have no contrast (fewer than 2 distinct finite values)."
+        )
+    hist, edges = np.histogram(v, bins=int(nbins), range=(v.min(), v.max()))
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(hist)[:-1].astype(float)
+    w1 = v.size - w0
+    m = np.cumsum(hist * centres)
+    mu0 = m[:-1] / np.where(w0 > 0, w0, 1)
+    mu1 = (m[-1] - m[:-1]) / np.where(w1 > 0, w1, 1)
+    between = np.where((w0 > 0) & (w1 > 0), w0 * w1 * (mu0 - mu1) ** 2, -1.0)
+    best = between.max()
+    ties = np.flatnonzero(between >= best - 1e-12 * abs(best))
+    return float(0.5 * (edges[ties[0] + 1] + edges[ties[-1] + 1]))
+
+
+def _smooth_rows(data: np.ndarray, sigma_px: float) -> np.ndarray:
+    if sigma_px <= 0:
+        return data
+    rad = max(1, int(math.ceil(3 * sigma_px)))
+    k = np.exp(-0.5 * (np.arange(-rad, rad + 1) / sigma_px) ** 2)
+    k /= k.sum()
+    pad = np.pad(data, ((0, 0), (rad, rad)), mode="edge")
+    X = data.shape[1]
+    out = np.zeros_like(data)
+    for i, w in enumerate(k):
+        out += w * pad[:, i : i + X]
+    return out
+
+
+def _runs(mask_row: np.ndarray, min_width: int):
+    m = np.concatenate([[False], mask_row, [False]]).astype(np.int8)
+    d = np.diff(m)
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1)  # exclusive
+    keep = (ends - starts) >= min_width
+    return list(zip(starts[keep].tolist(), ends[keep].tolist(), strict=True))
+
+
+def _edges(row: np.ndarray, x: np.ndarray, thr: float, a: int, b: int):
+    """Sub-pixel left/right threshold crossings of the run [a, b); touches border flag."""
+    X = row.size
+    touch = a == 0 or b == X
+    if a == 0:
+        left = x[0]
+    else:
+        v0, v1 = row[a - 1], row[a]
+        f = (thr - v0) / (v1 - v0) if v1 != v0 else 0.5
+        left = x[a - 1] + min(max(f, 0.0), 1.0) * (x[a] - x[a - 1])
+    if b == X:
+        right = x[-1]
+    else:
+        v0, v1 = row[b - 1], row[b]
+        f = (v0 - thr) / (v0 - v1) if v1 != v0 else 0.5
+        right = x[b - 1] + min(max(f, 0.0), 1.0) * (x[b] - x[b - 1])
+    return float(left), float(right), touch
+
+
+def _validate_kymograph(kymo):
+    for attr in ("data", "t_h", "x_um"):
+        if not hasattr(kymo, attr):
+            raise KymographError(
+                f"kymo must be a Kymograph (data, t_h, x_um), got {type(kymo).__name__}; use "
+                "read_kymograph_image(...) or Kymograph(data, t_h, x_um)."
+            )
+    try:
+        data = np.array(kymo.data, dtype=np.float64)
+        t = np.array(kymo.t_h, dtype=np.float64)
+        x = np.array(kymo.x_um, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise KymographError(f"kymo: data, t_h and x_um must be numeric arrays ({exc}).") from None
+    if data.ndim != 2:
+        raise KymographError(
+            f"kymo.data must be 2D (T frames, X positions), got shape {data.shape}."
+        )
+    if data.size == 0:
+        raise KymographError(f"kymo.data is empty (shape {data.shape}); nothing to measure.")
+    T, X = data.shape
+    if t.shape != (T,) or x.shape != (X,):
+        raise KymographError(
+            f"kymo: t_h has shape {t.shape} and x_um {x.shape}, but data is {data.shape}; "
+            "they must be (T,) and (X,)."
+        )
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        raise KymographError("kymo.t_h must be finite and strictly increasing (row 0 = earliest).")
+    if not (np.all(np.isfinite(x)) and np.all(np.diff(x) > 0)):
+        raise KymographError("kymo.x_um must be finite and strictly increasing.")
+    bad = ~np.isfinite(data)
+    if bad.any():
+        raise KymographError(
+            f"kymo.data has {int(bad.sum())} non-finite value(s) (NaN/inf); replace them "
+            "before measuring."
+        )
+    _check_size(T, X, "kymo")
+    if not data.max() > data.min():
+        raise KymographError(
+            f"kymo.data has no contrast (every value equals {data.min():g}); nothing to segment."
+        )
+    return data, t, x
+
+
+class _Track:
+    __slots__ = ("frames", "left", "right", "touch", "last", "alive")
+
+    def __init__(self):
+        self.frames, self.left, self.right, self.touch = [], [], [], []
+        self.last = None
+        self.alive = True
+
+
+def _track(sm, x, thr, min_width):
+    T = sm.shape[0]
+    tracks: list[_Track] = []
+    for i in range(T):
+        runs = _runs(sm[i] > thr, min_width)
+        live = [tr for tr in tracks if tr.alive]
+        # overlaps between live tracks' previous runs and this row's runs (pixel intervals)
+        ov = np.zeros((len(live), len(runs)))
+        for a, tr in enumerate(live):
+            la, lb = tr.last
+            for b, (ra, rb) in enumerate(runs):
+                ov[a, b] = max(0, min(lb, rb) - max(la, ra))
+        # connected components of the bipartite overlap graph
+        seen_t, seen_r = set(), set()
+        groups = []
+        for b0 in range(len(runs)):
+            if b0 in seen_r:
+                continue
+            ts, rs, stack = set(), {b0}, [("r", b0)]
+            while stack:
+                kind, k = stack.pop()
+                if kind == "r":
+                    for a in np.flatnonzero(ov[:, k] > 0):
+                        if a not in ts:
+                            ts.add(int(a))
+                            stack.append(("t", int(a)))
+                else:
+                    for b in np.flatnonzero(ov[k] > 0):
+                        if b not in rs:
+                            rs.add(int(b))
+                            stack.append(("r", int(b)))
+            seen_t |= ts
+            seen_r |= rs
+            groups.append((sorted(ts), sorted(rs)))
+        for a, tr in enumerate(live):
+            if a not in seen_t:
+                tr.alive = False
+        for ts, rs in groups:
+            if ts:
+                best = max(ts, key=lambda a: ov[a, rs].sum())
+                tr = live[best]
+                for a in ts:
+                    if a != best:
+                        live[a].alive = False
+            else:
+                tr = _Track()
+                tracks.append(tr)
+            lefts, rights, touch = [], [], False
+            for b in rs:
+                lft, rgt, tch = _edges(sm[i], x, thr, *runs[b])
+                lefts.append(lft)
+                rights.append(rgt)
+                touch |= tch
+            tr.frames.append(i)
+            tr.left.append(min(lefts))
+            tr.right.append(max(rights))
+            tr.touch.append(touch)
+            tr.last = (runs[rs[0]][0], runs[rs[-1]][1])
+    return tracks
+
+
+def _ols(t: np.ndarray, y: np.ndarray):
+    tm = t.mean()
+    sxx = float(np.sum((t - tm) ** 2))
+    slope = float(np.sum((t - tm) * (y - y.mean())) / sxx)
+    resid = y - (y.mean() + slope * (t - tm))
+    dof = t.size - 2
+    se = math.sqrt(float(np.sum(resid**2)) / dof / sxx) if dof > 0 else float("inf")
+    return slope, se
+
+
+def contraction_rate(
+    kymo: Kymograph,
+    *,
+    threshold=None,
+    window=None,
+    min_frames: int = 3,
+    smooth_px: float = 1.0,
+    min_width_px: int = 2,
+) -> RateResult:
+    """Contraction rate of the bright aggregate(s) of a kymograph (see module docstring).
+
+    Args:
+        kymo: (T, X) kymograph, aggregate bright (``read_kymograph_image`` inverts dark
+            images), ``t_h`` in hours and ``x_um`` in µm, both increasing.
+        threshold: foreground threshold in units of ``kymo.data`` (for images: the
+            fraction of the intensity range, 0–1); default Otsu's.
+        window: ``(t0_h, t1_h)``, only frames with t0 <= t <= t1 are fitted. Default: all
+            frames where the aggregate is segmented and clear of the image border.
+        min_frames: fewest fitted frames per aggregate (>= 3: two for a line, one more
+            for its error).
+        smooth_px: Gaussian sigma of the smoothing along x, pixels (0 = none).
+        min_width_px: runs narrower than this (pixels) are ignored as noise.
+
+    Returns:
+        :class:`RateResult`; ``rate_um_per_h`` > 0 for a shrinking aggregate.
+
+    Raises:
+        KymographError: invalid kymograph (shape, non-finite, no contrast, < 3 frames),
+            invalid parameters, or no aggregate segmented in ``min_frames`` frames.
+    """
+    data, t, x = _validate_kymograph(kymo)
+    if isinstance(min_frames, bool) or not isinstance(min_frames, (int, np.integer)):
+        raise KymographError(f"min_frames={min_frames!r} must be an integer >= 3.")
+    if min_frames < 3:
+        raise KymographError(
+            f"min_frames={min_frames!r} must be >= 3 (a slope and its standard error need 3 "
+            "frames)."
+        )
+    if isinstance(min_width_px, bool) or not isinstance(min_width_px, (int, np.integer)):
+        raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
+    if min_width_px < 1:
+        raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
+    try:
+        smooth_px = float(smooth_px)
+    except (TypeError, ValueError):
+        raise KymographError(f"smooth_px={smooth_px!r} must be a number >= 0 (pixels).") from None
+    if not (math.isfinite(smooth_px) and smooth_px >= 0):
+        raise KymographError(f"smooth_px={smooth_px!r} must be a finite number >= 0 (pixels).")
+    if window is not None:
+        try:
+            w0, w1 = (float(v) for v in window)
+        except (TypeError, ValueError):
+            raise KymographError(
+                f"window={window!r} must be a pair (t0_h, t1_h) of times in hours."
+            ) from None
+        if not (math.isfinite(w0) and math.isfinite(w1) and w0 < w1):
+            raise KymographError(
+                f"window={window!r} must be finite hours with t0_h < t1_h (CLI --window T0 T1)."
+            )
+        in_win = (t >= w0 - 1e-9 * max(1.0, abs(w0))) & (t <= w1 + 1e-9 * max(1.0, abs(w1)))
+        if in_win.sum() < min_frames:
+            raise KymographError(
+                f"window={window!r} holds {int(in_win.sum())} frame(s) of the kymograph "
+                f"(t from {t[0]:g} to {t[-1]:g} h); at least min_frames={min_frames} are needed."
+            )
+    else:
+        in_win = np.ones(t.size, bool)
+    sm = _smooth_rows(data, smooth_px)
+    lo, hi = float(sm.min()), float(sm.max())
+    if threshold is None:
+        thr = otsu_threshold(sm)
+    else:
+        try:
+            thr = float(threshold)
+        except (TypeError, ValueError):
+            raise KymographError(f"threshold={threshold!r} must be a number.") from None
+        if not math.isfinite(thr):
+            raise KymographError(f"threshold={threshold!r} must be finite.")
+        if not lo <= thr < hi:
+            raise KymographError(
+                f"threshold={thr:g} lies outside the (smoothed) data range [{lo:g}, {hi:g}); "
+                "nothing or everything would be foreground. For images the range is 0-1."
+            )
+    tracks = _track(sm, x, thr, int(min_width_px))
+    T = t.size
+    kept = []
+    any_touch_only = False
+    for tr in tracks:
+        f = np.asarray(tr.frames)
+        ok = ~np.asarray(tr.touch) & in_win[f]
+        if ok.sum() >= min_frames:
+            kept.append((tr, f, ok))
+        elif np.asarray(tr.touch).sum() >= min_frames:
+            any_touch_only = True
+    if not kept:
+        if any_touch_only:
+            raise KymographError(
+                "every region above the threshold that lasts min_frames frames touches the "
+                "image border, so no aggregate extent can be measured. Check the polarity: a "
+                "dark aggregate on a bright background needs dark=True (CLI --dark), a bright "
+                "one dark=False; otherwise crop so that the aggregate lies inside the image."
+            )
+        raise KymographError(
+            f"no aggregate is segmented in at least min_frames={min_frames} frames"
+            + ("" if window is None else f" within window={window!r}")
+            + f" (threshold {thr:g}); pass a threshold (0-1 for images), widen the window or "
+            "check the polarity (dark=)."
+        )
+    kept.sort(key=lambda k: float(np.mean(np.add(k[0].left, k[0].right))))
+    A = len(kept)
+    left = np.full((A, T), np.nan)
+    right = np.full((A, T), np.nan)
+    used = np.zeros((A, T), bool)
+    rates, ses = np.empty(A), np.empty(A)
+    for a, (tr, f, ok) in enumerate(kept):
+        left[a, f] = tr.left
+        right[a, f] = tr.right
+        used[a, f[ok]] = True
+        slope, se = _ols(t[f[ok]], np.asarray(tr.right)[ok] - np.asarray(tr.left)[ok])
+        rates[a], ses[a] = -slope, se
+    frames_used = np.flatnonzero(used.any(axis=0))
+    return RateResult(
+        rate_um_per_h=float(rates.mean()),
+        stderr_um_per_h=float(math.sqrt(float(np.sum(ses**2))) / A),
+        t_window_h=(float(t[frames_used[0]]), float(t[frames_used[-1]])),
+        extent_um=right - left,
+        left_um=left,
+        right_um=right,
+        n_aggregates=A,
+        rates_um_per_h=rates,
+        stderrs_um_per_h=ses,
+        used=used,
+        t_h=t,
+        threshold=thr,
+        n_frames=int(frames_used.size),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Differentiable counterpart (jax.numpy)
+# --------------------------------------------------------------------------------------
+
+
+def _cell_widths(x):
+    x = jnp.asarray(x)
+    if x.shape[0] == 1:
+        return jnp.ones_like(x)
+    mid = 0.5 * (x[1:] + x[:-1])
+    lo = x[0] - (mid[0] - x[0])
+    hi = x[-1] + (x[-1] - mid[-1])
+    edges = jnp.concatenate([lo[None], mid, hi[None]])
+    return jnp.diff(edges)
+
+
+def soft_extent(kymo_data, x, *, threshold, sharpness):
+    """Differentiable extent: Σ_j sigmoid(sharpness · (ρ_j − threshold)) Δx_j.
+
+    For one aggregate on a background far below the threshold this is its extent (to
+    within the sigmoid's tails, a relative error ≈ 2·exp(−sharpness·|level − threshold|));
+    with several aggregates it is the total above-threshold length.
+
+    Args:
+        kymo_data: (..., X) values (e.g. a (T, X) kymograph).
+        x: (X,) positions, increasing (Δx_j: widths of the cells around them).
+        threshold: level of the soft threshold, units of ``kymo_data``.
+        sharpness: inverse width of the sigmoid, 1/(units of ``kymo_data``); the
+            indicator goes from 12 % to 88 % over ±2/sharpness around the threshold.
+
+    Returns:
+        (...,) extents, units of ``x``.
+    """
+    data = jnp.asarray(kymo_data)
+    w = _cell_widths(x).astype(data.dtype)
+    return jax.nn.sigmoid(sharpness * (data - threshold)) @ w
+
+
+def soft_contraction_rate(data, t, x, *, threshold=None, sharpness=None, weights=None):
+    """Differentiable contraction rate: minus the least-squares slope of :func:`soft_extent`.
+
+    Closed form: rate = −Σ w (t − t̄)(e − ē) / Σ w (t − t̄)², t̄ and ē weighted means.
+
+    Args:
+        data: (T, X) kymograph values (aggregate bright).
+        t: (T,) times (hours for µm/h).
+        x: (X,) positions (µm for µm/h).
+        threshold: soft threshold; default the middle of the data range,
+            (min + max)/2 (differentiable almost everywhere).
+        sharpness: sigmoid sharpness; default 20/(max − min).
+        weights: optional (T,) non-negative frame weights (e.g. a 0/1 window mask).
+
+    Returns:
+        Scalar rate, units of x per unit of t; positive = shrinking.
+    """
+    data = jnp.asarray(data)
+    t = jnp.asarray(t, data.dtype)
+    if threshold is None:
+        threshold = 0.5 * (jnp.min(data) + jnp.max(data))
+    if sharpness is None:
+        sharpness = 20.0 / (jnp.max(data) - jnp.min(data))
+    e = soft_extent(data, x, threshold=threshold, sharpness=sharpness)
+    w = jnp.ones_like(t) if weights is None else jnp.asarray(weights, data.dtype)
+    sw = jnp.sum(w)
+    tm = jnp.sum(w * t) / sw
+    em = jnp.sum(w * e) / sw
+    slope = jnp.sum(w * (t - tm) * (e - em)) / jnp.sum(w * (t - tm) ** 2)
+    return -slope

@@ -1,0 +1,401 @@
+"""Contraction rate from kymographs: synthetic images with known rates, errors, soft rate."""
+
+import json
+import math
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from PIL import Image
+
+from jaxnodule._kymograph import Kymograph
+from jaxnodule._rate import (
+    KymographError,
+    contraction_rate,
+    otsu_threshold,
+    read_kymograph_image,
+    soft_contraction_rate,
+    soft_extent,
+)
+from jaxnodule._rate_cli import main as rate_main
+
+PX_UM = 2.0  # pixel size
+DT_MIN = 12.0  # frame interval: 51 frames over 10 h
+T_H = np.arange(51) * DT_MIN / 60.0
+X_PIX = 250
+
+
+def _bands(widths_and_centres, *, blur_px=3.0, noise=0.03, bg=0.1, fg=0.8, seed=0, t=T_H):
+    """(T, X) kymograph of bright bands (exact area coverage per pixel of width PX_UM),
+    Gaussian-blurred along x and with additive Gaussian noise. Pixel j sits at j·PX_UM,
+    as read_kymograph_image places it."""
+    e = (np.arange(X_PIX + 1) - 0.5) * PX_UM
+    img = np.full((t.size, X_PIX), bg)
+    for centre, width in widths_and_centres:
+        w = np.broadcast_to(width(t), t.shape)
+        lo, hi = centre - w / 2, centre + w / 2
+        cover = np.minimum(e[1:], hi[:, None]) - np.maximum(e[:-1], lo[:, None])
+        img += (fg - bg) * np.clip(cover, 0, None) / PX_UM
+    if blur_px > 0:
+        rad = int(4 * blur_px)
+        k = np.exp(-0.5 * (np.arange(-rad, rad + 1) / blur_px) ** 2)
+        k /= k.sum()
+        pad = np.pad(img, ((0, 0), (rad, rad)), mode="edge")
+        img = sum(w * pad[:, i : i + X_PIX] for i, w in enumerate(k))
+    return img + noise * np.random.default_rng(seed).standard_normal(img.shape)
+
+
+def _linear(w0, w1, t1=10.0):
+    return lambda t: w0 + (w1 - w0) * t / t1
+
+
+def _write(path, img, bits):
+    full = 2**bits - 1
+    pix = np.clip(np.rint(img * full), 0, full).astype(np.uint8 if bits == 8 else np.uint16)
+    Image.fromarray(pix).save(path)
+    return path
+
+
+ONE_BAND = [(250.0, _linear(300.0, 100.0))]  # 300 µm -> 100 µm over 10 h: 20 µm/h
+
+
+@pytest.mark.parametrize(("name", "bits"), [("k.png", 8), ("k.tif", 16)])
+def test_known_rate_recovered_from_png_and_tiff(tmp_path, name, bits):
+    path = _write(tmp_path / name, _bands(ONE_BAND), bits)
+    kymo = read_kymograph_image(path, pixel_size_um=PX_UM, frame_interval_min=DT_MIN)
+    assert kymo.data.shape == (51, X_PIX) and kymo.t_h[-1] == pytest.approx(10.0)
+    res = contraction_rate(kymo)
+    assert res.n_aggregates == 1 and res.n_frames == 51
+    assert res.t_window_h == pytest.approx((0.0, 10.0))
+    assert res.rate_um_per_h == pytest.approx(20.0, rel=0.02)
+    # the standard error is a real error bar: the truth lies within 4 of them
+    assert 0 < res.stderr_um_per_h < 0.2
+    assert abs(res.rate_um_per_h - 20.0) < 4 * res.stderr_um_per_h
+    # the edges are where they were drawn (to a pixel), both moving at 10 µm/h
+    assert res.extent_um[0, 0] == pytest.approx(300.0, abs=PX_UM)
+    assert res.left_um[0, -1] == pytest.approx(200.0, abs=PX_UM)
+    assert res.right_um[0, -1] == pytest.approx(300.0, abs=PX_UM)
+
+
+def test_standard_error_is_calibrated_against_repeats():
+    rates, ses = [], []
+    x = np.arange(X_PIX) * PX_UM
+    for seed in range(12):
+        res = contraction_rate(Kymograph(_bands(ONE_BAND, noise=0.05, seed=seed), T_H, x))
+        rates.append(res.rate_um_per_h)
+        ses.append(res.stderr_um_per_h)
+    ratio = np.std(rates, ddof=1) / np.mean(ses)
+    assert 0.5 < ratio < 2.0, ratio
+    assert np.mean(rates) == pytest.approx(20.0, abs=3 * np.mean(ses))
+
+
+def test_dark_polarity(tmp_path):
+    path = _write(tmp_path / "dark.png", 1.0 - _bands(ONE_BAND), 8)
+    res = contraction_rate(
+        read_kymograph_image(path, pixel_size_um=PX_UM, frame_interval_min=DT_MIN, dark=True)
+    )
+    assert res.rate_um_per_h == pytest.approx(20.0, rel=0.02)
+    # read as bright, the "aggregate" is the background touching both borders
+    kymo = read_kymograph_image(path, pixel_size_um=PX_UM, frame_interval_min=DT_MIN)
+    with pytest.raises(KymographError, match="dark=True"):
+        contraction_rate(kymo)
+
+
+def test_two_aggregates_reported_each_and_mean(tmp_path):
+    bands = [(380.0, _linear(160.0, 80.0)), (120.0, _linear(180.0, 0.0 + 20.0))]
+    path = _write(tmp_path / "two.tif", _bands(bands), 16)
+    res = contraction_rate(
+        read_kymograph_image(path, pixel_size_um=PX_UM, frame_interval_min=DT_MIN)
+    )
+    assert res.n_aggregates == 2
+    # ordered by position: the left one shrinks at 16 µm/h, the right one at 8 µm/h
+    np.testing.assert_allclose(res.rates_um_per_h, [16.0, 8.0], rtol=0.02)
+    assert res.rate_um_per_h == pytest.approx(12.0, rel=0.02)
+    assert res.stderr_um_per_h == pytest.approx(math.hypot(*res.stderrs_um_per_h) / 2, rel=1e-12)
+    assert res.extent_um.shape == (2, 51) and res.used.all()
+
+
+def test_window_selects_the_shrinking_phase():
+    # shrinks 300 -> 150 µm in 6 h (25 µm/h), then a plateau
+    width = lambda t: np.where(t < 6.0, 300.0 - 25.0 * t, 150.0)  # noqa: E731
+    kymo = Kymograph(_bands([(250.0, width)]), T_H, np.arange(X_PIX) * PX_UM)
+    full = contraction_rate(kymo)
+    assert full.rate_um_per_h < 20.0  # the plateau drags the slope down
+    res = contraction_rate(kymo, window=(0.0, 6.0))
+    assert res.rate_um_per_h == pytest.approx(25.0, rel=0.02)
+    assert res.t_window_h == pytest.approx((0.0, 6.0))
+    assert res.n_frames == 31 and res.used.sum() == 31
+    # an explicit threshold (fraction of the range for images) is honoured
+    thr = contraction_rate(kymo, window=(0.0, 6.0), threshold=0.3)
+    assert thr.threshold == 0.3 and thr.rate_um_per_h == pytest.approx(25.0, rel=0.02)
+
+
+def test_frames_touching_the_border_are_not_fitted():
+    # 600 -> 100 µm (50 µm/h): wider than the 500 µm image until t ≈ 2.2 h
+    kymo = Kymograph(_bands([(250.0, _linear(600.0, 100.0))]), T_H, np.arange(X_PIX) * PX_UM)
+    res = contraction_rate(kymo)
+    assert res.rate_um_per_h == pytest.approx(50.0, rel=0.02)
+    assert 2.0 <= res.t_window_h[0] <= 2.6
+    assert not res.used[0, T_H < 2.0].any() and res.used[0, T_H > 2.6].all()
+
+
+def test_otsu_threshold_on_two_populations():
+    rng = np.random.default_rng(0)
+    v = np.concatenate([rng.normal(0.2, 0.02, 5000), rng.normal(0.7, 0.02, 3000)])
+    assert 0.3 < otsu_threshold(v) < 0.6
+    # two exact levels: the middle of the empty gap between them
+    assert otsu_threshold(np.array([0.0] * 10 + [1.0] * 5)) == pytest.approx(0.5, abs=1 / 256)
+    with pytest.raises(KymographError, match="contrast"):
+        otsu_threshold(np.ones(5))
+
+
+# ---------------------------------------------------------------- differentiable rate
+
+
+def _clean_smooth_band(v, t=T_H):
+    """Bright band of width 300 − 2 v t (µm) centred at 250 µm: an erf-blurred box
+    (σ = 6 µm) in jax.numpy, so it can be differentiated with respect to v."""
+    x = jnp.arange(X_PIX) * PX_UM
+    half = (300.0 - 2.0 * v * t)[:, None] / 2.0
+    s = 6.0 * np.sqrt(2.0)
+    prof = 0.5 * (
+        jax.scipy.special.erf((x - 250.0 + half) / s)
+        - jax.scipy.special.erf((x - 250.0 - half) / s)
+    )
+    return 0.1 + 0.7 * prof
+
+
+def test_soft_rate_agrees_with_hard_rate():
+    data = _clean_smooth_band(10.0)  # 20 µm/h
+    x = np.arange(X_PIX) * PX_UM
+    hard = contraction_rate(Kymograph(np.asarray(data), T_H, x)).rate_um_per_h
+    soft = float(soft_contraction_rate(data, T_H, x, threshold=0.45, sharpness=30.0))
+    assert hard == pytest.approx(20.0, rel=0.01)
+    assert soft == pytest.approx(hard, rel=0.03)
+    e = soft_extent(data, x, threshold=0.45, sharpness=30.0)
+    assert float(e[0]) == pytest.approx(300.0, rel=0.02)
+    # defaults (mid-range threshold) and a window given as frame weights
+    assert float(soft_contraction_rate(data, T_H, x)) == pytest.approx(20.0, rel=0.03)
+    w = (T_H <= 5.0).astype(float)
+    assert float(soft_contraction_rate(data, T_H, x, weights=w)) == pytest.approx(20, rel=0.03)
+
+
+def test_soft_rate_gradient_matches_finite_differences():
+    x = np.arange(X_PIX) * PX_UM
+
+    def rate_of_speed(v):
+        return soft_contraction_rate(_clean_smooth_band(v), T_H, x, threshold=0.45, sharpness=30.0)
+
+    v0 = 10.0
+    g = float(jax.grad(rate_of_speed)(v0))
+    h = 1e-4
+    fd = float((rate_of_speed(v0 + h) - rate_of_speed(v0 - h)) / (2 * h))
+    assert g == pytest.approx(fd, rel=1e-5)
+    assert g == pytest.approx(2.0, rel=0.03)  # d(rate)/dv: both edges move at v
+
+    data = jnp.asarray(_bands(ONE_BAND, noise=0.02, seed=4))
+
+    def f(d):
+        return soft_contraction_rate(d, T_H, x, threshold=0.45, sharpness=20.0)
+
+    gd = jax.grad(f)(data)
+    for seed in range(3):
+        dv = jnp.asarray(np.random.default_rng(seed).standard_normal(data.shape))
+        h = 1e-6
+        fd = (f(data + h * dv) - f(data - h * dv)) / (2 * h)
+        assert float(jnp.vdot(gd, dv)) == pytest.approx(float(fd), rel=1e-5)
+
+
+# ---------------------------------------------------------------- bad input
+
+
+def test_file_errors_name_the_problem(tmp_path):
+    kw = dict(pixel_size_um=PX_UM, frame_interval_min=DT_MIN)
+    with pytest.raises(KymographError, match="does not exist"):
+        read_kymograph_image(tmp_path / "missing.png", **kw)
+    with pytest.raises(KymographError, match="not a file"):
+        read_kymograph_image(tmp_path, **kw)
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"this is not an image")
+    with pytest.raises(KymographError, match="not an image Pillow can read"):
+        read_kymograph_image(junk, **kw)
+    blank = _write(tmp_path / "blank.png", np.full((10, 20), 0.5), 8)
+    with pytest.raises(KymographError, match="no contrast"):
+        read_kymograph_image(blank, **kw)
+    short = _write(tmp_path / "short.png", np.eye(2, 20), 8)
+    with pytest.raises(KymographError, match="at least 3 frames.*transpose"):
+        read_kymograph_image(short, **kw)
+    narrow = _write(tmp_path / "narrow.png", np.eye(10, 2), 8)
+    with pytest.raises(KymographError, match="pixel"):
+        read_kymograph_image(narrow, **kw)
+    stack = tmp_path / "stack.tif"
+    frames = [Image.fromarray(np.eye(8, dtype=np.uint8) * 255) for _ in range(3)]
+    frames[0].save(stack, save_all=True, append_images=frames[1:])
+    with pytest.raises(KymographError, match="holds 3 images"):
+        read_kymograph_image(stack, **kw)
+    nan_tif = tmp_path / "nan.tif"
+    arr = np.eye(8, dtype=np.float32)
+    arr[2, 3] = np.nan
+    Image.fromarray(arr).save(nan_tif)
+    with pytest.raises(KymographError, match="non-finite"):
+        read_kymograph_image(nan_tif, **kw)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, float("nan"), float("inf"), "abc", True])
+def test_calibration_errors_name_the_parameter(tmp_path, bad):
+    path = _write(tmp_path / "k.png", np.eye(5, 9), 8)
+    with pytest.raises(KymographError, match="pixel_size_um.*--pixel-size"):
+        read_kymograph_image(path, pixel_size_um=bad, frame_interval_min=DT_MIN)
+    with pytest.raises(KymographError, match="frame_interval_min.*--frame-interval"):
+        read_kymograph_image(path, pixel_size_um=PX_UM, frame_interval_min=bad)
+
+
+def test_missing_calibration_and_colour_image(tmp_path):
+    path = _write(tmp_path / "k.png", np.eye(5, 9), 8)
+    with pytest.raises(KymographError, match="pixel_size_um is required"):
+        read_kymograph_image(path, frame_interval_min=DT_MIN)
+    with pytest.raises(KymographError, match="frame_interval_min is required"):
+        read_kymograph_image(path, pixel_size_um=PX_UM)
+    # colour is accepted: converted by luminance, with a warning
+    img = _bands(ONE_BAND)
+    rgb = np.stack([img, 0.5 * img, 0.2 * img], axis=-1)
+    Image.fromarray(np.clip(np.rint(rgb * 255), 0, 255).astype(np.uint8)).save(tmp_path / "c.png")
+    with pytest.warns(UserWarning, match="luminance"):
+        kymo = read_kymograph_image(
+            tmp_path / "c.png", pixel_size_um=PX_UM, frame_interval_min=DT_MIN
+        )
+    assert kymo.data.ndim == 2
+    assert contraction_rate(kymo).rate_um_per_h == pytest.approx(20.0, rel=0.02)
+    # gray stored as RGB (all channels equal): no warning
+    gray3 = np.repeat(np.clip(np.rint(img * 255), 0, 255).astype(np.uint8)[..., None], 3, -1)
+    Image.fromarray(gray3).save(tmp_path / "g.png")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        read_kymograph_image(tmp_path / "g.png", pixel_size_um=PX_UM, frame_interval_min=DT_MIN)
+
+
+def test_rate_parameter_errors():
+    x = np.arange(X_PIX) * PX_UM
+    kymo = Kymograph(_bands(ONE_BAND), T_H, x)
+    with pytest.raises(KymographError, match="window"):
+        contraction_rate(kymo, window=(5.0, 1.0))
+    with pytest.raises(KymographError, match="window"):
+        contraction_rate(kymo, window=(float("nan"), 1.0))
+    with pytest.raises(KymographError, match="window.*holds 1 frame"):
+        contraction_rate(kymo, window=(1.0, 1.1))
+    with pytest.raises(KymographError, match="min_frames"):
+        contraction_rate(kymo, min_frames=2)
+    with pytest.raises(KymographError, match="threshold"):
+        contraction_rate(kymo, threshold=5.0)
+    with pytest.raises(KymographError, match="threshold"):
+        contraction_rate(kymo, threshold=float("nan"))
+    with pytest.raises(KymographError, match="empty"):
+        contraction_rate(Kymograph(np.zeros((0, 4)), np.zeros(0), np.arange(4.0)))
+    with pytest.raises(KymographError, match="no contrast"):
+        contraction_rate(Kymograph(np.ones((5, 4)), np.arange(5.0), np.arange(4.0)))
+    with pytest.raises(KymographError, match="at least 3 frames"):
+        contraction_rate(Kymograph(np.eye(2, 4), np.arange(2.0), np.arange(4.0)))
+    with pytest.raises(KymographError, match="non-finite"):
+        contraction_rate(kymo._replace(data=np.where(kymo.data > 0.7, np.nan, kymo.data)))
+    with pytest.raises(KymographError, match="t_h"):
+        contraction_rate(kymo._replace(t_h=T_H[::-1]))
+    with pytest.raises(KymographError, match="must be a Kymograph"):
+        contraction_rate(np.eye(5))
+
+
+MAGIC = [b"", b"\x89PNG\r\n\x1a\n", b"II*\x00", b"MM\x00*", b"GIF89a", b"BM", b"\xff\xd8\xff"]
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")  # Pillow warns about corrupt EXIF
+@settings(
+    max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(head=st.sampled_from(MAGIC), body=st.binary(max_size=300))
+def test_fuzz_random_bytes_raise_only_kymograph_error(tmp_path, head, body):
+    path = tmp_path / "fuzz.img"
+    path.write_bytes(head + body)
+    try:
+        read_kymograph_image(path, pixel_size_um=1.0, frame_interval_min=1.0)
+    except KymographError:
+        pass
+
+
+_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True, width=32),
+    st.sampled_from([0.0, 1.0, np.nan]),
+)
+
+
+@settings(
+    max_examples=50, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    shape=st.tuples(st.integers(0, 7), st.integers(0, 9)),
+    data=st.data(),
+    as_image=st.booleans(),
+)
+def test_fuzz_small_arrays_raise_only_kymograph_error(tmp_path, shape, data, as_image):
+    n = shape[0] * shape[1]
+    kind = data.draw(st.sampled_from(["random", "constant", "nan", "binary"]))
+    if kind == "random":
+        arr = np.array(data.draw(st.lists(_values, min_size=n, max_size=n)), dtype=float)
+    elif kind == "constant":
+        arr = np.full(n, data.draw(_values))
+    elif kind == "nan":
+        arr = np.full(n, np.nan)
+    else:
+        arr = np.array(data.draw(st.lists(st.sampled_from([0.0, 1.0]), min_size=n, max_size=n)))
+    arr = arr.reshape(shape)
+    try:
+        if as_image and arr.size:
+            path = tmp_path / "fuzz.tif"
+            Image.fromarray(arr.astype(np.float32)).save(path)
+            kymo = read_kymograph_image(path, pixel_size_um=1.0, frame_interval_min=6.0)
+        else:
+            kymo = Kymograph(arr, np.arange(shape[0]) * 0.1, np.arange(shape[1]) * 1.0)
+        res = contraction_rate(kymo)
+        assert np.isfinite(res.rate_um_per_h) and res.n_aggregates >= 1
+    except KymographError:
+        pass
+
+
+# ---------------------------------------------------------------- CLI
+
+
+def test_cli_json_and_text(tmp_path, capsys):
+    path = _write(tmp_path / "k.png", _bands(ONE_BAND), 8)
+    args = [str(path), "--pixel-size", str(PX_UM), "--frame-interval", str(DT_MIN)]
+    assert rate_main([*args, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) >= {"rate_um_per_h", "stderr_um_per_h", "window_h", "n_frames", "n_aggregates"}
+    assert out["rate_um_per_h"] == pytest.approx(20.0, rel=0.02)
+    assert out["window_h"] == pytest.approx([0.0, 10.0]) and out["n_frames"] == 51
+    assert out["n_aggregates"] == 1 and out["stderr_um_per_h"] > 0
+    assert rate_main([*args, "--window", "2", "8", "--threshold", "0.4"]) == 0
+    text = capsys.readouterr().out
+    assert "µm/h" in text and "window: 2-8 h" in text
+    rate = float(text.split("contraction rate:")[1].split()[0])
+    assert rate == pytest.approx(20.0, rel=0.02)
+
+    dark = _write(tmp_path / "d.png", 1.0 - _bands(ONE_BAND), 8)
+    assert (
+        rate_main([str(dark), "--pixel-size", "2", "--frame-interval", "12", "--dark", "--json"])
+        == 0
+    )
+    assert json.loads(capsys.readouterr().out)["rate_um_per_h"] == pytest.approx(20, rel=0.02)
+
+
+def test_cli_errors_are_value_errors(tmp_path):
+    path = _write(tmp_path / "k.png", _bands(ONE_BAND), 8)
+    with pytest.raises(ValueError, match="--pixel-size"):
+        rate_main([str(path), "--pixel-size", "0", "--frame-interval", "12"])
+    with pytest.raises(ValueError, match="--frame-interval"):
+        rate_main([str(path), "--pixel-size", "2"])
+    with pytest.raises(ValueError, match="does not exist"):
+        rate_main([str(tmp_path / "nope.png"), "--pixel-size", "2", "--frame-interval", "12"])
+    with pytest.raises(ValueError, match="window"):
+        rate_main([str(path), "--pixel-size", "2", "--frame-interval", "12", "--window", "5", "1"])
