@@ -17,6 +17,7 @@ from ._simulate import (
     Carry,
     Frames,
     SimConfig,
+    _empty_frames,
     check_status,
     initial_carry,
     n_frames_for,
@@ -43,8 +44,8 @@ class Trajectory(NamedTuple):
 
 @cache
 def _jitted(config: SimConfig, n_frames: int, batched: bool):
-    def run(carry, params, t_first, n_valid):
-        return run_frames(carry, params, config, n_frames, t_first, n_valid)
+    def run(carry, params, frame0, n_valid):
+        return run_frames(carry, params, config, n_frames, frame0, n_valid)
 
     def init(state, params):
         return initial_carry(state, params, config)
@@ -53,6 +54,33 @@ def _jitted(config: SimConfig, n_frames: int, batched: bool):
         run = jax.vmap(run, in_axes=(0, 0, None, None))
         init = jax.vmap(init)
     return jax.jit(init), jax.jit(run)
+
+
+def carry_treedef(state: State, params: Params, config: SimConfig):
+    """Tree structure of the loop :class:`Carry` for ``state`` (to restore saved leaves)."""
+    init, _ = _jitted(config, 1, False)
+    return jax.tree_util.tree_structure(jax.eval_shape(init, state, _as_dtype(params, state)))
+
+
+def _as_dtype(params: Params, state: State) -> Params:
+    dtype = state.particles.r.dtype
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), params)
+
+
+def _normalise_schedule(params: Params, schedule, save_every: float, t_end: float):
+    """[(t_from, Params), ...] → sorted list of (first frame index, Params), validated."""
+    segs = [(0, params)]
+    for t_from, p in sorted(schedule or (), key=lambda tp: tp[0]):
+        validate_params(p)
+        f = t_from / save_every
+        if abs(f - round(f)) > 1e-9 or t_from < 0:
+            raise ValueError(
+                f"schedule time {t_from} must be >= 0 and a multiple of save_every="
+                f"{save_every} (parameters change only at frame times)"
+            )
+        if t_from <= t_end:
+            segs.append((int(round(f)), p))
+    return segs
 
 
 def simulate(
@@ -66,6 +94,8 @@ def simulate(
     chunk_frames: int = 16,
     on_chunk: Callable[[Frames, Carry], None] | None = None,
     check: bool = True,
+    schedule=None,
+    resume: tuple[Carry, int] | None = None,
 ) -> Trajectory:
     """Run the event-driven model from ``state`` (default: the paper's initial state).
 
@@ -75,39 +105,57 @@ def simulate(
         seed: seed of the default initial state and its PRNG key.
         n: number of particles of the default initial state.
         t_end: end time, units of 1/B (default 96 = 16 h).
-        config: static settings (mechanisms, solver, Δt cap, frame interval, ...).
+        config: static settings (mechanisms, solver, Δt cap, leap τ, frame interval, ...).
         chunk_frames: frames per jitted chunk; the host regains control (progress,
-            incremental output) after each chunk.
+            incremental output) after each chunk. Results do not depend on it.
         on_chunk: callback ``(frames_of_chunk, carry)`` after each chunk, e.g. to write
             output incrementally or update a progress bar.
         check: raise :class:`SimulationError` if a flag stopped the run.
+        schedule: optional piecewise-constant parameter schedule ``[(t_from, Params),
+            ...]``: from time ``t_from`` (time units, a multiple of ``save_every``) on,
+            the given parameters apply (e.g. F* lowered by an inhibitor). Parameters are
+            array leaves, so a change does not recompile.
+        resume: ``(carry, frames_done)`` from a saved run (see ``jaxnodule run
+            --resume``): continue from frame ``frames_done``; the result equals an
+            uninterrupted run bit for bit.
 
     Returns:
-        :class:`Trajectory` with frames at 0, save_every, …, ≤ t_end (host NumPy arrays).
+        :class:`Trajectory` with frames at 0, save_every, …, ≤ t_end (host NumPy arrays;
+        with ``resume``, only the frames from ``frames_done`` on).
     """
     validate_params(params)
     _validate_config(config, params)
     if t_end < 0 or not np.isfinite(t_end):
         raise ValueError(f"t_end={t_end} must be a finite time >= 0 (units of 1/B = 10 min)")
+    if chunk_frames < 1:
+        raise ValueError(f"chunk_frames={chunk_frames} must be >= 1")
     if state is None:
         state = init_state(seed, n, config.box, params)
-    params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, state.particles.r.dtype), params)
+    segs = _normalise_schedule(params, schedule, config.save_every, t_end)
+    for _, p in segs:
+        _validate_config(config, p)
     total = n_frames_for(t_end, config.save_every)
     init, run = _jitted(config, chunk_frames, False)
-    carry = init(state, params)
+    if resume is None:
+        carry = init(state, _as_dtype(params, state))
+        done = 0
+    else:
+        carry, done = resume
     chunks = []
-    done = 0
-    while done < total:
-        n_valid = min(chunk_frames, total - done)
-        t_first = jnp.asarray(done * config.save_every, state.particles.r.dtype)
-        carry, frames = run(carry, params, t_first, n_valid)
+    while done < total and not int(carry.status.error):
+        # the segment in force for the steps that lead to frame `done`: a change at
+        # frame f applies to the steps after frame f was saved
+        seg = max(i for i, (f, _) in enumerate(segs) if f < done or i == 0)
+        nxt = [f for f, _ in segs[1:] if f >= done]
+        last = min([total - 1] + nxt)  # a chunk never crosses a change
+        n_valid = min(chunk_frames, last - done + 1)
+        p = _as_dtype(segs[seg][1], state)
+        carry, frames = run(carry, p, jnp.asarray(done, jnp.int32), n_valid)
         frames = jax.tree_util.tree_map(lambda a, nv=n_valid: np.asarray(a)[:nv], frames)
         chunks.append(frames)
         done += n_valid
         if on_chunk is not None:
             on_chunk(frames, carry)
-        if int(carry.status.error):
-            break
     if check:
         check_status(carry)
     n_unc = int(carry.counters.geometry_uncertain)
@@ -119,7 +167,10 @@ def simulate(
             GeometryWarning,
             stacklevel=2,
         )
-    frames = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *chunks)
+    if chunks:
+        frames = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *chunks)
+    else:
+        frames = jax.tree_util.tree_map(np.asarray, _empty_frames(0, carry))
     return Trajectory(frames=frames, final=carry)
 
 
@@ -150,7 +201,7 @@ def simulate_ensemble(
     total = n_frames_for(t_end, config.save_every)
     init, run = _jitted(config, total, True)
     carry = init(states, params)
-    carry, frames = run(carry, params, jnp.asarray(0.0, dtype), total)
+    carry, frames = run(carry, params, jnp.asarray(0, jnp.int32), total)
     if check:
         for k in range(b):
             check_status(jax.tree_util.tree_map(lambda a, k=k: a[k], carry))

@@ -462,16 +462,20 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
 
 
 def run_frames(
-    carry: Carry, params: Params, config: SimConfig, n_frames: int, t_first, n_valid=None
+    carry: Carry, params: Params, config: SimConfig, n_frames: int, frame0, n_valid=None
 ):
-    """Advance until ``n_frames`` more frames are saved, the first at time ``t_first``.
+    """Advance until ``n_frames`` more frames are saved, the first being frame ``frame0``.
+
+    Frame f is at t = f · save_every, computed from the integer index so that the frame
+    times, and hence the trajectory, do not depend on how a run is split into chunks
+    (bit-for-bit resumable).
 
     Args:
         carry: loop state (from :func:`initial_carry` or a previous call).
         params: physical parameters (leaves; no recompilation when they change).
         config: static settings.
         n_frames: static number of frames to produce.
-        t_first: time of the first frame to save (≥ carry.state.t).
+        frame0: integer index of the first frame to save (its time ≥ carry.state.t).
         n_valid: dynamic number of frames to produce (≤ n_frames; default n_frames), so
             that a shorter last chunk reuses the same compiled loop.
 
@@ -496,7 +500,7 @@ def run_frames(
         carry, frames, k = c
         st = carry.state
         r = st.particles.r
-        t_frame = t_first + k * save_every
+        t_frame = (frame0 + k).astype(r.dtype) * save_every
         # a frame due now (t == t_frame) is saved before any further step
         key, k_tau, k_evt, k_noise = jax.random.split(st.key, 4)
 
@@ -652,6 +656,7 @@ def run_frames(
 
     k0 = jnp.zeros((), jnp.int32)
     # a frame due exactly at the current time is saved without stepping
+    t_first = jnp.asarray(frame0).astype(carry.state.t.dtype) * save_every
     due = jnp.abs(t_first - carry.state.t) <= 1e-12 * jnp.maximum(1.0, jnp.abs(t_first))
     frames = _save(frames, 0, carry, config, due)
     k0 = k0 + due.astype(jnp.int32)

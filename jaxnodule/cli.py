@@ -17,6 +17,27 @@ def _dispersion(argv: list[str]) -> int:
     return dispersion_main(argv)
 
 
+def _scenes(argv: list[str]) -> int:
+    import argparse
+
+    from ._scene import list_scenes, load_scene, scene_to_toml
+
+    ap = argparse.ArgumentParser(
+        prog="jaxnodule scenes", description="List the built-in scenes, or show one as TOML."
+    )
+    ap.add_argument("name", nargs="?", help="a scene to print in full")
+    args = ap.parse_args(argv)
+    if args.name:
+        print(scene_to_toml(load_scene(args.name)))
+        return 0
+    rows = list_scenes()
+    width = max(len(n) for n, _ in rows)
+    for name, desc in rows:
+        print(f"{name:{width}s}  {desc}")
+    print("\nrun one with `jaxnodule run NAME`; show it with `jaxnodule scenes NAME`")
+    return 0
+
+
 def _rate(argv: list[str]) -> int:
     from ._rate_cli import main as rate_main
 
@@ -25,6 +46,7 @@ def _rate(argv: list[str]) -> int:
 
 COMMANDS = {
     "run": (_run, "run the default paper scene (N=400, L=20, 16 h) or a scene file"),
+    "scenes": (_scenes, "list the built-in scenes (or print one as TOML)"),
     "rate": (_rate, "contraction rate (µm/h) of aggregates in a kymograph image"),
     "dispersion": (_dispersion, "continuum model: analytic and numeric growth rates s±(q)"),
 }
