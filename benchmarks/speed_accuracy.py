@@ -1,0 +1,225 @@
+"""Speed–accuracy trade of every numerical knob, against exact float64, in one run.
+
+Knobs: equilibrium tolerance, the Δt cap, the leap window τ (``SimConfig.leap_tau``) and
+float32 against float64. For every variant and seed the same initial state is run; seeds
+are interleaved across variants so that machine-load drift hits all variants alike.
+
+Error of an observable = |mean over seeds (variant) − mean over seeds (exact)| divided by
+the seed-to-seed standard deviation of the exact runs, averaged over the hourly frames
+(S(t), link count) or taken at the end (tension distribution: mean, std and 90 % quantile
+of active-link tensions; clusters: count and mean size). "Within noise" = error below the
+standard error of a difference of two means of n seeds, √(2/n) (0.5 for 8 seeds).
+
+Run:  python benchmarks/speed_accuracy.py [--n 100 --box 10 --hours 8 --seeds 8]
+      (writes docs/results/speed_accuracy.json and docs/speed_accuracy.png)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxnodule as jn  # noqa: E402
+from jaxnodule._clusters import clusters  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+DOCS = os.path.join(HERE, "..", "docs")
+
+
+def variants():
+    """(name, dtype, SimConfig kwargs). The first is the reference."""
+    return [
+        ("exact f64 tol1e-8", "f64", dict()),
+        ("tol 1e-6", "f64", dict(solver=jn.NewtonCG(tol=1e-6))),
+        ("tol 1e-4", "f64", dict(solver=jn.NewtonCG(tol=1e-4))),
+        ("dt_cap 0.1", "f64", dict(dt_cap=0.1)),
+        ("leap 0.05", "f64", dict(leap_tau=0.05)),
+        ("leap 0.2", "f64", dict(leap_tau=0.2)),
+        ("leap 0.5", "f64", dict(leap_tau=0.5)),
+        ("leap 1.0", "f64", dict(leap_tau=1.0)),
+        ("f32 exact tol1e-4", "f32", dict(solver=jn.NewtonCG(tol=1e-4))),
+        ("f32 leap 0.5", "f32", dict(solver=jn.NewtonCG(tol=1e-4), leap_tau=0.5)),
+    ]
+
+
+def observables(tr, box, per_hour):
+    f = tr.frames
+    idx = np.arange(per_hour, f.t.shape[0], per_hour)  # t = 0 is shared
+    act = f.active[-1]
+    ten = np.asarray(f.tension[-1], float)[act]
+    cl = clusters(np.asarray(f.r[-1], float), box)
+    return {
+        "S": np.asarray(f.S, float)[idx],
+        "links": np.asarray(f.n_links, float)[idx],
+        "tension_mean": float(ten.mean()),
+        "tension_std": float(ten.std()),
+        "tension_q90": float(np.quantile(ten, 0.9)),
+        "cluster_count": float(cl.count),
+        "cluster_mean_size": float(cl.mean_size) if cl.count else 0.0,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--n", type=int, default=100)
+    ap.add_argument("--box", type=float, default=10.0)
+    ap.add_argument("--hours", type=float, default=8.0)
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--only", default=None, help="comma-separated variant names")
+    ap.add_argument("--out", default=os.path.join(DOCS, "results", "speed_accuracy.json"))
+    args = ap.parse_args(argv)
+    p = jn.Params()
+    vs = variants()
+    if args.only:
+        keep = set(args.only.split(","))
+        vs = [v for v in vs if v[0] in keep or v is vs[0]]
+    t_end = args.hours * jn.PER_HOUR
+    configs, compile_s = {}, {}
+    for name, dt, kw in vs:
+        cfg = jn.SimConfig(box=args.box, **kw)
+        dtype = jnp.float32 if dt == "f32" else jnp.float64
+        st = jn.init_state(10_000, args.n, args.box, p, dtype=dtype)
+        t0 = time.perf_counter()
+        jn.simulate(p, st, t_end=1.0, config=cfg)  # compile (and a 1-frame run)
+        compile_s[name] = time.perf_counter() - t0
+        configs[name] = (cfg, dtype)
+    res = {name: {"wall": [], "steps": [], "events": [], "obs": []} for name, _, _ in vs}
+    for seed in range(args.seeds):
+        for name, _, _ in vs:
+            cfg, dtype = configs[name]
+            st = jn.init_state(seed, args.n, args.box, p, dtype=dtype)
+            t0 = time.perf_counter()
+            tr = jn.simulate(p, st, t_end=t_end, config=cfg)
+            res[name]["wall"].append(time.perf_counter() - t0)
+            c = tr.final.counters
+            res[name]["steps"].append(int(c.solves))
+            res[name]["events"].append(int(c.removals) + int(c.insertions))
+            res[name]["obs"].append(observables(tr, args.box, int(jn.PER_HOUR)))
+        print(f"seed {seed} done", flush=True)
+
+    ref = res[vs[0][0]]["obs"]
+
+    def stack(obs, key):
+        return np.array([o[key] for o in obs], float)
+
+    keys = [
+        "S",
+        "links",
+        "tension_mean",
+        "tension_std",
+        "tension_q90",
+        "cluster_count",
+        "cluster_mean_size",
+    ]
+    summary = []
+    for name, _, _ in vs:
+        r = res[name]
+        errs = {}
+        for key in keys:
+            a, b = stack(r["obs"], key), stack(ref, key)
+            spread = b.std(axis=0, ddof=1)
+            spread = np.where(spread > 0, spread, np.nan)
+            e = np.abs(a.mean(axis=0) - b.mean(axis=0)) / spread
+            errs[key] = float(np.nanmean(e))
+        summary.append(
+            {
+                "variant": name,
+                "compile_s": compile_s[name],
+                "wall_median_s": statistics.median(r["wall"]),
+                "steps_mean": float(np.mean(r["steps"])),
+                "events_mean": float(np.mean(r["events"])),
+                "errors_in_seed_sd": errs,
+                "max_error": float(np.nanmax(list(errs.values()))),
+                "S_end_mean": float(stack(r["obs"], "S")[:, -1].mean()),
+            }
+        )
+    w0 = summary[0]["wall_median_s"]
+    hdr = (
+        f"{'variant':20s} {'compile s':>9s} {'wall s':>8s} {'speedup':>8s} {'steps':>7s} "
+        f"{'events':>7s} {'S_end':>6s} " + " ".join(f"{k[:10]:>10s}" for k in keys) + "   max"
+    )
+    print(
+        f"\nN={args.n}, L={args.box}, {args.hours} h, {args.seeds} seeds; errors in units of "
+        f"the exact runs' seed-to-seed s.d. (noise level of a difference of means: "
+        f"{np.sqrt(2 / args.seeds):.2f})"
+    )
+    print(hdr)
+    for s in summary:
+        print(
+            f"{s['variant']:20s} {s['compile_s']:9.1f} {s['wall_median_s']:8.2f} "
+            f"{w0 / s['wall_median_s']:8.1f} {s['steps_mean']:7.0f} {s['events_mean']:7.0f} "
+            f"{s['S_end_mean']:6.2f} "
+            + " ".join(f"{s['errors_in_seed_sd'][k]:10.2f}" for k in keys)
+            + f"  {s['max_error']:5.2f}"
+        )
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
+    with open(args.out, "w") as fh:
+        json.dump(
+            {
+                "n": args.n,
+                "box": args.box,
+                "hours": args.hours,
+                "seeds": args.seeds,
+                "noise_level": float(np.sqrt(2 / args.seeds)),
+                "summary": summary,
+            },
+            fh,
+            indent=1,
+        )
+    print(f"wrote {args.out}")
+    plot(args.out, os.path.join(DOCS, "speed_accuracy.png"))
+
+
+def plot(json_path, png_path):
+    """Pareto plot: max error (seed s.d.) against wall time, from the saved results."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(json_path) as fh:
+        data = json.load(fh)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for s in data["summary"]:
+        ax.scatter(
+            s["wall_median_s"], s["max_error"], color="k" if "f32" not in s["variant"] else "C3"
+        )
+        ax.annotate(
+            s["variant"],
+            (s["wall_median_s"], s["max_error"]),
+            fontsize=7,
+            xytext=(3, 3),
+            textcoords="offset points",
+        )
+    ax.axhline(data["noise_level"], ls="--", color="0.5", lw=1)
+    ax.text(
+        ax.get_xlim()[0],
+        data["noise_level"],
+        " noise level √(2/n)",
+        va="bottom",
+        fontsize=7,
+        color="0.4",
+    )
+    ax.set_xscale("log")
+    ax.set_xlabel("wall time per run, s (median over seeds)")
+    ax.set_ylabel("max observable error / seed s.d.")
+    ax.set_title(
+        f"N={data['n']}, L={data['box']}, {data['hours']} h, {data['seeds']} seeds", fontsize=9
+    )
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=120)
+    plt.close(fig)
+    print(f"wrote {png_path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,158 @@
+"""``jaxnodule bench``: the default scene, timed against the NumPy/SciPy baseline in one run.
+
+Prints compile time, wall time, events/s, time per equilibrium solve and per
+energy+gradient evaluation for exact mode and the leap settings, and the same numbers for
+the plain NumPy/SciPy implementation of the same model (``benchmarks/baseline_numpy.py``,
+which needs scipy and a source checkout), with the ratios. Every number comes from this
+run; the machine is shared, so read the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import statistics
+import sys
+import time
+
+
+def _baseline_module():
+    here = os.path.dirname(os.path.abspath(__file__))
+    path = os.path.join(here, "..", "benchmarks", "baseline_numpy.py")
+    if not os.path.exists(path):
+        raise RuntimeError(
+            "the NumPy/SciPy baseline lives in benchmarks/baseline_numpy.py of a source "
+            "checkout; run `jaxnodule bench --no-baseline` or install from the repository"
+        )
+    spec = importlib.util.spec_from_file_location("_jn_baseline_numpy", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up here
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def build_parser():
+    ap = argparse.ArgumentParser(prog="jaxnodule bench", description=__doc__)
+    ap.add_argument("--hours", type=float, default=1.0, help="simulated hours (default 1)")
+    ap.add_argument("--n", type=int, default=400)
+    ap.add_argument("--box", type=float, default=20.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--leap-tau",
+        type=float,
+        action="append",
+        default=None,
+        help="leap windows to time (time units; repeatable; default 0.2 and 0.5)",
+    )
+    ap.add_argument("--no-baseline", action="store_true", help="skip the NumPy/SciPy run")
+    ap.add_argument("--json", default=None, help="also write the results to this file")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.hours <= 0:
+        raise ValueError(f"--hours={args.hours} must be > 0")
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+
+    from ._api import simulate
+    from ._energy import energy_fn, pack
+    from ._init import init_state
+    from ._params import PER_HOUR, Params
+    from ._simulate import SimConfig
+
+    p = Params()
+    t_end = args.hours * PER_HOUR
+    taus = args.leap_tau if args.leap_tau is not None else [0.2, 0.5]
+    rows = []
+    state = init_state(args.seed, args.n, args.box, p)
+    for tau in [0.0, *taus]:
+        cfg = SimConfig(box=args.box, leap_tau=tau)
+        t0 = time.perf_counter()
+        simulate(p, state, t_end=1.0, config=cfg)  # compiles init + the chunk loop
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        tr = simulate(p, state, t_end=t_end, config=cfg)
+        wall = time.perf_counter() - t0
+        c = tr.final.counters
+        ev = int(c.removals) + int(c.insertions)
+        solves = int(c.solves)
+        rows.append(
+            {
+                "variant": "jax exact" if tau == 0 else f"jax leap {tau:g}",
+                "compile_s": compile_s,
+                "wall_s": wall,
+                "events": ev,
+                "events_per_s": ev / wall,
+                "solves": solves,
+                "ms_per_solve_and_step": 1e3 * wall / solves,
+                "evals_per_solve": int(c.solver_evaluations) / solves,
+                "S_end": float(tr.frames.S[-1]),
+            }
+        )
+        print(f"  timed {rows[-1]['variant']}: {wall:.1f} s", file=sys.stderr, flush=True)
+    # one energy+gradient evaluation at the final state of the exact run (median of 50)
+    st = tr.final.state
+    e = energy_fn(SimConfig().mechanisms)
+    nb = tr.final.nbrs.idx
+    g = jax.jit(jax.grad(lambda x: e(x, st.particles, st.links, p, nb)))
+    x = pack(st.particles.r, st.particles.phi)
+    jax.block_until_ready(g(x))
+    ts = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        jax.block_until_ready(g(x))
+        ts.append(time.perf_counter() - t0)
+    eval_ms = 1e3 * statistics.median(ts)
+    base = None
+    if not args.no_baseline:
+        mod = _baseline_module()
+        b = mod.run_baseline(
+            seed=args.seed, n=args.n, box=args.box, t_end=t_end, params=p, state=None
+        )
+        base = {
+            "variant": "numpy/scipy baseline",
+            "wall_s": b["wall_s"],
+            "events": b["n_events"],
+            "events_per_s": b["events_per_s"],
+            "ms_per_solve": b["solve_ms_mean"],
+            "eval_ms": b["eval_ms_mean"],
+            "lbfgs_iter_mean": b["lbfgs_iter_mean"],
+        }
+    print(
+        f"\ndefault scene N={args.n}, L={args.box:g}, {args.hours:g} h simulated, seed "
+        f"{args.seed}, float64; jax devices {jax.devices()}"
+    )
+    print(
+        f"{'variant':22s} {'compile s':>9s} {'wall s':>8s} {'events':>7s} {'events/s':>9s} "
+        f"{'ms/step':>8s} {'evals/solve':>11s} {'vs baseline':>11s}"
+    )
+    for r in rows:
+        ratio = f"{base['wall_s'] / r['wall_s']:10.2f}x" if base else "-"
+        print(
+            f"{r['variant']:22s} {r['compile_s']:9.1f} {r['wall_s']:8.2f} {r['events']:7d} "
+            f"{r['events_per_s']:9.1f} {r['ms_per_solve_and_step']:8.2f} "
+            f"{r['evals_per_solve']:11.1f} {ratio:>11s}"
+        )
+    if base:
+        print(
+            f"{base['variant']:22s} {'-':>9s} {base['wall_s']:8.2f} {base['events']:7d} "
+            f"{base['events_per_s']:9.1f} {base['ms_per_solve']:8.2f} "
+            f"{base['lbfgs_iter_mean']:11.1f} {'1.00x':>11s}"
+        )
+    print(
+        f"energy+gradient evaluation (N={args.n}, with soft core): jax {eval_ms:.3f} ms"
+        + (f", numpy {base['eval_ms']:.3f} ms" if base else "")
+    )
+    print(
+        "ms/step = wall / (equilibrium solves): each step is one geometry update, one "
+        "event (or leap window) and one solve"
+    )
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"rows": rows, "baseline": base, "eval_ms": eval_ms}, fh, indent=1)
+    return 0
