@@ -98,7 +98,12 @@ def main(argv=None):
             cfg, dtype = configs[name]
             st = jn.init_state(seed, args.n, args.box, p, dtype=dtype)
             t0 = time.perf_counter()
-            tr = jn.simulate(p, st, t_end=t_end, config=cfg)
+            try:
+                tr = jn.simulate(p, st, t_end=t_end, config=cfg)
+            except jn.SimulationError as exc:
+                res[name].setdefault("failed", []).append(f"seed {seed}: {exc}")
+                print(f"  {name} seed {seed} FAILED: {exc}", flush=True)
+                continue
             res[name]["wall"].append(time.perf_counter() - t0)
             c = tr.final.counters
             res[name]["steps"].append(int(c.solves))
@@ -124,6 +129,9 @@ def main(argv=None):
     for name, _, _ in vs:
         r = res[name]
         errs = {}
+        if not r["obs"]:
+            summary.append({"variant": name, "failed": r.get("failed", [])})
+            continue
         for key in keys:
             a, b = stack(r["obs"], key), stack(ref, key)
             spread = b.std(axis=0, ddof=1)
@@ -140,6 +148,8 @@ def main(argv=None):
                 "errors_in_seed_sd": errs,
                 "max_error": float(np.nanmax(list(errs.values()))),
                 "S_end_mean": float(stack(r["obs"], "S")[:, -1].mean()),
+                "n_ok": len(r["obs"]),
+                "failed": r.get("failed", []),
             }
         )
     w0 = summary[0]["wall_median_s"]
@@ -154,12 +164,16 @@ def main(argv=None):
     )
     print(hdr)
     for s in summary:
+        if "wall_median_s" not in s:
+            print(f"{s['variant']:20s} all runs failed: {s['failed'][:1]}")
+            continue
         print(
             f"{s['variant']:20s} {s['compile_s']:9.1f} {s['wall_median_s']:8.2f} "
             f"{w0 / s['wall_median_s']:8.1f} {s['steps_mean']:7.0f} {s['events_mean']:7.0f} "
             f"{s['S_end_mean']:6.2f} "
             + " ".join(f"{s['errors_in_seed_sd'][k]:10.2f}" for k in keys)
             + f"  {s['max_error']:5.2f}"
+            + (f"  ({len(s['failed'])} failed)" if s["failed"] else "")
         )
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as fh:
@@ -190,6 +204,8 @@ def plot(json_path, png_path):
         data = json.load(fh)
     fig, ax = plt.subplots(figsize=(6, 4))
     for s in data["summary"]:
+        if "wall_median_s" not in s:
+            continue
         ax.scatter(
             s["wall_median_s"], s["max_error"], color="k" if "f32" not in s["variant"] else "C3"
         )

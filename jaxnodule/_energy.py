@@ -104,17 +104,33 @@ def substrate_energy(x: jax.Array, particles: Particles, k0, g0) -> jax.Array:
     )
 
 
-def repulsion_energy(x: jax.Array, neighbors: jax.Array, k_rep, d_core) -> jax.Array:
+class Pairs(NamedTuple):
+    """Sparse soft-core pairs, each unordered pair once: (P,) int arrays, padding = N."""
+
+    i: jax.Array
+    j: jax.Array
+
+
+def repulsion_energy(x: jax.Array, neighbors, k_rep, d_core) -> jax.Array:
     """Soft-core volume exclusion Σ_{pairs, d < d_core} k_rep (d_core − d)²/2; F0·d0.
 
     Args:
         x: (N, 3) degrees of freedom.
-        neighbors: (N, K) int neighbour indices, padded with N (out of range). Each pair
-            appears in both rows, hence the factor 1/2.
+        neighbors: either (N, K) int neighbour indices, padded with N (out of range),
+            where each pair appears in both rows (hence a factor 1/2), or :class:`Pairs`
+            listing each pair once (the compact form the simulation uses: a few pairs per
+            particle instead of K = 24 witnesses).
         k_rep: soft-core stiffness, F0/d0.
         d_core: core diameter, d0.
     """
     r, _ = unpack(x)
+    if isinstance(neighbors, Pairs):
+        n = r.shape[0]
+        i, j = neighbors.i, neighbors.j
+        valid = (i < n) & (j < n) & (i != j)
+        _, d, ok = _safe_separation(r, jnp.where(valid, i, 0), jnp.where(valid, j, 0), valid)
+        overlap = jnp.where(ok, jnp.maximum(d_core - d, 0.0), 0.0)
+        return 0.5 * k_rep * jnp.sum(overlap**2)
     n, kk = neighbors.shape
     i = jnp.repeat(jnp.arange(n), kk)
     j = neighbors.reshape(-1)

@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("scene", nargs="?", default="default", help="scene name or TOML file")
     ap.add_argument("--t-end", type=float, default=None, help="end time in hours")
     ap.add_argument("--seed", type=int, default=None, help="random seed (one run)")
+    ap.add_argument(
+        "--seeds", default=None, help="comma-separated seeds, overriding the scene's list"
+    )
     ap.add_argument("--n", type=int, default=None, help="number of particles N")
     ap.add_argument("--box", type=float, default=None, help="side length L in d0")
     ap.add_argument(
@@ -58,6 +61,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="frames per chunk written to disk (default 8)",
     )
     ap.add_argument("--resume", metavar="FILE", help="continue an interrupted run file")
+    ap.add_argument(
+        "--skip-complete",
+        action="store_true",
+        help="skip runs whose output file is already complete (continue a scan)",
+    )
+    ap.add_argument(
+        "--no-summary", action="store_true", help="do not write summary.json and figures"
+    )
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     return ap
 
@@ -89,6 +100,11 @@ def _scene_from_args(args):
         size["box"] = args.box
     if args.seed is not None:
         size["seeds"] = (args.seed,)
+    if args.seeds is not None:
+        try:
+            size["seeds"] = tuple(int(v) for v in args.seeds.split(","))
+        except ValueError:
+            raise SceneError(f"--seeds={args.seeds!r}: give integers like 0,1,2") from None
     out = scene.output
     if args.t_end is not None:
         if not args.t_end >= 0:
@@ -117,6 +133,15 @@ def _outputs(scene, runs, out_arg):
         os.path.join(folder, f"{(label or 'run').replace('=', '').replace(',', '_')}_seed{s}.npz")
         for label, s in runs
     ]
+
+
+def _is_complete(path: str) -> bool:
+    from ._output import read_run
+
+    try:
+        return bool(read_run(path).meta.get("complete"))
+    except ValueError:
+        return False
 
 
 def run_one(
@@ -282,6 +307,9 @@ def main(argv: list[str] | None = None) -> int:
         for (label, seed), out in zip(runs, outs, strict=True):
             if len(runs) > 1 and not args.quiet:
                 print(f"run {label or scene.name} seed {seed} -> {out}", file=sys.stderr)
+            if args.skip_complete and _is_complete(out):
+                print(f"{out} is complete; skipped")
+                continue
             run_one(
                 subs[label],
                 seed,
@@ -290,6 +318,15 @@ def main(argv: list[str] | None = None) -> int:
                 chunk_frames=args.chunk_frames or 8,
                 quiet=args.quiet,
             )
+        if not args.no_summary:
+            from ._figures import summarize_scene
+
+            folder = os.path.dirname(os.path.abspath(outs[0]))
+            prefix = "" if len(runs) > 1 else os.path.splitext(os.path.basename(outs[0]))[0] + "_"
+            summarize_scene(
+                scene, [(lab, s, o) for (lab, s), o in zip(runs, outs, strict=True)], folder, prefix
+            )
+            print(f"wrote {os.path.join(folder, prefix + 'summary.json')} and figures")
     except KeyboardInterrupt:
         sys.stderr.write(
             "\ninterrupted: every finished chunk is saved; continue with "

@@ -38,7 +38,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._energy import Mechanisms, link_tension, pack
+from ._energy import Mechanisms, Pairs, link_tension, pack
 from ._equilibrium import equilibrate
 from ._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
 from ._minimise import NewtonCG
@@ -56,8 +56,9 @@ _ERROR_TEXT = {
     ERR_LINK_CAPACITY: "the link table is full: an insertion found no free slot; rerun with "
     "a larger link capacity (init_state(capacity=...))",
     ERR_GEOMETRY: "the neighbour search overflowed: a grid cell held more than "
-    "SimConfig.cell_capacity particles, or a particle left the grid (box + 0.5 d0); rerun "
-    "with a larger SimConfig(cell_capacity=...) or box",
+    "SimConfig.cell_capacity particles, a particle left the grid (box + 0.5 d0), or the "
+    "soft-core pair list held more than SimConfig.pair_capacity pairs per particle; rerun "
+    "with a larger SimConfig(cell_capacity=..., pair_capacity=...) or box",
     ERR_EQUILIBRIUM: "the mechanical equilibrium did not converge to the tolerance; raise "
     "SimConfig.solver max_iter or relax its tol",
     ERR_NONFINITE: "a non-finite value (NaN/inf) appeared in positions, rest lengths or tensions",
@@ -94,6 +95,11 @@ class SimConfig(NamedTuple):
             over a window are exact for frozen rates; the error is that rates do not
             respond to events and tension changes inside the window (O(τ)). Measured in
             ``benchmarks/speed_accuracy.py``.
+        pair_capacity: soft-core pair slots per particle. Pairs closer than
+            d_core + 0.3 d0 are taken from the witness list before each solve (measured
+            1.6 per particle in the nodules at 8 h); the list is rebuilt, and the solve
+            continued, if a particle moved more than 0.15 d0 during it. Overflow stops
+            the run with a flag.
     """
 
     box: float = 20.0
@@ -107,6 +113,7 @@ class SimConfig(NamedTuple):
     grid_cell: float = 3.0
     skin: float = 0.2
     leap_tau: float = 0.0
+    pair_capacity: int = 4
 
 
 class Counters(NamedTuple):
@@ -424,24 +431,91 @@ def _empty_frames(n_frames: int, carry: Carry) -> Frames:
     )
 
 
+# A particle may move this far (d0) during one solve before its soft-core pair list is
+# rebuilt and the solve continued: pairs are listed out to d_core + 2 · margin.
+_PAIR_MARGIN = 0.15
+
+
+def repulsion_pairs(r, idx, cutoff, capacity: int):
+    """Witness-list pairs closer than ``cutoff``, each unordered pair once, compacted.
+
+    Args:
+        r: (N, 2) positions, d0.
+        idx: (N, K) witness list (padding N).
+        cutoff: pair distance cutoff, d0.
+        capacity: static number of pair slots P.
+
+    Returns:
+        (:class:`~jaxnodule._energy.Pairs` of shape (P,), overflow flag).
+    """
+    n, kk = idx.shape
+    i = jnp.repeat(jnp.arange(n, dtype=jnp.int32), kk)
+    j = idx.reshape(-1).astype(jnp.int32)
+    valid = j < n
+    jj = jnp.where(valid, j, 0)
+    d2 = jnp.sum((r[jj] - r[i]) ** 2, axis=-1)
+    # from row i if i < j, or if i is missing from row j (witness lists are not symmetric)
+    in_other = jnp.any(idx[jj] == i[:, None], axis=1)
+    keep = valid & (d2 < cutoff**2) & ((i < j) | ~in_other)
+    (sel,) = jnp.nonzero(keep, size=capacity, fill_value=n * kk)
+    ok = sel < n * kk
+    sel = jnp.minimum(sel, n * kk - 1)
+    pairs = Pairs(jnp.where(ok, i[sel], n), jnp.where(ok, j[sel], n))
+    return pairs, jnp.sum(keep) > capacity
+
+
 def _equilibrate(state: State, params, config: SimConfig, nbrs):
+    """Equilibrium solve; with the soft core, on a compact pair list kept valid.
+
+    Returns:
+        (particles, info, pair_problem): ``pair_problem`` flags a pair-list overflow or a
+        solve that kept moving particles farther than the list covers.
+    """
     m = config.mechanisms
-    neighbors = nbrs.idx if m.repulsion else None
-    particles, info = equilibrate(
-        state.particles, state.links, params, m, neighbors=neighbors, solver=config.solver
+    if not m.repulsion:
+        particles, info = equilibrate(
+            state.particles, state.links, params, m, neighbors=None, solver=config.solver
+        )
+        return particles, info, jnp.array(False)
+    n = state.particles.r.shape[0]
+    cap = config.pair_capacity * n
+    cutoff = params.d_core + 2 * _PAIR_MARGIN
+
+    def solve(particles):
+        pairs, over = repulsion_pairs(particles.r, nbrs.idx, cutoff, cap)
+        p2, info = equilibrate(
+            particles, state.links, params, m, neighbors=pairs, solver=config.solver
+        )
+        moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
+        return p2, info, over, moved > _PAIR_MARGIN**2
+
+    def cond(c):
+        _, _, _, stale, tries, _ = c
+        return stale & (tries < 5)
+
+    def body(c):
+        particles, _, over, _, tries, evals = c
+        p2, info, o2, stale = solve(particles)
+        return p2, info, over | o2, stale, tries + 1, evals + info.evaluations
+
+    p1, info1, over1, stale1 = solve(state.particles)
+    particles, info, over, stale, _, evals = jax.lax.while_loop(
+        cond, body, (p1, info1, over1, stale1, jnp.ones((), jnp.int32), info1.evaluations)
     )
-    return particles, info
+    return particles, info._replace(evaluations=evals), over | stale
 
 
 def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     """Equilibrate the initial state and set up counters (jittable)."""
     grid = make_grid(config)
     nbrs = _build(state.particles.r, config, grid) if grid else None
-    particles, info = _equilibrate(state, params, config, nbrs)
+    particles, info, pair_bad = _equilibrate(state, params, config, nbrs)
     state = state._replace(particles=particles)
     x = pack(particles.r, particles.phi)
     zero = jnp.zeros((), jnp.int32)
-    err = jnp.where(info.converged, 0, ERR_EQUILIBRIUM).astype(jnp.int32)
+    err = (
+        jnp.where(info.converged, 0, ERR_EQUILIBRIUM) | jnp.where(pair_bad, ERR_GEOMETRY, 0)
+    ).astype(jnp.int32)
     return Carry(
         state=state,
         nbrs=nbrs,
@@ -615,7 +689,7 @@ def run_frames(
 
         st = st._replace(particles=particles, links=links, key=key)
         st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
-        particles, info = _equilibrate(st, params, config, nbrs)
+        particles, info, pair_bad = _equilibrate(st, params, config, nbrs)
         st = st._replace(particles=particles)
         x = pack(particles.r, particles.phi)
         tension = link_tension(x, st.links, params.k)
@@ -627,7 +701,7 @@ def run_frames(
         )
         err = (
             jnp.where(overflow, ERR_LINK_CAPACITY, 0)
-            | jnp.where(geom_bad, ERR_GEOMETRY, 0)
+            | jnp.where(geom_bad | pair_bad, ERR_GEOMETRY, 0)
             | jnp.where(info.converged, 0, ERR_EQUILIBRIUM)
             | jnp.where(finite, 0, ERR_NONFINITE)
         ).astype(jnp.int32)

@@ -1,0 +1,249 @@
+"""Scene summaries: the figures and the JSON numbers behind them, averaged over seeds.
+
+After ``jaxnodule run SCENE`` has written one run file per (scan label, seed), this module
+reads them back and writes ``summary.json`` plus figures next to them. What is measured
+follows the scene's purpose (its name), each in the spirit of one of the paper's figures:
+
+* ``paper_time_course`` (Fig. model_dev): snapshots at ``output.snapshots_h`` with links
+  coloured by tension; S, link count, cell-free fraction and cluster count there.
+* ``paper_target_force`` (Figs. param a, Ftgt): S(t) per F*; the time to reach S = 1.5;
+  morphologies at equal S, and the *edge contrast* (density next to cell-free areas over
+  density far from them, :func:`jaxnodule.edge_contrast`) there: > 1 means dense
+  clusters line the holes (the paper's F* < F0 morphology).
+* ``paper_adhesion`` (Figs. param b, adhAdj): per α, cluster count, mean cluster size,
+  centroid spacing and the characteristic spacing of the density field at the end.
+* ``rock_inhibitor`` (Fig. dev_ROCK): cluster radius of gyration, footprint area and count
+  against time, with the inhibitor period marked; S(t).
+* anything else: S(t) and link count per label.
+
+Every number is a mean over seeds with its standard deviation (``*_sd``) and the per-seed
+values, so claims can be checked against the seed-to-seed spread.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from ._clusters import characteristic_spacing, clusters, edge_contrast, hole_fraction
+from ._output import read_run
+from ._params import PER_HOUR
+
+S_LEVEL = 1.5  # "patterned": S of 1.5 (the initial RSA layer has S ≈ 0.8)
+
+
+def _mean_sd(values):
+    v = np.asarray(values, float)
+    ok = np.isfinite(v)
+    if not ok.any():
+        return None, None
+    return float(np.mean(v[ok])), (float(np.std(v[ok], ddof=1)) if ok.sum() > 1 else 0.0)
+
+
+def _time_to(S, t_h, level):
+    hit = np.nonzero(np.asarray(S) >= level)[0]
+    return float(t_h[hit[0]]) if hit.size else float("nan")
+
+
+def _group(runs):
+    """{label: [RunFile, ...]} in scan order."""
+    out: dict = {}
+    for label, _seed, path in runs:
+        out.setdefault(label, []).append(read_run(path))
+    return out
+
+
+def _series(rfs, name):
+    n = min(rf.frames.t.shape[0] for rf in rfs)
+    return np.stack([np.asarray(getattr(rf.frames, name), float)[:n] for rf in rfs]), n
+
+
+def _plot_S(ax, groups, title):
+    for label, rfs in groups.items():
+        S, n = _series(rfs, "S")
+        t_h = np.asarray(rfs[0].frames.t[:n], float) / PER_HOUR
+        m, sd = S.mean(0), S.std(0)
+        ax.plot(t_h, m, label=label or "run")
+        ax.fill_between(t_h, m - sd, m + sd, alpha=0.2)
+    ax.set_xlabel("t (h)")
+    ax.set_ylabel("S (density s.d.)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+
+
+def _draw(ax, rf, k, box, title):
+    from ._plot import plot_configuration
+
+    f = rf.frames
+    plot_configuration(
+        ax,
+        f.r[k],
+        f.link_i[k],
+        f.link_j[k],
+        f.active[k],
+        f.tension[k],
+        rf.fixed,
+        box,
+        title=title,
+    )
+
+
+def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
+    """Write ``summary.json`` and figures for the runs of a scene.
+
+    Args:
+        scene: the :class:`~jaxnodule.Scene` that was run.
+        runs: list of ``(label, seed, path)`` of its run files.
+        folder: where to write ``summary.json`` and the PNG figures.
+        prefix: prepended to the file names (for single runs sharing a folder).
+
+    Returns:
+        The summary dict (also written as JSON).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(folder, exist_ok=True)
+    groups = _group(runs)
+    box = scene.box
+    summary: dict = {"scene": scene.name, "n": scene.n, "box": box, "labels": {}}
+    kind = scene.name
+    for label, rfs in groups.items():
+        S, n = _series(rfs, "S")
+        links, _ = _series(rfs, "n_links")
+        t_h = np.asarray(rfs[0].frames.t[:n], float) / PER_HOUR
+        entry = {
+            "seeds": [rf.meta["seed"] for rf in rfs],
+            "t_h": t_h.tolist(),
+            "S_mean": S.mean(0).tolist(),
+            "S_sd": (S.std(0, ddof=1) if len(rfs) > 1 else 0 * S[0]).tolist(),
+            "n_links_mean": links.mean(0).tolist(),
+            "S_end": _mean_sd(S[:, -1]),
+            "t_to_S_h": _mean_sd([_time_to(s, t_h, S_LEVEL) for s in S]),
+            "t_to_S_per_seed": [_time_to(s, t_h, S_LEVEL) for s in S],
+        }
+        r_end = [np.asarray(rf.frames.r[n - 1], float) for rf in rfs]
+        cl = [clusters(r, box) for r in r_end]
+        entry["end"] = {
+            "cluster_count": _mean_sd([c.count for c in cl]),
+            "cluster_mean_size": _mean_sd([c.mean_size for c in cl]),
+            "cluster_spacing": _mean_sd([c.spacing for c in cl]),
+            "characteristic_spacing": _mean_sd([characteristic_spacing(r, box) for r in r_end]),
+            "hole_fraction": _mean_sd([hole_fraction(r, box) for r in r_end]),
+            "edge_contrast": _mean_sd([edge_contrast(r, box) for r in r_end]),
+        }
+        summary["labels"][label] = entry
+
+    figs = []
+    if kind == "paper_time_course" and scene.output.snapshots_h:
+        rf = next(iter(groups.values()))[0]
+        snaps = list(scene.output.snapshots_h)
+        fig, axes = plt.subplots(1, len(snaps), figsize=(3.2 * len(snaps), 3.4))
+        per = []
+        for ax, th in zip(np.atleast_1d(axes), snaps, strict=True):
+            k = int(round(th * PER_HOUR / (rf.frames.t[1] - rf.frames.t[0])))
+            k = min(k, rf.frames.t.shape[0] - 1)
+            _draw(ax, rf, k, box, f"t = {th:g} h, S = {float(rf.frames.S[k]):.2f}")
+            vals = []
+            for r2 in next(iter(groups.values())):
+                rr = np.asarray(r2.frames.r[k], float)
+                vals.append(
+                    (float(r2.frames.S[k]), hole_fraction(rr, box), clusters(rr, box).count)
+                )
+            v = np.array(vals, float)
+            per.append(
+                {
+                    "t_h": th,
+                    "S": _mean_sd(v[:, 0]),
+                    "hole_fraction": _mean_sd(v[:, 1]),
+                    "cluster_count": _mean_sd(v[:, 2]),
+                }
+            )
+        summary["snapshots"] = per
+        figs.append(("time_course.png", fig))
+    if kind == "paper_target_force":
+        # morphologies at equal S: the level every label reaches (80 % of the lowest
+        # final mean S), in the first seed's run
+        finals = [e["S_end"][0] for e in summary["labels"].values()]
+        level = 0.8 * min(finals)
+        fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.4))
+        eq = {}
+        for ax, (label, rfs) in zip(np.atleast_1d(axes), groups.items(), strict=True):
+            ks = [int(np.argmax(np.asarray(rf.frames.S) >= level)) for rf in rfs]
+            contrast = [
+                edge_contrast(np.asarray(rf.frames.r[k], float), box)
+                for rf, k in zip(rfs, ks, strict=True)
+            ]
+            eq[label] = {
+                "S_level": level,
+                "t_h": _mean_sd(
+                    [float(rf.frames.t[k]) / PER_HOUR for rf, k in zip(rfs, ks, strict=True)]
+                ),
+                "edge_contrast": _mean_sd(contrast),
+                "edge_contrast_per_seed": contrast,
+            }
+            _draw(ax, rfs[0], ks[0], box, f"{label}: S = {float(rfs[0].frames.S[ks[0]]):.2f}")
+        summary["equal_S"] = eq
+        figs.append(("morphology_equal_S.png", fig))
+    if kind == "rock_inhibitor":
+        thr = 1.5 * scene.n / box**2  # fixed density threshold: comparable over time
+        spread = {}
+        fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+        for label, rfs in groups.items():
+            n = min(rf.frames.t.shape[0] for rf in rfs)
+            t_h = np.asarray(rfs[0].frames.t[:n], float) / PER_HOUR
+            step = max(1, int(round(PER_HOUR / (rfs[0].frames.t[1] - rfs[0].frames.t[0]))))
+            ks = np.arange(0, n, step)
+            rg = np.array(
+                [
+                    [
+                        clusters(
+                            np.asarray(rf.frames.r[k], float), box, density_threshold=thr
+                        ).mean_rg
+                        for k in ks
+                    ]
+                    for rf in rfs
+                ]
+            )
+            area = np.array(
+                [
+                    [
+                        clusters(
+                            np.asarray(rf.frames.r[k], float), box, density_threshold=thr
+                        ).mean_area
+                        for k in ks
+                    ]
+                    for rf in rfs
+                ]
+            )
+            spread[label or "run"] = {
+                "t_h": t_h[ks].tolist(),
+                "mean_rg": np.nanmean(rg, 0).tolist(),
+                "mean_area": np.nanmean(area, 0).tolist(),
+            }
+            ax[0].plot(t_h[ks], np.nanmean(rg, 0), label=label or "run")
+            ax[1].plot(t_h[ks], np.nanmean(area, 0), label=label or "run")
+        for step_ in scene.schedule:
+            for a in ax:
+                a.axvspan(step_.t_start_h, step_.t_end_h, color="0.85", zorder=0)
+        ax[0].set_ylabel("cluster radius of gyration (d0)")
+        ax[1].set_ylabel("cluster footprint area (d0²)")
+        for a in ax:
+            a.set_xlabel("t (h)")
+        summary["spread"] = spread
+        figs.append(("nodule_spread.png", fig))
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    _plot_S(ax, groups, scene.description or scene.name)
+    figs.append(("S_t.png", fig))
+    for name, f in figs:
+        f.tight_layout()
+        f.savefig(os.path.join(folder, prefix + name), dpi=110)
+        plt.close(f)
+    summary["figures"] = [prefix + name for name, _ in figs]
+    with open(os.path.join(folder, prefix + "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=1, allow_nan=True)
+    return summary

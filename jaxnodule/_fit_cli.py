@@ -1,0 +1,205 @@
+"""``jaxnodule fit``: fit F*, α, C of the particle model to measured contraction rates."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from ._fit import FitError
+
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="jaxnodule fit",
+        description="Fit the particle-model parameters F* (target tension), alpha (anchor "
+        "drift) and C (rest-length feedback) to measured aggregate contraction rates "
+        "(µm/h) by gradient descent through the continuum model (route a), with Laplace "
+        "uncertainties and the identified parameter combinations. Inputs: CSV files "
+        "'condition,rate,error[,overrides...]' and/or kymograph images (PNG/TIFF; each "
+        "image is measured like 'jaxnodule rate' and becomes one condition).",
+    )
+    ap.add_argument("inputs", nargs="+", metavar="DATA.csv|IMAGE", help="rates CSV or images")
+    ap.add_argument(
+        "--route",
+        default="continuum",
+        choices=("continuum", "particle"),
+        help="forward model (default continuum; particle is not implemented yet)",
+    )
+    ap.add_argument(
+        "--init",
+        action="append",
+        default=[],
+        metavar="NAME=V[,NAME=V]",
+        help="starting values, e.g. F_star=2,alpha=0.1,C=0.1667 (default: Params defaults)",
+    )
+    ap.add_argument(
+        "--fit",
+        default="F_star,alpha,C",
+        metavar="NAMES",
+        help="comma-separated fitted parameters (default F_star,alpha,C; k may be added)",
+    )
+    ap.add_argument(
+        "--fix",
+        action="append",
+        default=[],
+        metavar="NAME=V[,NAME=V]",
+        help="values of parameters that are not fitted (default: Params defaults, k=10)",
+    )
+    ap.add_argument("--optimizer", default="lbfgs", choices=("lbfgs", "adam"))
+    ap.add_argument("--steps", type=int, default=None, help="iteration limit")
+    ap.add_argument("--lr", type=float, default=None, help="learning rate (adam; lbfgs: none)")
+    ap.add_argument("--gtol", type=float, default=1e-3, help="gradient tolerance (log space)")
+    ap.add_argument("--json", action="store_true", help="print a JSON object on stdout")
+    ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    img = ap.add_argument_group("images")
+    img.add_argument("--pixel-size", type=float, metavar="UM", help="pixel size, µm")
+    img.add_argument("--frame-interval", type=float, metavar="MIN", help="time between rows, min")
+    img.add_argument(
+        "--dark", action="store_true", default=None, help="aggregate darker than background"
+    )
+    mod = ap.add_argument_group("continuum model (ContinuumSetup)")
+    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 64)")
+    mod.add_argument("--n-frames", type=int, default=None, help="frames per rate window (25)")
+    mod.add_argument("--domain-um", type=float, default=None, help="domain length, µm (200)")
+    mod.add_argument(
+        "--width-um", type=float, default=None, help="default aggregate width, µm (100)"
+    )
+    mod.add_argument(
+        "--window",
+        nargs=2,
+        type=float,
+        default=None,
+        metavar=("T0_H", "T1_H"),
+        help="default rate window, hours after formation (0 4)",
+    )
+    mod.add_argument(
+        "--linear-stress",
+        action="store_true",
+        help="the paper's sigma* = F* rho instead of the saturating law (see docs/fitting.md)",
+    )
+    return ap
+
+
+def parse_assignments(items: list[str], option: str) -> dict[str, float]:
+    """``["F_star=2,alpha=0.1", "C=0.2"]`` -> dict; FitError on malformed entries."""
+    out: dict[str, float] = {}
+    for item in items:
+        for part in item.split(","):
+            part = part.strip()
+            if not part:
+                continue
+            if "=" not in part:
+                raise FitError(f"{option} expects NAME=VALUE[,NAME=VALUE], got {part!r}.")
+            name, _, text = part.partition("=")
+            name = name.strip()
+            try:
+                value = float(text)
+            except ValueError:
+                raise FitError(f"{option} {name}: {text!r} is not a number.") from None
+            if not (math.isfinite(value) and value > 0):
+                raise FitError(f"{option} {name}={text}: the value must be a finite number > 0.")
+            out[name] = value
+    return out
+
+
+def load_inputs(paths, *, pixel_size_um=None, frame_interval_min=None, dark=None):
+    """CSV files and kymograph images -> one RateData."""
+    from ._fit import concat_rate_data, rates_from_images, read_rates_csv
+
+    datasets, images = [], []
+    for p in paths:
+        if Path(p).suffix.lower() in IMAGE_SUFFIXES:
+            images.append(p)
+        else:
+            datasets.append(read_rates_csv(p))
+    if images:
+        datasets.append(
+            rates_from_images(
+                images,
+                pixel_size_um=pixel_size_um,
+                frame_interval_min=frame_interval_min,
+                dark=dark,
+            )
+        )
+    return datasets[0] if len(datasets) == 1 else concat_rate_data(*datasets)
+
+
+def _setup(args):
+    from ._fit import ContinuumSetup
+
+    kw = {}
+    if args.n_cells is not None:
+        kw["n_cells"] = args.n_cells
+    if args.n_frames is not None:
+        kw["n_frames"] = args.n_frames
+    if args.domain_um is not None:
+        kw["domain_um"] = args.domain_um
+    if args.width_um is not None:
+        kw["width_um"] = args.width_um
+    if args.window is not None:
+        kw["t0_h"], kw["t1_h"] = args.window
+    if args.linear_stress:
+        kw["rho_sat"] = None
+    return ContinuumSetup(**kw).validate()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Runs ``jaxnodule fit``; returns the exit status.
+
+    Raises:
+        FitError: (a ``ValueError``) for unreadable data and bad options;
+            NotImplementedError (a ``RuntimeError``) for ``--route particle``. The
+            ``jaxnodule`` dispatcher prints them as ``jaxnodule fit: error: ...``.
+    """
+    args = build_parser().parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from ._fit import fit
+
+    init = parse_assignments(args.init, "--init")
+    fixed = parse_assignments(args.fix, "--fix")
+    setup = _setup(args)
+    data = load_inputs(
+        args.inputs,
+        pixel_size_um=args.pixel_size,
+        frame_interval_min=args.frame_interval,
+        dark=args.dark,
+    )
+    res = fit(
+        data,
+        route=args.route,
+        init=init or None,
+        fit=args.fit,
+        fixed=fixed or None,
+        setup=setup,
+        optimizer=args.optimizer,
+        steps=args.steps,
+        lr=args.lr,
+        gtol=args.gtol,
+        progress=not args.quiet,
+    )
+    if args.json:
+        out = res.to_dict()
+        out["data"] = {
+            "source": data.source,
+            "conditions": list(data.condition),
+            "rate_um_per_h": [float(v) for v in data.rate],
+            "error_um_per_h": [float(v) for v in data.error],
+            "overrides": [dict(o) for o in data.overrides],
+        }
+        out["setup"] = {k: v for k, v in setup._asdict().items()}
+        print(json.dumps(out, indent=2))
+        return 0
+    print(res.summary())
+    print("conditions (rates in µm/h):")
+    print(f"  {'condition':>16s} {'rate':>9s} {'± error':>9s} {'model':>9s} {'resid':>7s}")
+    for c, r, e, m, z in zip(
+        data.condition, data.rate, data.error, res.predictions, res.residuals, strict=True
+    ):
+        print(f"  {c:>16s} {r:9.4g} {e:9.3g} {m:9.4g} {z:7.2f}")
+    return 0
