@@ -236,6 +236,31 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
             a.set_xlabel("t (h)")
         summary["spread"] = spread
         figs.append(("nodule_spread.png", fig))
+    kymos = []
+    for li, line in enumerate(scene.output.kymograph_lines):
+        from ._kymograph import particle_kymograph, save_kymograph
+        from ._rate import KymographError, contraction_rate
+
+        for label, rfs in groups.items():
+            rf = rfs[0]
+            ky = particle_kymograph(rf.frames, **line._asdict())
+            tag = f"{prefix}kymograph{li + 1}_{(label or 'run').replace('=', '')}"
+            save_kymograph(ky, os.path.join(folder, tag + ".tif"))
+            save_kymograph(ky, os.path.join(folder, tag + ".png"), axes=True)
+            entry = {"line": li + 1, "label": label, "seed": rf.meta["seed"], "file": tag + ".tif"}
+            try:
+                rr = contraction_rate(ky)
+                entry.update(
+                    rate_um_per_h=rr.rate_um_per_h,
+                    stderr_um_per_h=rr.stderr_um_per_h,
+                    window_h=list(rr.t_window_h),
+                    n_aggregates=rr.n_aggregates,
+                )
+            except KymographError as exc:  # e.g. no aggregate on this line yet
+                entry["rate_error"] = str(exc)
+            kymos.append(entry)
+    if kymos:
+        summary["kymographs"] = kymos
     fig, ax = plt.subplots(figsize=(5, 3.4))
     _plot_S(ax, groups, scene.description or scene.name)
     figs.append(("S_t.png", fig))

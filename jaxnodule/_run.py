@@ -106,6 +106,15 @@ def _scene_from_args(args):
         except ValueError:
             raise SceneError(f"--seeds={args.seeds!r}: give integers like 0,1,2") from None
     out = scene.output
+    if args.box is not None and args.box != scene.box and out.kymograph_lines:
+        # kymograph lines are drawn in the scene's box; keep them in place relative to it
+        f = args.box / scene.box
+        out = out._replace(
+            kymograph_lines=tuple(
+                ln._replace(origin=(ln.origin[0] * f, ln.origin[1] * f), length=ln.length * f)
+                for ln in out.kymograph_lines
+            )
+        )
     if args.t_end is not None:
         if not args.t_end >= 0:
             raise SceneError(f"--t-end={args.t_end} must be >= 0 hours")

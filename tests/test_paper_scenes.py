@@ -1,0 +1,76 @@
+"""The built-in paper scenes run from the CLI and show the paper's trends (reduced size).
+
+Reduced size: N = 100 in L = 10 d0 (the paper's density), 2 seeds, leap mode τ = 0.5
+(docs/speed_accuracy.md: within the seed-to-seed spread of exact mode) so that each
+scan costs seconds. Claims are asserted as differences of seed means larger than twice
+their standard error (an ordering that holds by chance with probability < 3 %), or, where
+the effect is large, as plain orderings of the means; the full-size numbers come from the
+documented commands (docs/scenes.md).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from jaxnodule._run import main as run_main
+
+SMALL = ["--n", "100", "--box", "10", "--seeds", "0,1", "--leap-tau", "0.5", "--quiet"]
+
+
+def _run(scene, tmp_path, *extra):
+    out = tmp_path / scene
+    assert run_main([scene, *SMALL, *extra, "--out", str(out)]) == 0
+    return json.loads((out / "summary.json").read_text()), out
+
+
+def _diff_z(a, b):
+    """(mean_a − mean_b) / s.e. of the difference, from [mean, sd] pairs of 2 seeds."""
+    (ma, sa), (mb, sb) = a, b
+    return (ma - mb) / max(np.sqrt((sa**2 + sb**2) / 2), 1e-12)
+
+
+@pytest.mark.slow
+def test_paper_target_force_patterns_faster_for_larger_target_tension(tmp_path):
+    s, out = _run("paper_target_force", tmp_path, "--t-end", "5")
+    lab = s["labels"]
+    S_end = {k: v["S_end"] for k, v in lab.items()}
+    # Fig. param a: S grows faster the larger F*/F0
+    assert _diff_z(S_end["F_star=4"], S_end["F_star=1"]) > 2, S_end
+    assert _diff_z(S_end["F_star=2"], S_end["F_star=0.5"]) > 2, S_end
+    means = [S_end[f"F_star={f}"][0] for f in ("4", "2", "1", "0.5")]
+    assert means == sorted(means, reverse=True), means
+    for name in ("S_t.png", "morphology_equal_S.png"):
+        assert (out / name).stat().st_size > 5_000
+
+
+@pytest.mark.slow
+def test_paper_adhesion_smaller_alpha_gives_smaller_closer_clusters(tmp_path):
+    s, out = _run("paper_adhesion", tmp_path, "--t-end", "6")
+    lab = s["labels"]
+    end = {k.split(",")[0]: v["end"] for k, v in lab.items()}
+    # Fig. param b / adhAdj: smaller α → smaller clusters at a shorter spacing
+    size_hi = end["alpha=0.3"]["cluster_mean_size"]
+    size_lo = end["alpha=0.03"]["cluster_mean_size"]
+    assert size_hi[0] is not None and size_lo[0] is not None
+    assert size_hi[0] > size_lo[0], (size_hi, size_lo)  # cluster statistics are noisy
+    sp_hi = end["alpha=0.3"]["characteristic_spacing"]
+    sp_lo = end["alpha=0.01"]["characteristic_spacing"]
+    assert _diff_z(sp_hi, sp_lo) > 2, (sp_hi, sp_lo)
+    assert (out / "S_t.png").stat().st_size > 5_000
+
+
+@pytest.mark.slow
+def test_paper_time_course_snapshots_show_holes_opening(tmp_path):
+    out = tmp_path / "tc.npz"
+    args = ["paper_time_course", "--n", "100", "--box", "10", "--leap-tau", "0.5", "--quiet"]
+    assert run_main([*args, "--out", str(out)]) == 0
+    s = json.loads((tmp_path / "tc_summary.json").read_text())
+    snaps = s["snapshots"]
+    assert [p["t_h"] for p in snaps] == [2.5, 7.5, 13.0, 16.0]
+    S = [p["S"][0] for p in snaps]
+    holes = [p["hole_fraction"][0] for p in snaps]
+    # Fig. model_dev: S rises and cell-free area grows from 2.5 h to the late frames
+    assert S[2] > S[0] + 0.5 and S[3] > S[0] + 0.5, S
+    assert holes[3] > holes[0], holes
+    assert (tmp_path / "tc_time_course.png").stat().st_size > 10_000
