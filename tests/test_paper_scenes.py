@@ -74,3 +74,44 @@ def test_paper_time_course_snapshots_show_holes_opening(tmp_path):
     assert S[2] > S[0] + 0.5 and S[3] > S[0] + 0.5, S
     assert holes[3] > holes[0], holes
     assert (tmp_path / "tc_time_course.png").stat().st_size > 10_000
+
+
+ROCK_SMALL = """
+[scene]
+name = "rock_inhibitor"
+description = "reduced Y27632 experiment: F* 2 -> 0.1 F0 from 8 h to 20 h"
+seeds = [0, 1]
+[size]
+n = 100
+box = 10.0
+[numerics]
+leap_tau = 0.5
+[output]
+frame_interval_min = 30.0
+t_end_h = 24.0
+[[schedule.step]]
+start_h = 8.0
+end_h = 20.0
+F_star = 0.1
+"""
+
+
+@pytest.mark.slow
+def test_rock_inhibitor_arrests_compaction_until_wash_out(tmp_path):
+    scene = tmp_path / "rock.toml"
+    scene.write_text(ROCK_SMALL)
+    out = tmp_path / "rock"
+    assert run_main([str(scene), "--quiet", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    e = s["labels"][""]
+    t, S = np.asarray(e["t_h"]), np.asarray(e["S_mean"])
+
+    def at(h):
+        return S[np.argmin(np.abs(t - h))]
+
+    # compaction nearly stops while F* is low, and resumes once it is restored
+    during = (at(20) - at(10)) / 10  # per hour, after the elastic response to the drop
+    after = (at(24) - at(20)) / 4
+    assert after > during + 0.03, (during, after)
+    assert "spread" in s and len(s["spread"]["run"]["mean_rg"]) == len(s["spread"]["run"]["t_h"])
+    assert (out / "nodule_spread.png").stat().st_size > 5_000

@@ -89,7 +89,7 @@ def test_builtin_specifics():
     assert ad[0][0] == "alpha=0.3,beta=0.3"
     rock = load_scene("rock_inhibitor")
     assert rock.output.t_end_h == 240.0
-    assert rock.schedule == (ScheduleStep(72.0, 168.0, (("F_star", 0.5),)),)
+    assert rock.schedule == (ScheduleStep(72.0, 168.0, (("F_star", 0.1),)),)
     small = load_scene("small")
     assert (small.n, small.box, small.output.t_end_h) == (64, 8.0, 2.0)
 
