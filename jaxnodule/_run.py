@@ -121,7 +121,7 @@ def _scene_from_args(args):
         out = out._replace(t_end_h=args.t_end)
     num = scene.numerics
     if args.float32:
-        num = num._replace(dtype="float32", tol=max(num.tol, 1e-4))
+        num = num._replace(dtype="float32", tol=max(num.tol, 1e-3))
     if args.leap_tau is not None:
         num = num._replace(leap_tau=args.leap_tau)
     overrides = parse_assignments(args.set)

@@ -91,11 +91,13 @@ SOLVERS = {"newton": NewtonCG, "lbfgs": LBFGS, "fire": FIRE}
 #: Parameters that only shape the initial condition; a schedule cannot change them.
 INIT_ONLY = ("d_min", "fixed_band")
 
-#: Default equilibrium tolerance (max |force|, |torque|; F0, F0·d0) per dtype. float32
-#: round-off in forces of O(k L) = O(100) F0 is ~1e-5 F0, so 1e-8 is unreachable there.
-DEFAULT_TOL = {"float64": 1e-8, "float32": 1e-4}
+#: Default equilibrium tolerance (max |force|, |torque|; F0, F0·d0) per dtype. In float32
+#: positions up to L = 20 d0 are quantised at ~2e-6 d0, which with k_rep = 50 F0/d0 and
+#: several contacts gives a force floor of ~1e-4 F0: measured, NewtonCG at tol 1e-4 failed
+#: to converge in some 16 h runs (benchmarks/speed_accuracy.py), so float32 uses 1e-3.
+DEFAULT_TOL = {"float64": 1e-8, "float32": 1e-3}
 #: Smallest tolerance accepted in float32 (see ``DEFAULT_TOL``).
-FLOAT32_MIN_TOL = 1e-5
+FLOAT32_MIN_TOL = 1e-4
 
 _N_LIMIT = 10_000_000
 _FRAME_LIMIT = 1_000_000
@@ -516,7 +518,7 @@ def _parse_numerics(data: dict) -> Numerics:
     if dtype == "float32" and tol < FLOAT32_MIN_TOL:
         raise SceneError(
             f"{where} tol = {_show(tol)}: too small for dtype = 'float32' (round-off in the "
-            f"forces is ~1e-5 F0); use tol >= {FLOAT32_MIN_TOL:g}, e.g. "
+            f"forces is ~1e-4 F0); use tol >= {FLOAT32_MIN_TOL:g}, e.g. "
             f"{DEFAULT_TOL['float32']:g}, or dtype = 'float64'"
         )
     max_iter = _int(data, where, "max_iter", SOLVERS[solver]().max_iter, lo=1, hi=10**7)

@@ -149,7 +149,7 @@ def test_values_parsed():
     assert s.params == Params(F_star=1.0, alpha=0.05)
     assert isinstance(s.params.F_star, float)
     num = s.numerics
-    assert (num.dtype, num.solver, num.tol, num.max_iter) == ("float32", "lbfgs", 1e-4, 2000)
+    assert (num.dtype, num.solver, num.tol, num.max_iter) == ("float32", "lbfgs", 1e-3, 2000)
     assert (num.dt_cap, num.leap_tau) == (0.1, 0.5)
     assert s.output.snapshots_h == (0.5, 4.0)
     assert s.output.summaries == ("S", "clusters")
