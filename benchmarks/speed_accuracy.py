@@ -47,7 +47,8 @@ def variants():
         ("leap 0.5", "f64", dict(leap_tau=0.5)),
         ("leap 1.0", "f64", dict(leap_tau=1.0)),
         ("f32 exact tol1e-4", "f32", dict(solver=jn.NewtonCG(tol=1e-4))),
-        ("f32 leap 0.5", "f32", dict(solver=jn.NewtonCG(tol=1e-4), leap_tau=0.5)),
+        ("f32 exact tol1e-3", "f32", dict(solver=jn.NewtonCG(tol=1e-3))),
+        ("f32 leap 0.5 tol1e-3", "f32", dict(solver=jn.NewtonCG(tol=1e-3), leap_tau=0.5)),
     ]
 
 
@@ -76,6 +77,7 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--only", default=None, help="comma-separated variant names")
     ap.add_argument("--out", default=os.path.join(DOCS, "results", "speed_accuracy.json"))
+    ap.add_argument("--png", default=os.path.join(DOCS, "speed_accuracy.png"))
     args = ap.parse_args(argv)
     p = jn.Params()
     vs = variants()
@@ -190,7 +192,7 @@ def main(argv=None):
             indent=1,
         )
     print(f"wrote {args.out}")
-    plot(args.out, os.path.join(DOCS, "speed_accuracy.png"))
+    plot(args.out, args.png)
 
 
 def plot(json_path, png_path):
