@@ -16,12 +16,14 @@ soft-thresholded extent (threshold ρ0/2) over a time window [t0_h, t1_h]. Every
 (``RecursiveCheckpointAdjoint``).
 
 Why a saturating stress law: with the paper's σ* = F*ρ an isolated band does not shrink
-at a steady speed -- wide bands (W ≫ ℓ = sqrt(αF*/C) d0) split into two edge peaks and
-narrow ones collapse to a point in finite time (the aggregation described in
-``docs/continuum.md``). With σ* = F*(1 + ρ0/ρ_sat) ρ / (1 + ρ/ρ_sat) (normalised so that
-σ*(ρ0) = F*ρ0 as in the bridge; ρ_sat = ρ0 by default) the band's interior is nearly
-neutral and its extent shrinks almost linearly in time, as the measured kymographs do.
-The measured rates and identifiability are in ``docs/fitting.md``.
+at a steady speed -- wide bands (W ≫ ℓ = sqrt(αF*/C) d0) form edge peaks that sharpen
+towards the grid scale and narrow ones collapse to a point (the aggregation described in
+``docs/continuum.md``), so the rate varies in time and with the grid. With
+σ* = F*(1 + ρ0/ρ_sat) ρ / (1 + ρ/ρ_sat) (normalised so that σ*(ρ0) = F*ρ0 as in the
+bridge; ρ_sat = ρ0 by default) the band's interior is nearly neutral, the edge pile-up
+stays bounded and, after the tension build-up, the extent shrinks at a nearly steady
+rate. The measurements behind these choices, the identifiability analysis and the
+recovery benchmark are in ``docs/fitting.md``.
 
 Fitting (:func:`fit`) minimises the negative log-likelihood chi²/2 (independent Gaussian
 errors, no ridge or prior) in log-parameters with optax (L-BFGS with a zoom line search,
@@ -508,17 +510,27 @@ class ContinuumSetup(NamedTuple):
     ``t1_h``), linearly interpolated ``upsample``-fold along x, soft threshold
     ``threshold`` × rho_band with sharpness ``sharpness`` / rho_band.
 
-    Solver: ``solver`` ("tsit5" default, or "kvaerno5"); ``dt=None`` adaptive steps with
-    ``rtol``/``atol`` (fast; gradients at frozen step sizes, 0.2 % from finite differences
-    of the adaptive solution, see docs/fitting.md), or a constant step ``dt`` (time
-    units; gradients exact for the discrete model; tsit5 needs dt < 0.9 dx²/(k α)).
+    Solver: ``solver`` "tsit5" (default) with ``dt="auto"``: constant steps at
+    ``cfl`` / λ_max, λ_max = 4Ẽ/(α̃ dx²) + C̃ the fastest (stress-diffusion) rate of the
+    grid (tsit5 is stable up to λ dt ≈ 3.4; at cfl = 1 the rate's step-count jitter is
+    ~3e-8 relative, the level of the minmod limiter's own non-smoothness),
+    capped at ``dt_max`` time units and rounded so that an integer number of steps ends
+    at t1. The step count is piecewise constant in the parameters: between its changes
+    (jumps of ~3e-8 relative in the rate) the rate is smooth and the adjoint gradient is
+    its exact derivative (with a fixed float ``dt`` central differences agree to ~1e-5).
+    ``dt=None``: adaptive PID steps with
+    ``rtol``/``atol`` (needed for "kvaerno5", whose chord iterations fail at constant
+    steps); then diffrax stops gradients through the step sizes, so gradients differ
+    from finite differences by ~0.2-1 % and the loss carries ~1e-5 step-selection noise,
+    which stalls line searches (measured in docs/fitting.md). A float ``dt``: that
+    constant step (time units).
     """
 
-    n_cells: int = 64
+    n_cells: int = 128
     width_um: float = 100.0
     domain_um: float = 200.0
     min_margin_um: float = 20.0
-    edge_um: float = 5.0
+    edge_um: float = 10.0
     rho_band: float = 1.0
     rho_background: float = 1e-3
     rho_sat: float | None = 1.0
@@ -529,7 +541,9 @@ class ContinuumSetup(NamedTuple):
     sharpness: float = 8.0
     upsample: int = 4
     solver: str = "tsit5"
-    dt: float | None = None
+    dt: float | str | None = "auto"
+    cfl: float = 1.0
+    dt_max: float = 0.25
     rtol: float = 1e-6
     atol: float = 1e-9
     max_steps: int = 200_000
@@ -557,7 +571,15 @@ class ContinuumSetup(NamedTuple):
             ("sharpness", self.sharpness > 0, "> 0"),
             ("upsample", self.upsample >= 1, ">= 1"),
             ("solver", self.solver in ("tsit5", "kvaerno5"), "'tsit5' or 'kvaerno5'"),
-            ("dt", self.dt is None or self.dt > 0, "None or > 0"),
+            (
+                "dt",
+                self.dt is None
+                or (self.dt == "auto" and self.solver == "tsit5")
+                or (not isinstance(self.dt, str) and self.dt > 0),
+                "'auto' (tsit5 only), None (adaptive) or a step > 0",
+            ),
+            ("cfl", 0 < self.cfl <= 3.0, "in (0, 3] (tsit5 is unstable above ~3.4)"),
+            ("dt_max", self.dt_max > 0, "> 0"),
         ]
         for name, ok, want in checks:
             if not ok:
@@ -655,14 +677,20 @@ def _solve_one(values, width_um, t1_h, ts_units, setup: ContinuumSetup, adjoint)
     rb = setup.rho_band
     rho_init = rb * (setup.rho_background + (1.0 - setup.rho_background) * bump)
     params = _maxwell(values, setup)
+    t_end = t1_h * PER_HOUR
     kw = {}
-    if setup.dt is not None:
+    if setup.dt == "auto":
+        dx = L / n
+        lam = jax.lax.stop_gradient(4.0 * params.E / (params.alpha * dx**2) + params.C)
+        n_steps = jnp.ceil(t_end / jnp.minimum(setup.cfl / lam, setup.dt_max))
+        kw = {"stepsize_controller": diffrax.ConstantStepSize(), "dt0": t_end / n_steps}
+    elif setup.dt is not None:
         kw = {"stepsize_controller": diffrax.ConstantStepSize(), "dt0": float(setup.dt)}
     sol = continuum.solve(
         params,
         rho_init,
         jnp.zeros_like(rho_init),
-        t_end=t1_h * PER_HOUR,
+        t_end=t_end,
         length=L,
         bc="noflux",
         ts=ts_units,
@@ -718,10 +746,10 @@ def _rates_fn(setup: ContinuumSetup, kind: str):
     """Jitted (C, 4) values + per-condition setup arrays -> ((C,) rates, (C,) codes)."""
     adj = _adjoint(kind)
 
-    def one(values, width, t0, t1):
-        return _rate_one(values, width, t0, t1, setup, adj)
+    def rates(values, width, t0, t1):
+        return jax.lax.map(lambda a: _rate_one(*a, setup, adj), (values, width, t0, t1))
 
-    return jax.jit(jax.vmap(one))
+    return jax.jit(rates)
 
 
 def _values_per_condition(logv4, table):
@@ -855,7 +883,8 @@ class Identifiability(NamedTuple):
         eigvals: (P,) ascending.
         eigvecs: (P, P), column j is the unit eigenvector of ``eigvals[j]``.
         stderr_log: (P,) ``1/sqrt(eigvals)``: the standard error of the log of the
-            combination Π θ_i^{v_ij}; inf for non-positive eigenvalues.
+            combination Π θ_i^{v_ij}; inf for eigenvalues below 1e-10 of the largest
+            (not identified).
         combinations: (P,) human-readable combinations, best identified first.
     """
 
@@ -875,11 +904,17 @@ def _describe(names, v) -> str:
     return " · ".join(parts)
 
 
+_EIG_CUT = 1e-10
+
+
 def _eigen(names, H) -> Identifiability:
     H = 0.5 * (np.asarray(H, float) + np.asarray(H, float).T)
     lam, vec = np.linalg.eigh(H)
+    # Eigenvalues below 1e-10 of the largest are rounding: those directions are not
+    # identified (same cut as the covariance in _laplace).
+    ok = lam > _EIG_CUT * max(float(np.max(np.abs(lam))), 1e-300)
     with np.errstate(divide="ignore", invalid="ignore"):
-        se = np.where(lam > 0, 1.0 / np.sqrt(np.where(lam > 0, lam, 1.0)), np.inf)
+        se = np.where(ok, 1.0 / np.sqrt(np.where(ok, lam, 1.0)), np.inf)
     order = np.argsort(-lam)
     combos = []
     for j in order:
@@ -1008,13 +1043,13 @@ class FitResult(NamedTuple):
             "dof": int(self.dof),
             "conditions": list(self.conditions),
             "predictions": (
-                [num(v) for v in np.asarray(self.predictions).reshape(-1)]
-                if np.asarray(self.predictions).ndim == 1
+                [num(v) for v in self.predictions]
+                if isinstance(self.predictions, np.ndarray) and self.predictions.ndim == 1
                 else None
             ),
             "residuals": (
-                [num(v) for v in np.asarray(self.residuals).reshape(-1)]
-                if np.asarray(self.residuals).ndim == 1
+                [num(v) for v in self.residuals]
+                if isinstance(self.residuals, np.ndarray) and self.residuals.ndim == 1
                 else None
             ),
             "n_evals": int(self.n_evals),
@@ -1032,7 +1067,7 @@ def _laplace(names, H):
     identified subspace; inf variance along non-positive/negligible eigenvalues)."""
     ident = _eigen(names, H)
     lam, vec = ident.eigvals, ident.eigvecs
-    cut = max(float(np.max(np.abs(lam))), 1e-300) * 1e-12
+    cut = max(float(np.max(np.abs(lam))), 1e-300) * _EIG_CUT
     good = lam > cut
     inv = np.where(good, 1.0 / np.where(good, lam, 1.0), 0.0)
     cov = (vec * inv) @ vec.T
@@ -1201,25 +1236,36 @@ def _run_optimizer(host_vg, z0, *, optimizer, steps, lr, gtol, progress, names, 
 
 
 class _Counter:
-    """Wraps a compiled ``vg(z, *args) -> ((value, aux), grad)``: counts calls, returns
-    NumPy values, keeps the last ``aux`` (model predictions)."""
+    """Sum of compiled terms ``vg(z, *args) -> ((value, aux), grad)`` (one per data set):
+    counts evaluations, returns NumPy values, keeps the last ``aux`` of each term."""
 
-    def __init__(self, vg, *args):
-        self.vg, self.args, self.n, self.aux, self.grad = vg, args, 0, None, None
+    def __init__(self, vg, *args, terms=None):
+        self.terms = [(vg, args)] if terms is None else list(terms)
+        self.n, self.aux, self.grad, self.values = 0, None, None, None
 
     def __call__(self, z):
         self.n += 1
+        zz = jnp.asarray(z)
+        vals, auxs, grads = [], [], []
         # pure_callback runs its host function under default_device(cpu); resetting it
         # keeps one tracing context, so the compiled gradient is reused (else: recompiled).
         with jax.default_device(None):
-            (v, aux), g = self.vg(jnp.asarray(z), *self.args)
-        self.aux, self.grad = aux, np.asarray(g)
-        return float(v), self.grad
+            for vg, args in self.terms:
+                (v, aux), g = vg(zz, *args)
+                vals.append(float(v))
+                auxs.append(aux)
+                grads.append(np.asarray(g))
+        self.values = vals
+        self.aux = auxs[0] if len(auxs) == 1 else auxs
+        self.grad = np.sum(grads, axis=0)
+        return float(np.sum(vals)), self.grad
 
 
 def _rates_raw(vals, width, t0, t1, setup, kind):
+    # lax.map (a scan), not vmap: each condition integrates only to its own t1 (under
+    # vmap every condition would take as many steps as the longest window).
     adj = _adjoint(kind)
-    return jax.vmap(lambda v, w, a, b: _rate_one(v, w, a, b, setup, adj))(vals, width, t0, t1)
+    return jax.lax.map(lambda a: _rate_one(*a, setup, adj), (vals, width, t0, t1))
 
 
 @functools.lru_cache(maxsize=16)
@@ -1600,6 +1646,34 @@ def model_kymograph(theta=None, condition_overrides=None, setup=None, *, times_h
     )
 
 
+def _kymo_arrays(kymo, center_um, k):
+    where = f"kymograph {k + 1}"
+    data = np.asarray(kymo.data, dtype=float)
+    t_h = np.asarray(kymo.t_h, dtype=float)
+    x_um = np.asarray(kymo.x_um, dtype=float)
+    if data.ndim != 2 or data.shape != (t_h.size, x_um.size) or t_h.size < 2:
+        raise FitError(
+            f"{where}: data must be (T, X) = ({t_h.size}, {x_um.size}) with T >= 2, got "
+            f"{data.shape}."
+        )
+    if not np.all(np.isfinite(data)):
+        raise FitError(f"{where}: data contain NaN/inf; replace them before fitting.")
+    if np.any(np.diff(t_h) <= 0):
+        raise FitError(f"{where}: t_h must be strictly increasing (row 0 = first frame).")
+    if center_um is None:
+        w0 = np.clip(data[0], 0, None)
+        center_um = float(np.sum(w0 * x_um) / np.sum(w0)) if np.sum(w0) > 0 else float(x_um.mean())
+    return data, t_h - t_h[0], x_um - float(center_um)
+
+
+def _per_kymo(value, n, name):
+    if isinstance(value, (list, tuple)):
+        if len(value) != n:
+            raise FitError(f"{name}: {len(value)} entries for {n} kymographs.")
+        return list(value)
+    return [value] * n
+
+
 def fit_kymograph(
     kymo,
     *,
@@ -1607,28 +1681,38 @@ def fit_kymograph(
     fit: Sequence[str] | str = DEFAULT_FIT,
     fixed: Mapping[str, float] | None = None,
     setup: ContinuumSetup | None = None,
-    condition_overrides: Mapping[str, float] | None = None,
+    condition_overrides=None,
     noise: float | None = None,
-    center_um: float | None = None,
+    center_um=None,
     optimizer: str = "lbfgs",
     steps: int | None = None,
     lr: float | None = None,
     gtol: float = 1e-3,
     progress: bool = True,
 ) -> FitResult:
-    """Fits (F*, α, C) to a whole kymograph ρ(x, t) by least squares on the continuum model.
+    """Fits (F*, α, C) to whole kymographs ρ(x, t) by least squares on the continuum model.
 
-    The model band (width from ``setup`` or ``condition_overrides['width_um']``) forms at
-    the first row's time; its density is compared with ``kymo.data`` at
+    Each model band (width from ``setup`` or the condition's ``width_um``) forms at its
+    kymograph's first row; its density is compared with ``kymo.data`` at
     ``kymo.t_h − t_h[0]`` and ``kymo.x_um − center_um`` (default: the density-weighted
-    centre of the first row). Loss ½ Σ (ρ_model − data)² / noise². ``noise`` (data units)
-    defaults to the residual standard deviation at the optimum, sqrt(SSR/(n − p)), which
-    then scales the reported chi², Hessian and uncertainties. ``kymo.data`` must be in
-    the model's units (cells per d0, as :func:`jaxnodule.continuum_kymograph` gives); for
-    microscope images fit rates (:func:`rates_from_images`) instead.
+    centre of the first row). Loss ½ Σ_kymographs Σ_pixels (ρ_model − data)² / noise².
+    ``noise`` (data units, common to all kymographs) defaults to the residual standard
+    deviation at the optimum, sqrt(SSR/(n − p)), which then scales the reported chi²,
+    Hessian and uncertainties. Data must be in the model's units (cells per d0, as
+    :func:`jaxnodule.continuum_kymograph` gives); for microscope images fit rates
+    (:func:`rates_from_images`) instead.
+
+    Args:
+        kymo: a :class:`jaxnodule.Kymograph` or a sequence of them (e.g. control and an
+            inhibitor).
+        condition_overrides: one dict, or one per kymograph (e.g. ``{"F_star_factor":
+            0.25}`` for the inhibitor's kymograph).
+        center_um: aggregate centre (µm in ``x_um``), one value or one per kymograph.
+        init, fit, fixed, setup, optimizer, steps, lr, gtol, progress: as in :func:`fit`.
 
     Returns:
-        :class:`FitResult`; ``predictions`` is the (T, X) model kymograph at the optimum.
+        :class:`FitResult`; ``predictions`` is the (T, X) model kymograph at the optimum
+        (a list of them for several kymographs).
     """
     t_start = time.perf_counter()
     setup = (setup or _DEFAULT_SETUP).validate()
@@ -1636,36 +1720,30 @@ def fit_kymograph(
     if optimizer not in ("lbfgs", "adam"):
         raise FitError(f"optimizer={optimizer!r} is unknown; use 'lbfgs' or 'adam'.")
     steps = (100 if optimizer == "lbfgs" else 500) if steps is None else int(steps)
-    d = _defaults()
-    fixed_full = {n: fixed_d.get(n, d[n]) for n in MODEL_NAMES if n not in names}
-    data = np.asarray(kymo.data, dtype=float)
-    t_h = np.asarray(kymo.t_h, dtype=float)
-    x_um = np.asarray(kymo.x_um, dtype=float)
-    if data.ndim != 2 or data.shape != (t_h.size, x_um.size) or t_h.size < 2:
-        raise FitError(
-            f"kymograph data must be (T, X) = ({t_h.size}, {x_um.size}) with T >= 2, got "
-            f"{data.shape}."
-        )
-    if not np.all(np.isfinite(data)):
-        raise FitError("kymograph data contain NaN/inf; replace them before fitting.")
-    if np.any(np.diff(t_h) <= 0):
-        raise FitError("kymograph t_h must be strictly increasing (row 0 = first frame).")
-    if center_um is None:
-        w0 = np.clip(data[0], 0, None)
-        center_um = float(np.sum(w0 * x_um) / np.sum(w0)) if np.sum(w0) > 0 else float(x_um.mean())
+    kymos = list(kymo) if isinstance(kymo, (list, tuple)) and not hasattr(kymo, "data") else [kymo]
+    if not kymos:
+        raise FitError("no kymographs given.")
+    ovs = _per_kymo(condition_overrides, len(kymos), "condition_overrides")
+    centers = _per_kymo(center_um, len(kymos), "center_um")
     sig = 1.0 if noise is None else float(noise)
     if not (math.isfinite(sig) and sig > 0):
         raise FitError(f"noise={noise!r} must be a finite number > 0 (data units).")
-    times = jnp.asarray(t_h - t_h[0])
-    xs = jnp.asarray(x_um - center_um)
-    tab = _table_arrays(_cond_table([dict(condition_overrides or {})], setup))
+    d = _defaults()
+    fixed_full = {n: fixed_d.get(n, d[n]) for n in MODEL_NAMES if n not in names}
     start = {**fixed_full, **{n: init_d.get(n, d[n]) for n in names}}
     idx = tuple(MODEL_NAMES.index(n) for n in names)
     u_fixed = jnp.log(jnp.asarray([start[n] for n in MODEL_NAMES], dtype=float))
     vg, hess = _kymo_fns(setup, idx)
-    target = jnp.asarray(data)
-    args = (u_fixed, tab, times, xs, target, jnp.asarray(sig))
-    host = _Counter(vg, *args)
+    terms, datas = [], []
+    for k, (ky, ov, c) in enumerate(zip(kymos, ovs, centers, strict=True)):
+        if ov is not None:
+            rate_data(["kymograph"], [0.0], [1.0], [ov])  # validates the override names
+        data, times, xs = _kymo_arrays(ky, c, k)
+        tab = _table_arrays(_cond_table([dict(ov or {})], setup))
+        args = (u_fixed, tab, jnp.asarray(times), jnp.asarray(xs), jnp.asarray(data))
+        terms.append((vg, (*args, jnp.asarray(sig))))
+        datas.append(data)
+    host = _Counter(None, terms=terms)
     z0 = np.log(np.asarray([start[n] for n in names], dtype=float))
     z, history, n_steps, msg, converged = _run_optimizer(
         host,
@@ -1678,12 +1756,13 @@ def fit_kymograph(
         names=names,
         label="jaxnodule fit_kymograph",
     )
-    H = np.asarray(hess(jnp.asarray(z), *args))
+    zj = jnp.asarray(z)
+    H = sum(np.asarray(hess(zj, *args)) for _, args in terms)
     host(z)
-    pred = np.asarray(host.aux)
+    preds = [np.asarray(a) for a in (host.aux if len(terms) > 1 else [host.aux])]
     g = host.grad
-    ssr = float(np.sum((pred - data) ** 2))
-    n = data.size
+    ssr = float(sum(np.sum((p - dd) ** 2) for p, dd in zip(preds, datas, strict=True)))
+    n = int(sum(dd.size for dd in datas))
     if noise is None:
         s2 = max(ssr / max(n - len(names), 1), np.finfo(float).tiny)
         H = H * sig**2 / s2
@@ -1695,14 +1774,15 @@ def fit_kymograph(
     decrement, converged, msg = _newton_check(H, g, converged, msg)
     values = {nm: math.exp(float(v)) for nm, v in zip(names, z, strict=True)}
     values.update(fixed_full)
+    resid = [(dd - p) / sig_eff for p, dd in zip(preds, datas, strict=True)]
     return _result(
         names,
         values,
         H,
         chi2=ssr / sig_eff**2,
         dof=n - len(names),
-        pred=pred,
-        resid=(data - pred) / sig_eff,
+        pred=preds[0] if len(preds) == 1 else preds,
+        resid=resid[0] if len(resid) == 1 else resid,
         history=history,
         n_evals=host.n,
         n_steps=n_steps,
@@ -1713,7 +1793,7 @@ def fit_kymograph(
         route="continuum-kymograph",
         optimizer=optimizer,
         fixed=fixed_full,
-        conditions=(str(getattr(kymo, "line", "") or "kymograph"),),
+        conditions=tuple(str(getattr(k, "line", "") or "kymograph") for k in kymos),
     )
 
 
@@ -1725,22 +1805,31 @@ def kymograph_identifiability(
     noise: float,
     fit: Sequence[str] | str = DEFAULT_FIT,
     setup: ContinuumSetup | None = None,
-    condition_overrides: Mapping[str, float] | None = None,
+    condition_overrides=None,
 ) -> Identifiability:
-    """Eigen-analysis of the Fisher information of a kymograph with pixel noise ``noise``
-    (cells/d0) sampled at ``times_h`` × ``x_um`` (µm from the centre), at ``values``."""
+    """Eigen-analysis of the Fisher information of kymograph data at ``values``: pixel
+    noise ``noise`` (cells/d0), frames at ``times_h`` (hours after formation), pixels at
+    ``x_um`` (µm from the centre). ``condition_overrides``: one dict, or a list of dicts
+    for several kymographs (their informations add)."""
     setup = (setup or _DEFAULT_SETUP).validate()
     names = _parse_names(fit, MODEL_NAMES)
     d = _defaults()
     full = {n: float((values or {}).get(n, d[n])) for n in MODEL_NAMES}
     idx = tuple(MODEL_NAMES.index(n) for n in names)
     vg, hess = _kymo_fns(setup, idx)
-    tab = _table_arrays(_cond_table([dict(condition_overrides or {})], setup))
     u = jnp.log(jnp.asarray([full[n] for n in MODEL_NAMES]))
     z = u[np.asarray(idx)]
     times = jnp.asarray(times_h, dtype=float)
     xs = jnp.asarray(x_um, dtype=float)
     sig = jnp.asarray(float(noise))
-    (_, target), _ = vg(z, u, tab, times, xs, jnp.zeros((times.size, xs.size)), sig)
-    H = np.asarray(hess(z, u, tab, times, xs, target, sig))
+    ovs = (
+        condition_overrides
+        if isinstance(condition_overrides, (list, tuple))
+        else [condition_overrides]
+    )
+    H = np.zeros((len(names), len(names)))
+    for ov in ovs:
+        tab = _table_arrays(_cond_table([dict(ov or {})], setup))
+        (_, target), _ = vg(z, u, tab, times, xs, jnp.zeros((times.size, xs.size)), sig)
+        H = H + np.asarray(hess(z, u, tab, times, xs, target, sig))
     return _eigen(names, H)

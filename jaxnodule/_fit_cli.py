@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--dark", action="store_true", default=None, help="aggregate darker than background"
     )
     mod = ap.add_argument_group("continuum model (ContinuumSetup)")
-    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 64)")
+    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 128)")
     mod.add_argument("--n-frames", type=int, default=None, help="frames per rate window (25)")
     mod.add_argument("--domain-um", type=float, default=None, help="domain length, µm (200)")
     mod.add_argument(
@@ -75,6 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar=("T0_H", "T1_H"),
         help="default rate window, hours after formation (0 4)",
+    )
+    mod.add_argument(
+        "--cfl", type=float, default=None, help="time step / stability limit factor (1)"
     )
     mod.add_argument(
         "--linear-stress",
@@ -142,6 +145,8 @@ def _setup(args):
         kw["width_um"] = args.width_um
     if args.window is not None:
         kw["t0_h"], kw["t1_h"] = args.window
+    if args.cfl is not None:
+        kw["cfl"] = args.cfl
     if args.linear_stress:
         kw["rho_sat"] = None
     return ContinuumSetup(**kw).validate()

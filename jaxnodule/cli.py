@@ -44,6 +44,12 @@ def _bench(argv: list[str]) -> int:
     return bench_main(argv)
 
 
+def _fit(argv: list[str]) -> int:
+    from ._fit_cli import main as fit_main
+
+    return fit_main(argv)
+
+
 def _rate(argv: list[str]) -> int:
     from ._rate_cli import main as rate_main
 
@@ -54,6 +60,7 @@ COMMANDS = {
     "run": (_run, "run the default paper scene (N=400, L=20, 16 h) or a scene file"),
     "scenes": (_scenes, "list the built-in scenes (or print one as TOML)"),
     "rate": (_rate, "contraction rate (µm/h) of aggregates in a kymograph image"),
+    "fit": (_fit, "fit F*, alpha, C to measured contraction rates (continuum model)"),
     "bench": (_bench, "time the default scene against the NumPy/SciPy baseline"),
     "dispersion": (_dispersion, "continuum model: analytic and numeric growth rates s±(q)"),
 }

@@ -1,0 +1,390 @@
+"""Fitting F*, α, C to contraction rates through the continuum model (jaxnodule._fit).
+
+Cost: every diffrax program compiles once per process (about 20 s each for the gradient
+and the Hessian on a 2-core machine); the fits share one tiny setup (32 cells, 13
+frames) so that they reuse the compiled code.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import continuum
+from jaxnodule import _fit as F
+from jaxnodule._fit_cli import main as fit_main
+
+continuum.limit_blas_threads(1)
+
+TRUE = {"F_star": 2.0, "alpha": 0.1, "C": 1.0 / 6.0}
+# ≥ factor 3 away in every parameter.
+FAR = {"F_star": 6.0, "alpha": 0.1 / 3.0, "C": 0.5}
+# cfl=2 (default 1) halves the steps; still stable (limit 3.4) and self-consistent.
+SETUP = F.ContinuumSetup(n_cells=32, n_frames=13, cfl=2.0)
+# Control and a 4-fold F* inhibitor, two aggregate sizes, early and late windows: the
+# early windows see the tension build-up (rate 1/C̃ = F*/(C k)) that separates α from F*.
+CONDITIONS = {
+    "control": {},
+    "Y27632": {"F_star_factor": 0.25},
+    "small": {"width_um": 40.0},
+    "small_Y27632": {"width_um": 40.0, "F_star_factor": 0.25},
+    "early": {"t1_h": 1.0},
+    "early_Y27632": {"t1_h": 1.0, "F_star_factor": 0.25},
+    "onset": {"t1_h": 0.5},
+    "late": {"t0_h": 2.0, "t1_h": 6.0},
+}
+REL_ERR = 0.02
+
+
+@pytest.fixture(scope="module")
+def true_rates():
+    return np.asarray(F.continuum_rates(TRUE, list(CONDITIONS.values()), SETUP))
+
+
+@pytest.fixture(scope="module")
+def synthetic(true_rates):
+    return F.rate_data(
+        list(CONDITIONS), true_rates, REL_ERR * true_rates, list(CONDITIONS.values())
+    )
+
+
+@pytest.fixture(scope="module")
+def recovered(synthetic):
+    return F.fit(synthetic, init=FAR, setup=SETUP, progress=False)
+
+
+# --------------------------------------------------------------------------------------
+# Forward model and its gradient
+# --------------------------------------------------------------------------------------
+
+
+def test_gradient_matches_central_differences():
+    # Constant steps: the adjoint is then the exact derivative of the discrete model (the
+    # default adaptive steps differ from finite differences by ~0.2 %, docs/fitting.md).
+    setup = F.ContinuumSetup(n_cells=32, n_frames=9, t1_h=2.0, dt=0.05)
+
+    def rate(z):
+        th = dict(zip(("F_star", "alpha", "C"), jnp.exp(z), strict=True))
+        return F.continuum_rate(th, {"F_star_factor": 0.5}, setup)
+
+    vg = jax.jit(jax.value_and_grad(rate))
+    z = jnp.log(jnp.asarray([2.0, 0.1, 1.0 / 6.0]))
+    value, grad = vg(z)
+    assert 0.5 < float(value) < 20.0
+    h = 1e-4
+    fd = []
+    for i in range(3):
+        e = jnp.zeros(3).at[i].set(h)
+        fd.append((float(vg(z + e)[0]) - float(vg(z - e)[0])) / (2 * h))
+    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4)
+    assert np.all(np.asarray(grad) > 0)  # faster contraction with larger F*, α, C
+
+
+def test_rates_depend_on_conditions(true_rates):
+    r = dict(zip(CONDITIONS, true_rates, strict=True))
+    assert all(v > 0 for v in r.values())
+    assert r["Y27632"] < 0.5 * r["control"]  # lower tension contracts more slowly
+    assert r["onset"] < r["early"] < r["control"]  # the tension builds up first
+
+
+# --------------------------------------------------------------------------------------
+# Data files
+# --------------------------------------------------------------------------------------
+
+GOOD = """# measured 2024
+condition,rate,error,F_star_factor,width_um
+control,7.9,0.4,,100
+Y27632, 2.1 ,0.3,0.25,100
+
+small,8.0,0.5,,40
+"""
+
+
+def test_read_rates_csv(tmp_path):
+    p = tmp_path / "rates.csv"
+    p.write_text(GOOD, encoding="utf-8")
+    d = F.read_rates_csv(p)
+    assert d.condition == ("control", "Y27632", "small")
+    np.testing.assert_allclose(d.rate, [7.9, 2.1, 8.0])
+    np.testing.assert_allclose(d.error, [0.4, 0.3, 0.5])
+    assert d.overrides == (
+        {"width_um": 100.0},
+        {"F_star_factor": 0.25, "width_um": 100.0},
+        {"width_um": 40.0},
+    )
+    assert d.n == 3
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("", "empty file"),
+        ("# only a comment\n\n", "empty file"),
+        ("condition,rate,error\n", "no data rows"),
+        ("condition,rate\nctrl,1\n", "missing column 'error'"),
+        ("cond,rate,error\nctrl,1,0.1\n", "missing column 'condition'"),
+        ("condition,rate,error\nctrl,fast,0.1\n", r"line 2, column 'rate': 'fast' is not a number"),
+        ("condition,rate,error\nctrl,nan,0.1\n", r"column 'rate': value is NaN"),
+        ("condition,rate,error\nctrl,1,inf\n", r"column 'error': 'inf' is not finite"),
+        ("condition,rate,error\nctrl,1,0\n", r"column 'error': '0' must be > 0"),
+        ("condition,rate,error\nctrl,1,-0.2\n", r"must be > 0"),
+        ("condition,rate,error,Fstar\nctrl,1,0.1,2\n", r"unknown column 'Fstar'.*'F_star'"),
+        ("condition,rate,error,colour\nctrl,1,0.1,red\n", "unknown column 'colour'"),
+        ("condition,rate,error\nctrl,1,0.1\nctrl,2,0.1\n", "duplicate condition 'ctrl'"),
+        ("condition,rate,error\nctrl,1\n", "2 fields but the header has 3"),
+        ("condition,rate,error\n,1,0.1\n", "column 'condition': empty"),
+        (
+            "condition,rate,error,F_star,F_star_factor\nx,1,0.1,2,0.5\n",
+            "both 'F_star' and 'F_star_factor'",
+        ),
+        ("condition,rate,error,F_star_factor\nx,1,0.1,0\n", "F_star_factor=0.0 must be > 0"),
+        ("condition,rate,error,t0_h,t1_h\nx,1,0.1,2,1\n", "t1_h=1.0 must be larger than t0_h"),
+        ("condition,rate,error,rate\nx,1,0.1,2\n", "column 'rate' appears twice"),
+        ("condition,rate,error\nx,1,0.1\x00\n", "NUL"),
+    ],
+)
+def test_csv_validation(text, match):
+    with pytest.raises(F.FitError, match=match):
+        F.parse_rates_csv(text, source="rates.csv")
+
+
+def test_csv_file_errors(tmp_path):
+    with pytest.raises(F.FitError, match="does not exist"):
+        F.read_rates_csv(tmp_path / "missing.csv")
+    p = tmp_path / "latin1.csv"
+    p.write_bytes("condition,rate,error\nkontrolle\xe9,1,0.1\n".encode("latin-1"))
+    with pytest.raises(F.FitError, match="not UTF-8"):
+        F.read_rates_csv(p)
+
+
+_CSV_ALPHABET = st.sampled_from(list(',\n"# .-+_eE0123456789abcrtFsalphCkwidthumfctor\x00é'))
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.one_of(
+        st.text(max_size=200),
+        st.text(_CSV_ALPHABET, max_size=200),
+        st.text(_CSV_ALPHABET, max_size=120).map(lambda t: "condition,rate,error\n" + t),
+        st.text(_CSV_ALPHABET, max_size=120).map(
+            lambda t: "condition,rate,error,F_star_factor,t0_h,t1_h\n" + t
+        ),
+    )
+)
+def test_fuzz_parse_rates_csv(text):
+    try:
+        d = F.parse_rates_csv(text)
+    except F.FitError:
+        return
+    assert d.n >= 1
+    assert np.all(np.isfinite(d.rate)) and np.all(d.error > 0)
+    assert len(set(d.condition)) == d.n
+
+
+def test_rate_data_validation():
+    with pytest.raises(F.FitError, match="same length"):
+        F.rate_data(["a", "b"], [1.0], [0.1])
+    with pytest.raises(F.FitError, match="error=0.0 must be a finite number > 0"):
+        F.rate_data(["a"], [1.0], [0.0])
+    with pytest.raises(F.FitError, match="unknown override 'F_star_fac'"):
+        F.rate_data(["a"], [1.0], [0.1], [{"F_star_fac": 0.5}])
+
+
+def test_rates_from_images(tmp_path):
+    from jaxnodule import Kymograph, save_kymograph
+
+    # A bright band 80 µm wide shrinking at 6 µm/h (3 µm/h per edge), 2 µm pixels.
+    t_h = np.arange(25) / 6.0
+    x = np.arange(100) * 2.0 + 1.0
+    half = 40.0 - 3.0 * t_h[:, None]
+    data = 1.0 / (1.0 + np.exp((np.abs(x[None, :] - 100.0) - half) / 1.5))
+    path = save_kymograph(Kymograph(data, t_h, x), tmp_path / "agg.png")
+    d = F.rates_from_images([path])
+    assert d.condition == ("agg",)
+    assert d.rate[0] == pytest.approx(6.0, rel=0.05)
+    assert d.error[0] >= 0.02 * d.rate[0]
+    assert d.overrides[0]["width_um"] == pytest.approx(80.0, abs=4.0)
+    assert d.overrides[0]["t0_h"] == pytest.approx(0.0)
+    assert d.overrides[0]["t1_h"] == pytest.approx(4.0)
+    with pytest.raises(F.FitError, match="does not exist"):
+        F.rates_from_images([tmp_path / "nope.png"])
+
+
+# --------------------------------------------------------------------------------------
+# Fitting
+# --------------------------------------------------------------------------------------
+
+
+def test_fit_recovers_parameters_from_far_start(recovered):
+    res = recovered
+    assert res.converged, res.message
+    for n, v in TRUE.items():
+        assert res.values[n] == pytest.approx(v, rel=0.10), n
+        assert res.values[n] == pytest.approx(v, rel=1e-3), n  # noise-free: essentially exact
+    assert res.values["k"] == 10.0 and res.fixed == {"k": 10.0}
+    assert res.chi2 < 1e-4
+    assert res.n_evals >= res.n_steps > 3
+    assert res.loss_history[-1] < 1e-6 * res.loss_history[0]
+    # With 2 % errors these 8 conditions determine every parameter to better than 10 %.
+    for n in TRUE:
+        assert 0 < res.stderr_log[n] < 0.10, (n, res.stderr_log[n])
+    np.testing.assert_allclose(res.corr, res.corr.T)
+    assert np.all(np.abs(res.corr) <= 1 + 1e-9)
+    assert "F_star" in res.summary() and "identified combinations" in res.summary()
+
+
+def test_laplace_hessian_matches_finite_differences(recovered, synthetic):
+    # Central differences of the compiled adjoint gradient vs the exact (forward-over-
+    # forward) Hessian used for the Laplace approximation.
+    vg, _ = F._continuum_fns(SETUP, (0, 1, 2))
+    tab = F._table_arrays(F._cond_table(synthetic.overrides, SETUP))
+    u = jnp.log(jnp.asarray([recovered.values[n] for n in F.MODEL_NAMES]))
+    args = (u, tab, jnp.asarray(synthetic.rate), jnp.asarray(synthetic.error))
+    z = u[:3]
+    h = 1e-3
+    cols = []
+    for i in range(3):
+        e = jnp.zeros(3).at[i].set(h)
+        cols.append((np.asarray(vg(z + e, *args)[1]) - np.asarray(vg(z - e, *args)[1])) / (2 * h))
+    H_fd = np.stack(cols, axis=1)
+    scale = np.sqrt(np.outer(np.diag(recovered.hessian), np.diag(recovered.hessian)))
+    np.testing.assert_allclose(recovered.hessian / scale, H_fd / scale, atol=2e-2)
+    # The best-identified combination is the common scale of all three parameters.
+    top = recovered.identifiability.eigvecs[:, -1]
+    assert np.all(top * np.sign(top[0]) > 0.1)
+
+
+def test_laplace_errors_match_spread_of_noisy_fits(synthetic, true_rates, recovered):
+    # 4 replicate data sets with Gaussian noise of the stated errors; z-scores of the
+    # fitted log-parameters against the Laplace standard errors. Loose tolerance: the RMS
+    # z-score over 4 × 3 (correlated) values must lie in [0.4, 2.5] (ideal 1).
+    rng = np.random.default_rng(0)
+    z_scores = []
+    for _ in range(4):
+        noisy = true_rates + rng.normal(0.0, 1.0, true_rates.shape) * synthetic.error
+        d = synthetic._replace(rate=noisy)
+        # gtol 1e-2: the remaining offset |H⁻¹g| < 1e-4 in log is far below the s.e.
+        res = F.fit(d, init=TRUE, setup=SETUP, gtol=1e-2, progress=False)
+        assert res.converged, res.message
+        for n, v in TRUE.items():
+            z_scores.append((math.log(res.values[n]) - math.log(v)) / res.stderr_log[n])
+    rms = float(np.sqrt(np.mean(np.square(z_scores))))
+    assert 0.4 < rms < 2.5, (rms, z_scores)
+
+
+def test_adam_runs_reduces_the_loss_and_reports_progress(synthetic, capsys):
+    res = F.fit(synthetic, init=FAR, setup=SETUP, optimizer="adam", steps=10, progress=True)
+    assert res.n_steps == 10 and res.n_evals >= 10
+    assert res.loss_history[-1] < 0.8 * res.loss_history[0]
+    err = capsys.readouterr().err
+    assert "jaxnodule fit step    1: chi2/2 =" in err and "step    5" in err
+
+
+def test_fit_option_errors(synthetic):
+    with pytest.raises(NotImplementedError, match="route='particle' is not implemented"):
+        F.fit(synthetic, route="particle")
+    with pytest.raises(F.FitError, match="route='fem' is unknown"):
+        F.fit(synthetic, route="fem")
+    with pytest.raises(F.FitError, match="'k0' cannot be fitted"):
+        F.fit(synthetic, fit=("F_star", "k0"))
+    with pytest.raises(F.FitError, match="both fitted and fixed"):
+        F.fit(synthetic, fixed={"alpha": 0.1})
+    with pytest.raises(F.FitError, match="must be a finite number > 0"):
+        F.fit(synthetic, init={"F_star": -1.0})
+    with pytest.raises(F.FitError, match="optimizer='sgd' is unknown"):
+        F.fit(synthetic, optimizer="sgd")
+    bad = F.rate_data(["a"], [1.0], [0.1], [{"k0": 2.0}])
+    with pytest.raises(F.FitError, match="'k0' does not enter the continuum model"):
+        F.fit(bad, setup=SETUP)
+    wide = F.rate_data(["a"], [1.0], [0.1], [{"width_um": 190.0}])
+    with pytest.raises(F.FitError, match="does not fit in the model domain"):
+        F.fit(wide, setup=SETUP)
+
+
+def test_custom_model_callable():
+    # A plug-in model (what the particle route will provide): rate = a·F*^p with the
+    # inhibitor factor applied by the model itself.
+    def model(theta, overrides):
+        f = theta["F_star"] * overrides.get("F_star_factor", 1.0)
+        return theta["a"] * f ** theta["p"]
+
+    conds = [{}, {"F_star_factor": 0.25}, {"F_star_factor": 0.5}]
+    truth = {"a": 3.0, "p": 0.7}
+    rates = [truth["a"] * (2.0 * c.get("F_star_factor", 1.0)) ** truth["p"] for c in conds]
+    d = F.rate_data(["c", "y", "h"], rates, [0.05, 0.05, 0.05], conds)
+    res = F.fit(
+        d,
+        model=model,
+        fit=("a", "p"),
+        fixed={"F_star": 2.0},
+        init={"a": 1.0, "p": 2.0},
+        progress=False,
+    )
+    assert res.route == "custom"
+    assert res.values["a"] == pytest.approx(3.0, rel=1e-3)
+    assert res.values["p"] == pytest.approx(0.7, rel=1e-3)
+    assert np.all(np.isfinite(list(res.stderr_log.values())))
+
+
+def test_laplace_of_singular_hessian_reports_unidentified():
+    # One rate and two parameters that enter only as a product: the Hessian has rank 1.
+    v = np.array([1.0, 1.0]) / math.sqrt(2.0)
+    H = 400.0 * np.outer(v, v)
+    cov, se, corr, ident = F._laplace(("F_star", "alpha"), H)
+    assert np.all(np.isinf(se))
+    assert ident.eigvals[0] == pytest.approx(0.0, abs=1e-9)
+    assert "not identified" in ident.combinations[1]
+    assert ident.combinations[0].startswith("F_star^+1.00 · alpha^+1.00")
+    assert "±7.07%" in ident.combinations[0]  # log se of F*·α = sqrt(2)/sqrt(400)
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------
+
+
+def _write_csv(path, data):
+    lines = ["condition,rate,error,F_star_factor,width_um,t0_h,t1_h"]
+    for c, r, e, o in zip(data.condition, data.rate, data.error, data.overrides, strict=True):
+        cells = [o.get(k, "") for k in ("F_star_factor", "width_um", "t0_h", "t1_h")]
+        lines.append(",".join([c, repr(float(r)), repr(float(e)), *map(str, cells)]))
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def test_cli_json(tmp_path, synthetic, capsys):
+    p = tmp_path / "rates.csv"
+    _write_csv(p, synthetic)
+    argv = [str(p), "--json", "--quiet", "--n-cells", "32", "--n-frames", "13", "--cfl", "2"]
+    argv += ["--init", "F_star=6,alpha=0.0333", "--init", "C=0.5"]
+    assert fit_main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["route"] == "continuum" and out["converged"]
+    for n, v in TRUE.items():
+        assert out["values"][n] == pytest.approx(v, rel=0.10)
+        assert out["stderr"][n] > 0
+    assert len(out["correlation"]) == 3 and len(out["combinations"]) == 3
+    assert out["data"]["conditions"] == list(CONDITIONS)
+    assert out["setup"]["n_cells"] == 32
+
+
+def test_cli_text_and_errors(tmp_path, synthetic, capsys):
+    p = tmp_path / "rates.csv"
+    _write_csv(p, synthetic)
+    argv = [str(p), "--quiet", "--n-cells", "32", "--n-frames", "13", "--cfl", "2"]
+    argv += ["--steps", "3"]
+    assert fit_main(argv) == 0
+    out = capsys.readouterr().out
+    assert "identified combinations" in out and "Y27632" in out
+    with pytest.raises(F.FitError, match="--init expects NAME=VALUE"):
+        fit_main([str(p), "--init", "F_star"])
+    with pytest.raises(NotImplementedError):
+        fit_main([str(p), "--route", "particle", "--quiet"])
+    with pytest.raises(F.FitError, match="does not exist"):
+        fit_main([str(tmp_path / "none.csv")])
