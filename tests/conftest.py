@@ -6,19 +6,14 @@ explicitly.
 """
 
 import os
-import pathlib
 
 os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # jaxlib's CPU LU calls scipy's OpenBLAS; on a small shared machine its threads oversubscribe
 # the cores and make the implicit diffrax solvers ~100x slower (see continuum/_threads.py).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-# One persistent compilation cache for the test process and the CLI / notebook
-# subprocesses it starts (they compile the same loops): each compiles once per CI run.
-os.environ.setdefault(
-    "JAX_COMPILATION_CACHE_DIR",
-    str(pathlib.Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax-compilation"),
-)
+# No persistent compilation cache: with jax 0.10.2 on CPU a cache write segfaulted
+# (compilation_cache.put_executable_and_time) in a CI trial run.
 
 import jax  # noqa: E402
 
