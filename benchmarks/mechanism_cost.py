@@ -5,16 +5,20 @@ scene that needs less should compile and run faster. This measures, side by side
 run and from the same initial state (float64, default parameters):
 
 * compile: AOT ``lower(...).compile()`` of the initial equilibrium and of the jitted loop
-  (``jax.clear_caches()`` before every repeat, so no compilation is reused);
+  (``jax.clear_caches()`` before each, so no compilation is reused; ``--compile-repeats``,
+  default 1, as each takes 20-60 s on a shared 2-core machine);
 * run: wall time of the whole simulated interval in one jitted call, and per loop step
   (wall / equilibrium solves); the variants take different numbers of steps (no
   insertion means fewer events), so the per-step time is the comparable figure;
 * E+grad: one jitted ``value_and_grad`` of the energy at the initial state (with the soft
   core's neighbour list when repulsion is on).
 
-Medians of ``--repeats`` repeats; ratios are to the full model.
+Run and E+grad times are medians of ``--repeats`` repeats (the run is deterministic: the
+same seed gives the same steps); ratios are to the full model. The pure-mechanics variant
+keeps noise and anchor drift, so its state still changes at every frame.
 
 Run:  python benchmarks/mechanism_cost.py [--n 400 --box 20 --hours 0.5 --repeats 3]
+      (3.5 minutes on a shared 2-core machine at the defaults: 6 compilations dominate)
 """
 
 from __future__ import annotations
@@ -66,15 +70,16 @@ def measure(mech, state, params, args):
     grid = sim.make_grid(cfg)
     nbrs = jn.neighbor_list(state.particles.r, grid).idx if mech.repulsion else None
     e_args = (x, state.particles, state.links, params, nbrs)
-    for _ in range(args.repeats):
+    for _ in range(args.compile_repeats):
         jax.clear_caches()
         t0 = time.perf_counter()
         init_c = jax.jit(init).lower(state, params).compile()
         carry_shape = jax.eval_shape(init, state, params)
         run_c = jax.jit(run).lower(carry_shape, params).compile()
         compile_s.append(time.perf_counter() - t0)
-
-        carry = _block(init_c(state, params))
+    carry = _block(init_c(state, params))
+    _block(energy(*e_args))  # compile
+    for _ in range(args.repeats):
         t0 = time.perf_counter()
         out, _ = _block(run_c(carry, params))
         wall = time.perf_counter() - t0
@@ -84,7 +89,6 @@ def measure(mech, state, params, args):
         run_s.append(wall)
         step_s.append(wall / max(steps, 1))
 
-        _block(energy(*e_args))  # compile
         t0 = time.perf_counter()
         for _ in range(args.energy_calls):
             res = energy(*e_args)
@@ -106,7 +110,15 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=400, help="particles (default 400)")
     ap.add_argument("--box", type=float, default=20.0, help="box side L, d0 (default 20)")
     ap.add_argument("--hours", type=float, default=0.5, help="simulated hours (default 0.5)")
-    ap.add_argument("--repeats", type=int, default=3, help="repeats per variant (>= 3)")
+    ap.add_argument(
+        "--repeats", type=int, default=3, help="timed runs and E+grad batches per variant"
+    )
+    ap.add_argument(
+        "--compile-repeats",
+        type=int,
+        default=1,
+        help="compilations per variant (each 20-60 s on 2 cores; default 1)",
+    )
     ap.add_argument("--energy-calls", type=int, default=200, help="E+grad calls per repeat")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
@@ -115,7 +127,8 @@ def main(argv=None):
     params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, state.particles.r.dtype), p)
     print(
         f"N={args.n}, L={args.box}, {args.hours} h = {args.hours * jn.PER_HOUR:g} time units, "
-        f"float64, medians of {args.repeats}; ratios to the full model; "
+        f"float64, medians of {args.repeats} runs and {args.compile_repeats} compilations; "
+        "ratios to the full model; "
         f"device {jax.devices()[0].device_kind}",
         flush=True,
     )
@@ -126,10 +139,7 @@ def main(argv=None):
         print(f"  measured {name!r} ({time.perf_counter() - t_start:.0f} s so far)", flush=True)
     full = rows["full model"]
     print()
-    print(
-        "| variant | compile s | × | run s | steps | events | ms/step | × | "
-        "E+grad µs | × |"
-    )
+    print("| variant | compile s | × | run s | steps | events | ms/step | × | E+grad µs | × |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, r in rows.items():
         print(
