@@ -52,23 +52,31 @@ def _rates_from_q2(q2, params: MaxwellParams):
     D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
     kappa = E / alpha  # elastic stress diffusivity Ẽ/α̃, length²/time
     a = C * sp * rho0 / alpha
+    # Everything is evaluated divided by w = max(1, q²), so that q² → inf (q > 1.8e19 in
+    # float32, q > 1.3e154 in float64, or q = inf) gives the finite limits instead of
+    # inf/inf: with u = 1/w and f = q²/w (both in [0, 1]) every term below is bounded.
+    big = q2 > 1.0
+    u = jnp.where(big, 1.0 / jnp.where(big, q2, 1.0), 1.0)
+    f = jnp.where(big, 1.0, q2)
     # b − Dq² regrouped so that the q-independent part is never subtracted.
-    bmd = C + (kappa - D) * q2
-    B = C + (kappa + D) * q2
-    two_sqrt_a_q = 2.0 * jnp.sqrt(jnp.abs(a) * q2)
+    bmd = C * u + (kappa - D) * f
+    B = C * u + (kappa + D) * f
+    two_sqrt_a_q = 2.0 * jnp.sqrt(jnp.abs(a) * f * u)
     r_real = jnp.hypot(bmd, two_sqrt_a_q)
     abmd = jnp.abs(bmd)
-    disc_neg = (abmd - two_sqrt_a_q) * (abmd + two_sqrt_a_q)  # (b−Dq²)² − 4|a|q², factored
+    disc_neg = (abmd - two_sqrt_a_q) * (abmd + two_sqrt_a_q)  # ((b−Dq²)² − 4|a|q²)/w², factored
     r_ext = jnp.sqrt(jnp.maximum(disc_neg, 0.0))
     r = jnp.where(a >= 0, r_real, r_ext)
     complex_roots = (a < 0) & (disc_neg < 0)
-    denom = B + r
-    s_minus = -0.5 * denom
-    # a − D b with D b expanded, so that D = 0 leaves a untouched.
-    num = (a - D * C) - D * kappa * q2
-    s_plus = 2.0 * q2 * num / jnp.where(denom == 0, 1.0, denom)
+    denom = B + r  # (b + Dq² + r)/w
+    w = jnp.where(big, q2, 1.0)
+    s_minus = -0.5 * denom * w
+    # a − D b with D b expanded, so that D = 0 leaves a untouched (and 0·inf never occurs).
+    dkq2 = jnp.where(D == 0, 0.0, D * kappa * q2)
+    num = (a - D * C) - dkq2
+    s_plus = 2.0 * f * num / jnp.where(denom == 0, 1.0, denom)
     s_plus = jnp.where(denom == 0, 0.0, s_plus)
-    half_tr = -0.5 * B
+    half_tr = -0.5 * B * w
     s_plus = jnp.where(complex_roots, half_tr, s_plus)
     s_minus = jnp.where(complex_roots, half_tr, s_minus)
     return s_plus, s_minus

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from functools import cache
+from functools import lru_cache
 from typing import NamedTuple
 
 import jax
@@ -17,6 +17,7 @@ from ._simulate import (
     Carry,
     Frames,
     SimConfig,
+    SimulationError,
     _empty_frames,
     check_status,
     initial_carry,
@@ -42,7 +43,11 @@ class Trajectory(NamedTuple):
     final: Carry
 
 
-@cache
+# Bounded: each compiled event loop holds ~3,500 memory mappings (XLA:CPU maps every kernel
+# separately) until it is dropped, and a process that keeps compiling new configurations
+# (scans over box sizes, capacities, ...) would otherwise reach the kernel's
+# vm.max_map_count (65,530), where compilation aborts. 8 configurations stay compiled.
+@lru_cache(maxsize=8)
 def _jitted(config: SimConfig, n_frames: int, batched: bool):
     def run(carry, params, frame0, n_valid):
         return run_frames(carry, params, config, n_frames, frame0, n_valid)
@@ -197,14 +202,44 @@ def simulate_ensemble(
     """
     b = states.particles.r.shape[0]
     dtype = states.particles.r.dtype
-    params = jax.tree_util.tree_map(lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (b,)), params)
+    if t_end < 0 or not np.isfinite(t_end):
+        raise ValueError(f"t_end={t_end} must be a finite time >= 0 (units of 1/B = 10 min)")
+    try:
+        params = jax.tree_util.tree_map(
+            lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (b,)), params
+        )
+    except ValueError as e:
+        raise ValueError(
+            f"params must be scalars or have a leading batch axis of length {b} (the number "
+            f"of states); build them with jaxnodule.stack([...]): {e}"
+        ) from None
+    for k in range(b):
+        row = jax.tree_util.tree_map(lambda v, k=k: v[k], params)
+        try:
+            validate_params(row)
+            _validate_config(config, row)
+        except ValueError as e:
+            raise ValueError(f"ensemble member {k}: {e}") from None
     total = n_frames_for(t_end, config.save_every)
     init, run = _jitted(config, total, True)
     carry = init(states, params)
     carry, frames = run(carry, params, jnp.asarray(0, jnp.int32), total)
     if check:
         for k in range(b):
-            check_status(jax.tree_util.tree_map(lambda a, k=k: a[k], carry))
+            try:
+                check_status(jax.tree_util.tree_map(lambda a, k=k: a[k], carry))
+            except SimulationError as e:
+                raise SimulationError(f"ensemble member {k}: {e}") from None
+    n_unc = np.asarray(carry.counters.geometry_uncertain)
+    if n_unc.any():
+        warnings.warn(
+            f"ensemble members {np.flatnonzero(n_unc).tolist()} had "
+            f"{n_unc[n_unc > 0].tolist()} steps with Voronoi-neighbour pairs that even the "
+            "exact fallback could not settle (an insertion candidate may be missing in "
+            "those steps); raise SimConfig.per_sector or lower SimConfig.skin",
+            GeometryWarning,
+            stacklevel=2,
+        )
     return Trajectory(jax.tree_util.tree_map(np.asarray, frames), carry)
 
 

@@ -274,6 +274,55 @@ def run_one(
     return {"out": out, "wall_seconds": wall, "S_final": float(frames.S[-1])}
 
 
+def _run_continuum(args) -> int:
+    """A ``model = "continuum"`` scene: measure s±(q), compare, write figure + summary."""
+    from ._continuum_scene import run_continuum_scene
+    from ._scene import SceneError, load_scene
+
+    scene = load_scene(args.scene)
+    unused = [
+        f"--{k.replace('_', '-')}"
+        for k in ("t_end", "seed", "seeds", "n", "box", "leap_tau", "chunk_frames", "resume")
+        if getattr(args, k, None) is not None
+    ]
+    if unused:
+        raise SceneError(
+            f"{', '.join(unused)} do not apply to the continuum scene {scene.name!r}; "
+            "use --set NAME=VALUE (E, C, alpha, rho0, F_star, D_rho), --float32 and --out"
+        )
+    if args.set:
+        from ._continuum_scene import with_params
+
+        params = dict(scene.params)
+        for item in args.set:
+            name, sep, value = item.partition("=")
+            if not sep:
+                raise SceneError(f"--set {item!r}: expected NAME=VALUE, e.g. --set F_star=1")
+            try:
+                params[name.strip()] = float(value)
+            except ValueError:
+                raise SceneError(f"--set {item!r}: value {value!r} is not a number") from None
+        scene = with_params(scene, params)
+    if args.float32:
+        from ._continuum_scene import FLOAT32_MIN_RTOL
+
+        scene = scene._replace(
+            dtype="float32",
+            rtol=max(scene.rtol, FLOAT32_MIN_RTOL),
+            atol=max(scene.atol, FLOAT32_MIN_RTOL / 10),
+            tolerance=max(scene.tolerance, 5e-3),
+        )
+        print(
+            f"float32: rtol {scene.rtol:g}, atol {scene.atol:g}, check tolerance "
+            f"{scene.tolerance:g} (float32 cannot meet tighter tolerances)",
+            file=sys.stderr,
+        )
+    folder = args.out or f"out/{scene.name}"
+    summary = run_continuum_scene(scene, folder, quiet=args.quiet)
+    print(f"wrote {os.path.join(folder, 'summary.json')} and dispersion.png")
+    return 0 if summary["passed"] else 1
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.chunk_frames is not None and args.chunk_frames < 1:
@@ -309,6 +358,11 @@ def main(argv: list[str] | None = None) -> int:
                 resume_file=rf,
             )
             return 0
+        from ._continuum_scene import ContinuumScene
+        from ._scene import load_scene
+
+        if isinstance(load_scene(args.scene), ContinuumScene):
+            return _run_continuum(args)
         scene = _scene_from_args(args)
         runs = [(label, s) for label, _ in expand_scan(scene) for s in scene.seeds]
         subs = dict(expand_scan(scene))

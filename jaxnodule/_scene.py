@@ -434,7 +434,13 @@ def _on_grid(t_h: float, frame_min: float) -> bool:
 
 def _parse_scene_table(data: dict, default_name: str):
     where = "[scene]"
-    _check_keys(data, where, ("name", "description", "seeds"))
+    _check_keys(data, where, ("name", "description", "seeds", "model"))
+    model = data.get("model", "particle")
+    if model != "particle":
+        raise SceneError(
+            f"{where} model = {_show(model)}: use 'particle' (the 2D cell model, default) or "
+            "'continuum' (the 1D Maxwell-fluid dispersion check)"
+        )
     name = _str(data, where, "name", default_name)
     if not _NAME_RE.match(name):
         raise SceneError(
@@ -848,6 +854,15 @@ def loads_scene(text: str, *, source: str | None = None, default_name: str = "sc
     except RecursionError:
         raise SceneError(f"{prefix}invalid TOML: nested too deeply") from None
     try:
+        model = (
+            data.get("scene", {}).get("model", "particle")
+            if isinstance(data.get("scene", {}), dict)
+            else "particle"
+        )
+        if model == "continuum":
+            from ._continuum_scene import continuum_scene_from_dict
+
+            return continuum_scene_from_dict(data, default_name)
         return _from_dict(data, default_name)
     except SceneError as exc:
         if not prefix:
@@ -1061,6 +1076,10 @@ def scene_to_toml(scene: Scene) -> str:
     ``load_scene``/``loads_scene`` of the result gives back an equal scene. Every
     parameter and switch is written, so the file does not depend on future defaults.
     """
+    from ._continuum_scene import ContinuumScene, continuum_scene_to_toml
+
+    if isinstance(scene, ContinuumScene):
+        return continuum_scene_to_toml(scene)
     lines = [f"# jaxnodule scene {scene.name!r}, written by jaxnodule.scene_to_toml", ""]
 
     def table(header: str, items: dict) -> None:

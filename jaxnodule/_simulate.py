@@ -610,8 +610,13 @@ def run_frames(
             tau = jnp.where(jnp.isfinite(log_total), e1 * jnp.exp(-log_total), jnp.inf)
         else:
             tau = jnp.asarray(jnp.inf, r.dtype)
-        event = tau < dt_limit
-        dt = jnp.where(event, tau, dt_limit)
+        # Under vmap the body also runs for members that already stopped (their result is
+        # discarded by the batched loop). A zero step with no event leaves such a member at
+        # its last converged state, so its solves exit at once instead of re-running the
+        # failing step to max_iter and holding up the whole batch.
+        alive = carry.status.error == 0
+        event = (tau < dt_limit) & alive
+        dt = jnp.where(event, tau, jnp.where(alive, dt_limit, 0.0))
         hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by cap or leap
 
         # compensators: expected events of the step (exact mode: R Δt; leap mode: the

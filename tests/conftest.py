@@ -18,3 +18,35 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+import gc  # noqa: E402
+
+import pytest  # noqa: E402
+
+# Every XLA:CPU executable maps each of its ~1000 kernels as separate 4 KiB pages (code,
+# rodata, data): one compiled event loop adds ~3,500 memory mappings, measured with
+# /proc/self/maps. The whole suite compiles far more than the kernel's vm.max_map_count
+# (65,530) allows, and once mmap fails LLVM aborts or segfaults inside
+# backend_compile_and_load. Dropping the compiled executables unmaps them, so the cache is
+# cleared whenever the count gets high (reuse across tests is kept below that).
+_MAP_LIMIT = 30_000
+
+
+def _n_maps() -> int:
+    try:
+        with open("/proc/self/maps") as fh:
+            return sum(1 for _ in fh)
+    except OSError:  # not Linux
+        return 0
+
+
+@pytest.fixture(autouse=True)
+def _bounded_compiled_code():
+    yield
+    if _n_maps() > _MAP_LIMIT:
+        from jaxnodule import _api
+
+        _api._jitted.cache_clear()
+        jax.clear_caches()
+        gc.collect()

@@ -401,12 +401,6 @@ def test_unpackable_density_is_rejected_naming_the_limit():
         jn.init_state(0, n=64, box=4.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="simulate_ensemble does not call validate_params (jaxnodule/_api.py): an "
-    "invalid row (here alpha < 0, anchors drifting away from the cells) runs to the end "
-    "silently, while simulate() raises ValueError for the same parameters",
-)
 def test_simulate_ensemble_rejects_invalid_rows():
     state, _ = layers(N64, BOX8, jnp.float64)
     rows = [P(alpha=-0.1)] + [BASE] * (BATCH - 1)
@@ -480,12 +474,6 @@ def test_dispersion_large_q_asymptote(name, dtype):
     assert float(cm.growth_rate_plateau(cm.MaxwellParams(**kw))) == pytest.approx(plateau)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="continuum/_dispersion.py _rates_from_q2: s_plus = 2 q² num / (B + r) is "
-    "inf/inf = NaN once q² (or Ẽq²/α̃) overflows (q > 1.3e154 in float64, q > 1.8e19 in "
-    "float32, q = inf), although the limit is the finite plateau C̃σ*'ρ0/Ẽ",
-)
 @pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32], ids=["f64", "f32"])
 def test_dispersion_at_overflowing_q_returns_the_plateau(dtype):
     q = [1e160, 1e300, np.inf] if dtype == jnp.float64 else [1e20, 1e30, np.inf]

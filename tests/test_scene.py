@@ -47,7 +47,9 @@ def _load(text: str) -> Scene:
 
 def test_list_scenes_names_every_builtin():
     names = [n for n, _ in list_scenes()]
-    assert names == BUILTINS
+    # BUILTINS are the particle scenes; "dispersion" is a continuum scene
+    # (tests/test_dispersion_scene.py)
+    assert names == sorted([*BUILTINS, "dispersion"])
     assert all(desc for _, desc in list_scenes())
 
 

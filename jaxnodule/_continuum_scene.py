@@ -1,0 +1,383 @@
+"""Continuum scenes: the 1D Maxwell-fluid checks of :mod:`continuum` as a scene file.
+
+A scene whose ``[scene]`` table says ``model = "continuum"`` describes the linear
+stability check of the paper's section "Linear stability analysis": growth rates of
+single Fourier modes of the uniform state, measured from diffrax simulations
+(:func:`continuum.measure_growth_rates`), against the analytic dispersion relation
+s±(q) (:func:`continuum.dispersion_relation`) and its semi-discrete form on the same grid
+(:func:`continuum.semi_discrete_dispersion_relation`). The built-in ``dispersion`` scene
+uses the particle-model bridge parameters (``docs/continuum.md``), in units d0, F0 and
+1/B = 10 min.
+
+File layout (unknown tables and keys are rejected)::
+
+    [scene]       model = "continuum", name, description
+    [parameters]  E, C, alpha, rho0, F_star, D_rho (continuum.MaxwellParams)
+    [numerics]    points_per_wavelength, bc, solver, rtol, atol, dtype
+    [output]      q (measured wavenumbers, 1/d0), q_curve = [min, max, points],
+                  tolerance (relative error the check accepts)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Any, NamedTuple
+
+__all__ = [
+    "ContinuumScene",
+    "continuum_scene_from_dict",
+    "continuum_scene_to_toml",
+    "run_continuum_scene",
+    "with_params",
+]
+
+_TABLES = ("scene", "parameters", "numerics", "output")
+_PARAMS = ("E", "C", "alpha", "rho0", "F_star", "D_rho")
+_SOLVERS = ("kvaerno5", "tsit5")
+#: Smallest step-size tolerance usable in float32 (Kvaerno5, 16-64 cells per wavelength:
+#: rtol 1e-4 gives a max relative rate error of 1.1e-3; rtol 1e-5 runs out of steps).
+FLOAT32_MIN_RTOL = 1e-4
+
+
+class ContinuumScene(NamedTuple):
+    """A validated continuum (dispersion) scene.
+
+    Attributes:
+        name: identifier.
+        description: free text.
+        params: ``{name: value}`` of :class:`continuum.MaxwellParams` (``D_rho`` may be
+            absent: no diffusion term is built, as in the paper).
+        points_per_wavelength: grid cells per wavelength of each measured mode.
+        bc: ``"periodic"`` or ``"noflux"``.
+        solver: diffrax solver name.
+        rtol, atol: step-size controller tolerances.
+        dtype: ``"float64"`` or ``"float32"``.
+        q: wavenumbers (1/d0) whose growth rates are measured.
+        q_curve: ``(q_min, q_max, points)`` of the plotted analytic curve.
+        tolerance: relative error |s_num − s_semi| / |s_semi| the check accepts; the
+            run reports ``passed`` against it.
+    """
+
+    name: str = "dispersion"
+    description: str = ""
+    params: tuple = ()
+    points_per_wavelength: int = 64
+    bc: str = "periodic"
+    solver: str = "kvaerno5"
+    rtol: float = 1e-11
+    atol: float = 1e-13
+    dtype: str = "float64"
+    q: tuple[float, ...] = (0.01, 0.1, 1.0, 10.0, 100.0)
+    q_curve: tuple[float, float, int] = (1e-3, 1e3, 400)
+    tolerance: float = 1e-5
+
+    def maxwell_params(self):
+        """The :class:`continuum.MaxwellParams` of the scene, in its dtype."""
+        import jax.numpy as jnp
+
+        import continuum
+
+        p = continuum.MaxwellParams(**dict(self.params))
+        return p.astype(jnp.float64 if self.dtype == "float64" else jnp.float32)
+
+
+def _error(msg: str) -> Exception:
+    from ._scene import SceneError
+
+    return SceneError(msg)
+
+
+def _check_keys(data: dict, where: str, known) -> None:
+    for k in data:
+        if k not in known:
+            raise _error(f"{where} unknown key {k!r}; valid keys are {', '.join(known)}")
+
+
+def _num(where: str, key: str, v: Any, lo=None, hi=None, strict_lo=False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise _error(f"{where} {key} = {v!r}: must be a number, e.g. {key} = 1.0")
+    x = float(v)
+    if not math.isfinite(x):
+        raise _error(f"{where} {key} = {v!r}: must be finite")
+    if lo is not None and (x <= lo if strict_lo else x < lo):
+        raise _error(f"{where} {key} = {v!r}: must be {'>' if strict_lo else '>='} {lo}")
+    if hi is not None and x > hi:
+        raise _error(f"{where} {key} = {v!r}: must be <= {hi}")
+    return x
+
+
+def _int(where: str, key: str, v: Any, lo: int, hi: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _error(f"{where} {key} = {v!r}: must be an integer, e.g. {key} = {lo}")
+    if not lo <= v <= hi:
+        raise _error(f"{where} {key} = {v!r}: must be in [{lo}, {hi}]")
+    return v
+
+
+def _parse_params(pt: dict) -> dict:
+    _check_keys(pt, "[parameters]", _PARAMS)
+    params = {k: _num("[parameters]", k, v) for k, v in pt.items()}
+    try:  # the constructor's own checks (names the parameter and its range)
+        import continuum
+
+        continuum.MaxwellParams(**params)
+    except ValueError as e:
+        raise _error(f"[parameters] {e}") from None
+    return params
+
+
+def with_params(scene: ContinuumScene, params: dict) -> ContinuumScene:
+    """``scene`` with its parameters replaced by ``params``, validated as in a file."""
+    return scene._replace(params=tuple(sorted(_parse_params(params).items())))
+
+
+def continuum_scene_from_dict(data: dict, default_name: str) -> ContinuumScene:
+    """Build a :class:`ContinuumScene` from parsed TOML (``[scene] model = "continuum"``).
+
+    Raises:
+        SceneError: naming the table, key, value and fix.
+    """
+    for key, value in data.items():
+        if key not in _TABLES:
+            raise _error(
+                f"unknown table [{key}] in a continuum scene; continuum scenes hold only "
+                f"{', '.join(f'[{t}]' for t in _TABLES)}"
+            )
+        if not isinstance(value, dict):
+            raise _error(f"[{key}] must be a table, got {type(value).__name__}")
+    sc = data.get("scene", {})
+    _check_keys(sc, "[scene]", ("model", "name", "description"))
+    name = sc.get("name", default_name)
+    from ._scene import _NAME_RE
+
+    if not isinstance(name, str) or not _NAME_RE.match(name):
+        raise _error(
+            f"[scene] name = {name!r}: must be 1-100 characters of letters, digits, '_', "
+            "'.' or '-', starting with a letter or digit"
+        )
+    desc = sc.get("description", "")
+    if not isinstance(desc, str):
+        raise _error(f"[scene] description = {desc!r}: must be a string")
+
+    params = _parse_params(data.get("parameters", {}))
+
+    nt = data.get("numerics", {})
+    _check_keys(
+        nt, "[numerics]", ("points_per_wavelength", "bc", "solver", "rtol", "atol", "dtype")
+    )
+    ppw = _int("[numerics]", "points_per_wavelength", nt.get("points_per_wavelength", 64), 8, 4096)
+    bc = nt.get("bc", "periodic")
+    if bc not in ("periodic", "noflux"):
+        raise _error(f"[numerics] bc = {bc!r}: use 'periodic' or 'noflux'")
+    if bc == "noflux" and (ppw % 2 or ppw < 16):
+        raise _error(
+            f"[numerics] points_per_wavelength = {ppw}: bc = 'noflux' needs an even value >= 16"
+        )
+    solver = nt.get("solver", "kvaerno5")
+    if solver not in _SOLVERS:
+        raise _error(f"[numerics] solver = {solver!r}: use one of {', '.join(_SOLVERS)}")
+    dtype = nt.get("dtype", "float64")
+    if dtype not in ("float64", "float32"):
+        raise _error(f"[numerics] dtype = {dtype!r}: use 'float64' or 'float32'")
+    rtol = _num("[numerics]", "rtol", nt.get("rtol", 1e-11), lo=0.0, hi=0.1, strict_lo=True)
+    atol = _num("[numerics]", "atol", nt.get("atol", 1e-13), lo=0.0, hi=0.1, strict_lo=True)
+
+    if dtype == "float32" and rtol < FLOAT32_MIN_RTOL:
+        raise _error(
+            f"[numerics] rtol = {rtol!r}: float32 needs rtol >= {FLOAT32_MIN_RTOL:g} (measured: "
+            "at rtol 1e-5 the float32 solve exhausts its step budget); raise rtol or use "
+            "dtype = 'float64'"
+        )
+
+    ot = data.get("output", {})
+    _check_keys(ot, "[output]", ("q", "q_curve", "tolerance"))
+    q_raw = ot.get("q", [0.01, 0.1, 1.0, 10.0, 100.0])
+    if not isinstance(q_raw, list) or not q_raw:
+        raise _error(f"[output] q = {q_raw!r}: give a non-empty list, e.g. q = [0.1, 1.0]")
+    q = tuple(_num("[output]", "q", v, lo=0.0, strict_lo=True) for v in q_raw)
+    qc = ot.get("q_curve", [1e-3, 1e3, 400])
+    if not isinstance(qc, list) or len(qc) != 3:
+        raise _error(f"[output] q_curve = {qc!r}: give [q_min, q_max, points]")
+    qmin = _num("[output]", "q_curve[0]", qc[0], lo=0.0, strict_lo=True)
+    qmax = _num("[output]", "q_curve[1]", qc[1], lo=qmin, strict_lo=True)
+    npts = _int("[output]", "q_curve[2]", qc[2], 2, 100_000)
+    tol = _num("[output]", "tolerance", ot.get("tolerance", 1e-5), lo=0.0, hi=1.0, strict_lo=True)
+    return ContinuumScene(
+        name=name,
+        description=desc,
+        params=tuple(sorted(params.items())),
+        points_per_wavelength=ppw,
+        bc=bc,
+        solver=solver,
+        rtol=rtol,
+        atol=atol,
+        dtype=dtype,
+        q=q,
+        q_curve=(qmin, qmax, npts),
+        tolerance=tol,
+    )
+
+
+def continuum_scene_to_toml(scene: ContinuumScene) -> str:
+    """TOML text that :func:`jaxnodule.loads_scene` turns back into ``scene``."""
+    from ._scene import _toml_string
+
+    def f(x):
+        return repr(float(x))
+
+    lines = [
+        "[scene]",
+        'model = "continuum"',
+        f"name = {_toml_string(scene.name)}",
+        f"description = {_toml_string(scene.description)}",
+        "",
+        "[parameters]",
+        *(f"{k} = {f(v)}" for k, v in scene.params),
+        "",
+        "[numerics]",
+        f"points_per_wavelength = {scene.points_per_wavelength}",
+        f'bc = "{scene.bc}"',
+        f'solver = "{scene.solver}"',
+        f"rtol = {f(scene.rtol)}",
+        f"atol = {f(scene.atol)}",
+        f'dtype = "{scene.dtype}"',
+        "",
+        "[output]",
+        f"q = [{', '.join(f(v) for v in scene.q)}]",
+        f"q_curve = [{f(scene.q_curve[0])}, {f(scene.q_curve[1])}, {int(scene.q_curve[2])}]",
+        f"tolerance = {f(scene.tolerance)}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def run_continuum_scene(scene: ContinuumScene, folder: str, *, quiet: bool = False) -> dict:
+    """Measure s±(q), compare with the analytic relations, write the figure and summary.
+
+    Writes ``folder/summary.json`` (the table, the errors, ``passed``) and
+    ``folder/dispersion.png`` (analytic curves with the measured points).
+
+    Returns:
+        The summary dict. ``rel_error_semi_discrete`` is the error against the exact
+        rates of the discretised system (what the solver must reproduce);
+        ``rel_error_continuous`` additionally holds the O((q dx)²) discretisation error.
+    """
+    import jax
+    import jax.numpy as jnp
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    import continuum
+
+    continuum.limit_blas_threads(1)
+    if scene.dtype == "float64" and not jax.config.jax_enable_x64:
+        raise _error("[numerics] dtype = 'float64' needs jax_enable_x64 (jaxnodule run sets it)")
+    params = scene.maxwell_params()
+    dt = jnp.float64 if scene.dtype == "float64" else jnp.float32
+    q = jnp.asarray(scene.q, dt)
+    try:
+        sp_n, sm_n = continuum.measure_growth_rates(
+            q,
+            params,
+            points_per_wavelength=scene.points_per_wavelength,
+            bc=scene.bc,
+            solver=scene.solver,
+            rtol=scene.rtol,
+            atol=scene.atol,
+        )
+    except Exception as e:  # equinox raises its runtime errors as a generic type
+        if "maximum number of solver steps" not in str(e):
+            raise
+        raise RuntimeError(
+            f"scene {scene.name!r}: the diffrax solve ran out of steps (solver "
+            f"{scene.solver}, rtol {scene.rtol:g}, {scene.dtype}); raise [numerics] rtol, use "
+            "solver = 'kvaerno5' for stiff parameters, or dtype = 'float64'"
+        ) from None
+    ppw = scene.points_per_wavelength
+    dx = 2 * jnp.pi / (q * ppw)
+    sp_h, sm_h = continuum.semi_discrete_dispersion_relation(q, params, dx)
+    sp_c, sm_c = continuum.dispersion_relation(q, params)
+    sp_n, sm_n, sp_h, sm_h, sp_c, sm_c = (
+        np.asarray(a, float) for a in (sp_n, sm_n, sp_h, sm_h, sp_c, sm_c)
+    )
+
+    def rel(a, b):
+        return np.abs(a - b) / np.maximum(np.abs(b), np.finfo(float).tiny)
+
+    err_h = np.maximum(rel(sp_n, sp_h), rel(sm_n, sm_h))
+    err_c = np.maximum(rel(sp_n, sp_c), rel(sm_n, sm_c))
+    finite = bool(np.all(np.isfinite([sp_n, sm_n])))
+    summary = {
+        "scene": scene.name,
+        "model": "continuum",
+        "params": dict(scene.params),
+        "points_per_wavelength": ppw,
+        "bc": scene.bc,
+        "solver": scene.solver,
+        "rtol": scene.rtol,
+        "dtype": scene.dtype,
+        "q": list(map(float, scene.q)),
+        "s_plus_numeric": sp_n.tolist(),
+        "s_minus_numeric": sm_n.tolist(),
+        "s_plus_semi_discrete": sp_h.tolist(),
+        "s_minus_semi_discrete": sm_h.tolist(),
+        "s_plus_analytic": sp_c.tolist(),
+        "s_minus_analytic": sm_c.tolist(),
+        "rel_error_semi_discrete": err_h.tolist(),
+        "rel_error_continuous": err_c.tolist(),
+        "max_rel_error_semi_discrete": float(np.max(err_h)),
+        "plateau_analytic": float(continuum.growth_rate_plateau(params)),
+        "tolerance": scene.tolerance,
+        "passed": finite and bool(np.max(err_h) <= scene.tolerance),
+    }
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=1)
+
+    qmin, qmax, npts = scene.q_curve
+    qa = np.logspace(np.log10(qmin), np.log10(qmax), npts)
+    sp_a, sm_a = (
+        np.asarray(a, float) for a in continuum.dispersion_relation(jnp.asarray(qa, dt), params)
+    )
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    pos = sp_a > 0
+    ax.loglog(qa[pos], sp_a[pos], "C0-", label=r"$s_+$ analytic")
+    if np.any(~pos):
+        ax.loglog(qa[~pos], -sp_a[~pos], "C0:", label=r"$-s_+$ analytic ($s_+<0$)")
+    ax.loglog(qa, -sm_a, "C1-", label=r"$-s_-$ analytic")
+    ax.loglog(
+        sc_q := np.asarray(scene.q), np.abs(sp_n), "C0o", mfc="none", label=r"$|s_+|$ diffrax"
+    )
+    ax.loglog(sc_q, -sm_n, "C1s", mfc="none", label=r"$-s_-$ diffrax")
+    ax.set_xlabel(r"wavenumber $q$ (1/$d_0$)")
+    ax.set_ylabel(r"|growth rate| (1/(10 min))")
+    ax.set_title(
+        f"{scene.name}: max rel. error vs semi-discrete "
+        f"{summary['max_rel_error_semi_discrete']:.1e}",
+        fontsize=9,
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(folder, "dispersion.png"), dpi=120)
+    plt.close(fig)
+
+    if not quiet:
+        print(f"# {scene.name}: {scene.description}")
+        print(
+            f"{'q':>10} {'s+ diffrax':>14} {'s+ semi-disc':>14} {'s+ analytic':>14} "
+            f"{'s- diffrax':>14} {'s- semi-disc':>14} {'rel err':>9}"
+        )
+        for row in zip(scene.q, sp_n, sp_h, sp_c, sm_n, sm_h, err_h, strict=True):
+            print(
+                f"{row[0]:>10.3e} " + " ".join(f"{v:>14.6e}" for v in row[1:6]) + f" {row[6]:>9.1e}"
+            )
+        print(
+            f"# max relative error against the semi-discrete rates: "
+            f"{summary['max_rel_error_semi_discrete']:.2e} (tolerance {scene.tolerance:g}): "
+            + ("passed" if summary["passed"] else "FAILED")
+        )
+    return summary
