@@ -127,6 +127,7 @@ def equilibrate(
     mechanisms: Mechanisms = Mechanisms(),
     neighbors: jax.Array | None = None,
     solver=NewtonCG(),
+    active: jax.Array | None = None,
 ) -> tuple[Particles, SolverInfo]:
     """Bring the layer to mechanical equilibrium, warm-started from the current state.
 
@@ -139,6 +140,9 @@ def equilibrate(
             ``mechanisms.fixed_boundary`` is on.
         neighbors: (N, K) neighbour list for the soft core (when repulsion is on).
         solver: minimiser.
+        active: optional scalar bool; ``False`` holds every particle (the solve returns
+            the input at once). Used for ensemble members that already stopped, whose
+            results a batched loop discards anyway.
 
     Returns:
         (particles with equilibrium r and phi, info).
@@ -149,6 +153,8 @@ def equilibrate(
         free = ~particles.fixed
     else:
         free = jnp.ones_like(particles.fixed)
+    if active is not None:
+        free = free & active
     x, info = solve_equilibrium(
         energy,
         pack(particles.r, particles.phi),

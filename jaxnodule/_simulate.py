@@ -464,7 +464,7 @@ def repulsion_pairs(r, idx, cutoff, capacity: int):
     return pairs, jnp.sum(keep) > capacity
 
 
-def _equilibrate(state: State, params, config: SimConfig, nbrs):
+def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None):
     """Equilibrium solve; with the soft core, on a compact pair list kept valid.
 
     Returns:
@@ -474,7 +474,13 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs):
     m = config.mechanisms
     if not m.repulsion:
         particles, info = equilibrate(
-            state.particles, state.links, params, m, neighbors=None, solver=config.solver
+            state.particles,
+            state.links,
+            params,
+            m,
+            neighbors=None,
+            solver=config.solver,
+            active=active,
         )
         return particles, info, jnp.array(False)
     n = state.particles.r.shape[0]
@@ -484,7 +490,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs):
     def solve(particles):
         pairs, over = repulsion_pairs(particles.r, nbrs.idx, cutoff, cap)
         p2, info = equilibrate(
-            particles, state.links, params, m, neighbors=pairs, solver=config.solver
+            particles, state.links, params, m, neighbors=pairs, solver=config.solver, active=active
         )
         moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
         return p2, info, over, moved > _PAIR_MARGIN**2
@@ -611,9 +617,9 @@ def run_frames(
         else:
             tau = jnp.asarray(jnp.inf, r.dtype)
         # Under vmap the body also runs for members that already stopped (their result is
-        # discarded by the batched loop). A zero step with no event leaves such a member at
-        # its last converged state, so its solves exit at once instead of re-running the
-        # failing step to max_iter and holding up the whole batch.
+        # discarded by the batched loop). Such a member takes a zero step with no event and
+        # its equilibrium solve holds every particle (exits at once), instead of re-running
+        # the failing step to max_iter and holding up the whole batch.
         alive = carry.status.error == 0
         event = (tau < dt_limit) & alive
         dt = jnp.where(event, tau, jnp.where(alive, dt_limit, 0.0))
@@ -694,7 +700,7 @@ def run_frames(
 
         st = st._replace(particles=particles, links=links, key=key)
         st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
-        particles, info, pair_bad = _equilibrate(st, params, config, nbrs)
+        particles, info, pair_bad = _equilibrate(st, params, config, nbrs, active=alive)
         st = st._replace(particles=particles)
         x = pack(particles.r, particles.phi)
         tension = link_tension(x, st.links, params.k)

@@ -16,7 +16,7 @@ Rows expected to fail are batched separately: under ``vmap`` a member that stopp
 re-running its failing step (the batched loop evaluates the body for every member) and
 would slow the whole batch down.
 
-``python tests/stability_matrix.py`` prints the measured matrix (the tables of
+``python tests/test_stability_matrix.py`` prints the measured matrix (the tables of
 ``docs/stability.md``).
 """
 
@@ -93,7 +93,7 @@ F64_LIGHT = [
     Case("all broken, k0 = 0 (free particles)", P(k0=0.0), broken=True),
 ]
 F64_FAIL = [Case("k = 1e9", P(k=1e9), expect=NOT_CONVERGED)]
-# documentation only (python tests/stability_matrix.py): hundreds of events per row (F0
+# documentation only (python tests/test_stability_matrix.py): hundreds of events per row (F0
 # tiny: every link goes as soon as it carries tension) or many Newton iterations per step
 # (k = 1e4); under vmap every member pays for the slowest one, and float32 exact mode and
 # float64 leap mode already cover F/F0 > 709 in the tests
