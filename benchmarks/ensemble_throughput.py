@@ -117,7 +117,7 @@ def main() -> None:
         f"leap tau = {args.leap_tau}, float64, {os.cpu_count()} CPUs (medians of "
         f"{args.repeats})\n"
     )
-    print(f"| variant | wall (s) | member-hours / s | speed-up vs sequential |")
+    print("| variant | wall (s) | member-hours / s | speed-up vs sequential |")
     print("|---|---|---|---|")
     for name, (_, wall) in results.items():
         print(f"| {name} | {wall:.2f} | {b * args.hours / wall:.1f} | {seq / wall:.2f}x |")

@@ -131,6 +131,11 @@ class Counters(NamedTuple):
             over the steps taken (in leap mode: Σ over windows and slots of the event
             probability 1 − exp(−R τ)); the event counts minus these are martingales
             with variance at most the integrals (used by the tests).
+        log_path: log-probability of the sampled event history given the mechanics
+            (exact mode: Σ log R_chosen − ∫ R_total dt; leap mode: Σ over windows and
+            slots of log p or log(1 − p), p = 1 − exp(−R τ)). Its derivative with respect
+            to the parameters is the score of the score-function gradient estimator
+            (:mod:`jaxnodule._particle_grad`); its value is not used by the loop.
     """
 
     removals: jax.Array
@@ -141,6 +146,7 @@ class Counters(NamedTuple):
     geometry_uncertain: jax.Array
     removal_rate_integral: jax.Array
     insertion_rate_integral: jax.Array
+    log_path: jax.Array
 
 
 class Frames(NamedTuple):
@@ -339,24 +345,35 @@ def _leap_events(links: Links, particles, logs, cand, dt, key, mech: Mechanisms)
     free slots sets the overflow flag (the run stops; nothing is dropped).
 
     Returns:
-        (links, n_removed, n_inserted, overflow).
+        (links, n_removed, n_inserted, overflow, log_prob): ``log_prob`` is the
+        log-probability of the window's decisions, Σ_slots [log p if fired else
+        log(1 − p) = −Rτ] (see ``Counters.log_path``).
     """
     log_dt = jnp.log(dt)
+
+    def log_prob(fired, log_rate):
+        x = _bounded_exp(log_rate + log_dt)  # R τ; 0 for masked slots (log rate −inf)
+        xs = jnp.where(fired, x, 1.0)  # keeps log(0) out of the unselected branch
+        return jnp.sum(jnp.where(fired, jnp.log(-jnp.expm1(-xs)), -x))
+
     k_rem, k_ins = jax.random.split(key)
     zero = jnp.zeros((), jnp.int32)
     n_rem, n_ins, overflow = zero, zero, jnp.array(False)
+    logp = jnp.zeros((), dt.dtype)
     idx = 0
     if mech.removal:
         log_rem = logs[idx]
         idx += 1
         e = jax.random.exponential(k_rem, log_rem.shape, log_rem.dtype)
         rem = links.active & (jnp.log(e) < log_rem + log_dt)
+        logp = logp + log_prob(rem, log_rem)
         links = links._replace(active=links.active & ~rem)
         n_rem = jnp.sum(rem, dtype=jnp.int32)
     if mech.insertion:
         log_ins = logs[idx]
         e = jax.random.exponential(k_ins, log_ins.shape, log_ins.dtype)
         ins = jnp.log(e) < log_ins + log_dt
+        logp = logp + log_prob(ins, log_ins)
         m = links.i.shape[0]
         free = ~links.active
         free_idx = jnp.nonzero(free, size=m, fill_value=m)[0]
@@ -383,7 +400,7 @@ def _leap_events(links: Links, particles, logs, cand, dt, key, mech: Mechanisms)
             )
         )
         n_ins = jnp.sum(fits, dtype=jnp.int32)
-    return links, n_rem, n_ins, overflow
+    return links, n_rem, n_ins, overflow, logp
 
 
 def _save(frames: Frames, k, carry: Carry, config: SimConfig, save) -> Frames:
@@ -536,6 +553,7 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
             zero,
             jnp.zeros((), x.dtype),
             jnp.zeros((), x.dtype),
+            jnp.zeros((), x.dtype),
         ),
         status=Status(err, state.t, info.residual),
     )
@@ -614,6 +632,9 @@ def run_frames(
             log_total = jax.nn.logsumexp(all_log)
             e1 = jax.random.exponential(k_tau, dtype=r.dtype)
             tau = jnp.where(jnp.isfinite(log_total), e1 * jnp.exp(-log_total), jnp.inf)
+            # the waiting time is a sample: its dependence on the parameters enters the
+            # score (log_path), not the pathwise derivative
+            tau = jax.lax.stop_gradient(tau)
         else:
             tau = jnp.asarray(jnp.inf, r.dtype)
         # Under vmap the body also runs for members that already stopped (their result is
@@ -653,10 +674,13 @@ def run_frames(
         # --- the event ---
         removals, insertions = carry.counters.removals, carry.counters.insertions
         overflow = jnp.array(False)
+        # exact mode: survival −R_total Δt here, plus log R of the chosen event below
+        log_path = carry.counters.log_path - (0.0 if leap else (r_rem + r_ins) * dt)
         if logs and leap:
-            links, n_rem, n_ins, overflow = _leap_events(
+            links, n_rem, n_ins, overflow, log_window = _leap_events(
                 links, particles, logs, cand, dt, k_evt, mech
             )
+            log_path = log_path + log_window
             removals = removals + n_rem
             insertions = insertions + n_ins
             event = (n_rem + n_ins) > 0
@@ -664,6 +688,7 @@ def run_frames(
             all_log = jnp.concatenate(logs)
             g = jax.random.gumbel(k_evt, all_log.shape, all_log.dtype)
             choice = jnp.argmax(all_log + g)
+            log_path = log_path + jnp.where(event, all_log[choice], 0.0)
             m_slots = links.i.shape[0]
             n_rem = m_slots if mech.removal else 0
             is_rem = event & (choice < n_rem)
@@ -726,6 +751,7 @@ def run_frames(
             geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
             removal_rate_integral=c.removal_rate_integral + comp_rem,
             insertion_rate_integral=c.insertion_rate_integral + comp_ins,
+            log_path=log_path,
         )
         st = st._replace(overflow=st.overflow | overflow)
         ok = err == 0

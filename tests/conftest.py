@@ -50,3 +50,27 @@ def _bounded_compiled_code():
         _api._jitted.cache_clear()
         jax.clear_caches()
         gc.collect()
+
+
+# The longest test files run first, so that the two xdist workers (``--dist loadfile``
+# hands out whole files in collection order) finish together instead of one worker
+# starting a 7-minute file at the end.
+_SLOW_FIRST = (
+    "test_rules.py",
+    "test_stability_matrix.py",
+    "test_particle_grad.py",
+    "test_cli_and_notebooks.py",
+    "test_fit.py",
+    "test_paper_scenes.py",
+    "test_simulation.py",
+    "test_resume.py",
+    "test_scene_compile.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    def rank(item):
+        name = item.path.name
+        return _SLOW_FIRST.index(name) if name in _SLOW_FIRST else len(_SLOW_FIRST)
+
+    items.sort(key=rank)  # stable: order within a file is kept

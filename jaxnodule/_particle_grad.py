@@ -1,0 +1,288 @@
+"""Gradients of particle-model contraction rates: a pathwise + score-function estimator.
+
+The particle model's events are discrete, so the expected contraction rate
+R̄(θ) = E[rate(θ, ω)] is smooth in the parameters θ = log(F*, α, C) while a single sampled
+rate is not. We estimate ∂R̄/∂θ with the likelihood-ratio decomposition
+
+    ∂θ E[rate] = E[ ∂θ rate |events fixed ]  +  E[ (rate − b) ∂θ log P(events | θ) ],
+
+* the **pathwise** term differentiates everything between events with the sampled event
+  history held fixed (common random numbers): rest-length adaptation, anchor drift, the
+  noise (reparametrised), the equilibrium solves (implicit differentiation) and the
+  stress-free rest lengths of inserted links. It is computed in forward mode (``jacfwd``
+  through the jitted event loop; ``lax.while_loop`` has no reverse mode);
+* the **score** term corrects for the parameters changing the event probabilities.
+  ``Counters.log_path`` accumulates log P of the sampled history (leap mode: Σ over
+  windows and slots of log p or log(1 − p), p = 1 − exp(−Rτ); exact mode: Σ log R_chosen −
+  ∫ R_total dt, with the waiting times treated as samples); its forward derivative is
+  ∂θ log P. The baseline b is the leave-one-out ensemble mean (it keeps the estimator
+  unbiased and removes most of the score term's variance).
+
+The pathwise term alone is biased (it misses how F*, α and C change which links break);
+the sum is unbiased for E[rate] up to the leap-window approximation, which both the model
+and the finite-difference reference share. ``tests/test_particle_grad.py`` validates it
+against ensemble central differences with common random numbers, and
+``benchmarks/particle_gradient.py`` reports its bias and variance against the ensemble
+size. This is the REINFORCE / likelihood-ratio construction (Glynn 1990); the relaxed
+alternatives discussed in the issue (Rijal & Mehta's differentiable Gillespie, StochasticAD)
+were not available offline and are not used.
+
+The observable is the contraction rate of a free square patch of cells (no fixed band)
+centred in a larger box: the patch width w(t) = sqrt(12 Var x) (equal to the side of a
+uniform square), in µm, fitted by least squares against time in hours over a window;
+the rate is −dw/dt (µm/h, positive when the patch contracts). This is the extent of one
+aggregate along a kymograph line through its centre, the quantity users measure.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._energy import Mechanisms
+from ._init import init_state
+from ._params import PER_HOUR, Params
+from ._simulate import SimConfig, SimulationError, check_status, initial_carry, run_frames
+
+__all__ = [
+    "FITTABLE",
+    "PatchSetup",
+    "GradientEstimate",
+    "patch_state",
+    "patch_width",
+    "patch_rate",
+    "rate_and_gradient",
+    "finite_difference_gradient",
+]
+
+#: Parameters the estimator differentiates (in log space).
+FITTABLE = ("F_star", "alpha", "C")
+
+D0_UM = 10.0  # d0 in µm
+
+
+class PatchSetup(NamedTuple):
+    """A free square patch of cells contracting on the substrate (static).
+
+    Attributes:
+        n: number of cells.
+        patch: initial side of the patch, d0 (density n/patch², as the paper's 1/d0²).
+        box: side of the simulation box, d0; the patch is centred with room to move.
+        hours: simulated time, h.
+        window_h: (start, end) of the rate fit, h.
+        leap_tau: leap window, time units (0 = exact mode).
+        mechanisms: switches (default: everything on except the fixed boundary band).
+    """
+
+    n: int = 36
+    patch: float = 6.0
+    box: float = 12.0
+    hours: float = 2.0
+    window_h: tuple[float, float] = (0.5, 2.0)
+    leap_tau: float = 0.5
+    mechanisms: Mechanisms = Mechanisms(fixed_boundary=False)
+
+    def config(self) -> SimConfig:
+        return SimConfig(box=self.box, mechanisms=self.mechanisms, leap_tau=self.leap_tau)
+
+    def n_frames(self) -> int:
+        return int(round(self.hours * PER_HOUR)) + 1
+
+
+class GradientEstimate(NamedTuple):
+    """Ensemble estimate of E[rate] and its gradient with respect to log θ.
+
+    Attributes:
+        names: the differentiated parameters (order of the gradient components).
+        rate: ensemble mean contraction rate, µm/h.
+        rate_se: its standard error.
+        grad: (P,) estimate of ∂E[rate]/∂log θ (pathwise + score), µm/h.
+        grad_se: (P,) standard errors (from the per-seed terms).
+        pathwise: (P,) the pathwise term alone (biased: events held fixed).
+        score: (P,) the score term alone.
+        rates: (M,) per-seed rates; per_seed: (M, P) per-seed estimator terms.
+        d_rate: (M, P) per-seed pathwise derivatives ∂rate/∂log θ (events fixed).
+        d_log_p: (M, P) per-seed scores ∂log P(events)/∂log θ (mean zero in expectation).
+    """
+
+    names: tuple[str, ...]
+    rate: float
+    rate_se: float
+    grad: np.ndarray
+    grad_se: np.ndarray
+    pathwise: np.ndarray
+    score: np.ndarray
+    rates: np.ndarray
+    per_seed: np.ndarray
+    d_rate: np.ndarray
+    d_log_p: np.ndarray
+
+
+def patch_state(seed: int, setup: PatchSetup, params: Params = Params()):
+    """Initial state: a stress-free random packing of ``setup.n`` cells in a square of side
+    ``setup.patch``, centred in the box (anchors at the initial positions)."""
+    if setup.patch + 2.0 > setup.box:
+        raise ValueError(
+            f"PatchSetup.box={setup.box} must exceed patch + 2 d0 = {setup.patch + 2.0} so the "
+            "patch is inside the neighbour grid; use a larger box"
+        )
+    s = init_state(seed, n=setup.n, box=setup.patch, params=params)
+    shift = 0.5 * (setup.box - setup.patch)
+    r = s.particles.r + shift
+    fixed = jnp.zeros_like(s.particles.fixed)
+    return s._replace(particles=s.particles._replace(r=r, r0=r, fixed=fixed))
+
+
+def patch_width(r):
+    """Patch width along x, sqrt(12 Var x), d0; r: (..., N, 2)."""
+    x = r[..., 0]
+    var = jnp.mean((x - jnp.mean(x, axis=-1, keepdims=True)) ** 2, axis=-1)
+    return jnp.sqrt(12.0 * var)
+
+
+def patch_rate(frames_r, t, window_h):
+    """Contraction rate −dw/dt (µm/h) by least squares over the frames in the window.
+
+    Args:
+        frames_r: (F, N, 2) positions, d0.
+        t: (F,) frame times, time units.
+        window_h: (start, end), h.
+    """
+    th = t / PER_HOUR
+    w = patch_width(frames_r) * D0_UM
+    sel = ((th >= window_h[0] - 1e-9) & (th <= window_h[1] + 1e-9)).astype(w.dtype)
+    n = jnp.sum(sel)
+    tm = jnp.sum(sel * th) / n
+    wm = jnp.sum(sel * w) / n
+    slope = jnp.sum(sel * (th - tm) * (w - wm)) / jnp.sum(sel * (th - tm) ** 2)
+    return -slope
+
+
+def _with(params: Params, names, z):
+    return params._replace(**{k: jnp.exp(z[i]) for i, k in enumerate(names)})
+
+
+@lru_cache(maxsize=4)
+def _compiled(setup: PatchSetup, names: tuple[str, ...]):
+    config = setup.config()
+    n_frames = setup.n_frames()
+
+    def run(z, state, base):
+        p = _with(base, names, z)
+        carry = initial_carry(state, p, config)
+        carry, frames = run_frames(carry, p, config, n_frames, jnp.asarray(0, jnp.int32))
+        rate = patch_rate(frames.r, frames.t, setup.window_h)
+        return (rate, carry.counters.log_path), (rate, carry)
+
+    def value(z, state, base):
+        _, (rate, carry) = run(z, state, base)
+        return rate, carry
+
+    def grad(z, state, base):
+        # forward mode: one primal pass carrying P tangents (jacfwd = vmap of jvp)
+        (d_rate, d_logp), (rate, carry) = jax.jacfwd(run, has_aux=True)(z, state, base)
+        return rate, d_rate, d_logp, carry
+
+    return jax.jit(value), jax.jit(grad)
+
+
+def _check(carry, seed):
+    try:
+        check_status(carry)
+    except SimulationError as e:
+        raise SimulationError(f"seed {seed}: {e}") from None
+
+
+def rate_and_gradient(
+    theta: dict,
+    seeds,
+    setup: PatchSetup = PatchSetup(),
+    base: Params = Params(),
+) -> GradientEstimate:
+    """Ensemble mean contraction rate and its gradient with respect to log θ.
+
+    Args:
+        theta: ``{name: value}`` of the differentiated parameters (a subset of
+            :data:`FITTABLE`), in physical units (F* in F0, α and C per time unit).
+        seeds: the ensemble (≥ 2 seeds; the leave-one-out baseline needs two).
+        setup: the patch scene.
+        base: the other parameters.
+
+    Returns:
+        :class:`GradientEstimate`.
+    """
+    names = tuple(theta)
+    bad = [k for k in names if k not in FITTABLE]
+    if bad:
+        raise ValueError(f"cannot differentiate {bad}; choose from {', '.join(FITTABLE)}")
+    seeds = list(seeds)
+    if len(seeds) < 2:
+        raise ValueError(f"seeds={seeds}: the estimator needs at least 2 seeds (baseline)")
+    _, grad = _compiled(setup, names)
+    z = jnp.log(jnp.asarray([float(theta[k]) for k in names]))
+    rates, d_rates, d_logps = [], [], []
+    for s in seeds:
+        st = patch_state(int(s), setup, base)
+        rate, d_rate, d_logp, carry = grad(z, st, base)
+        _check(carry, s)
+        rates.append(float(rate))
+        d_rates.append(np.asarray(d_rate))
+        d_logps.append(np.asarray(d_logp))
+    rates = np.asarray(rates)
+    d_rates = np.asarray(d_rates)
+    d_logps = np.asarray(d_logps)
+    m = len(seeds)
+    baseline = (rates.sum() - rates) / (m - 1)  # leave-one-out: independent of seed i
+    score_terms = (rates - baseline)[:, None] * d_logps
+    per_seed = d_rates + score_terms
+    se = per_seed.std(0, ddof=1) / np.sqrt(m)
+    return GradientEstimate(
+        names=names,
+        rate=float(rates.mean()),
+        rate_se=float(rates.std(ddof=1) / np.sqrt(m)),
+        grad=per_seed.mean(0),
+        grad_se=se,
+        pathwise=d_rates.mean(0),
+        score=score_terms.mean(0),
+        rates=rates,
+        per_seed=per_seed,
+        d_rate=d_rates,
+        d_log_p=d_logps,
+    )
+
+
+def finite_difference_gradient(
+    theta: dict,
+    seeds,
+    setup: PatchSetup = PatchSetup(),
+    base: Params = Params(),
+    h: float = 0.1,
+):
+    """Central differences of the ensemble mean rate in log θ with common random numbers.
+
+    Every seed runs at θ·e^{±h} for each parameter in turn, so the per-seed differences
+    share their random numbers (CRN) and the ensemble mean difference estimates
+    E[rate(θ e^h)] − E[rate(θ e^{−h})] with much less variance than independent runs.
+
+    Returns:
+        ``(grad, grad_se)``: (P,) arrays, µm/h per unit log θ.
+    """
+    names = tuple(theta)
+    value, _ = _compiled(setup, names)
+    z = jnp.log(jnp.asarray([float(theta[k]) for k in names]))
+    diffs = np.zeros((len(seeds), len(names)))
+    for a, s in enumerate(seeds):
+        st = patch_state(int(s), setup, base)
+        for k in range(len(names)):
+            e = jnp.zeros(len(names)).at[k].set(h)
+            rp, cp = value(z + e, st, base)
+            rm, cm = value(z - e, st, base)
+            _check(cp, s)
+            _check(cm, s)
+            diffs[a, k] = (float(rp) - float(rm)) / (2 * h)
+    m = len(seeds)
+    return diffs.mean(0), diffs.std(0, ddof=1) / np.sqrt(m)

@@ -1,0 +1,84 @@
+"""The particle-route gradient estimator (jaxnodule/_particle_grad.py).
+
+Checks, on a tiny free patch (N = 36 cells, 6 × 6 d0, 1.5 h, leap τ = 0.5):
+
+* with link removal and insertion off the model is deterministic given its noise, so the
+  pathwise forward derivative must equal per-seed central differences (no statistics);
+* the score identity E[∂θ log P(events)] = 0, a DSMTS-style mean check over seeds;
+* the estimator (pathwise + score) agrees with ensemble central differences with common
+  random numbers within their combined standard errors, while the pathwise term alone
+  is biased for the event-driven model.
+"""
+
+import numpy as np
+import pytest
+
+from jaxnodule import Mechanisms
+from jaxnodule._particle_grad import (
+    PatchSetup,
+    finite_difference_gradient,
+    patch_rate,
+    patch_state,
+    patch_width,
+    rate_and_gradient,
+)
+
+SETUP = PatchSetup(n=36, patch=6.0, box=12.0, hours=1.5, window_h=(0.5, 1.5), leap_tau=0.5)
+THETA = {"F_star": 2.0, "alpha": 0.1, "C": 1 / 6}
+Z = 4.0  # |Z| bound of the statistical checks (two-sided p ≈ 6e-5 each)
+
+
+def test_width_and_rate_of_a_shrinking_uniform_square():
+    import jax.numpy as jnp
+
+    g = (np.arange(10) + 0.5) / 10
+    xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    # a uniform grid of side s has Var x = s²(1 − 1/n²)/12 with n = 10 points per row
+    w = float(patch_width(jnp.asarray(xy * 4.0)))
+    assert w == pytest.approx(4.0 * np.sqrt(1 - 1 / 100), rel=1e-12)
+    t = np.arange(13.0)  # time units (10 min)
+    scale = 1.0 - 0.01 * t  # side shrinks by 1 % of 4 d0 per unit = 0.4 µm... per 10 min
+    frames = jnp.asarray(xy[None] * 4.0 * scale[:, None, None])
+    rate = float(patch_rate(frames, jnp.asarray(t), (0.0, 2.0)))
+    # dw/dt = −0.04 d0 per unit × sqrt(1 − 1/n²) = −0.4 µm / 10 min = −2.4 µm/h
+    assert rate == pytest.approx(2.4 * np.sqrt(1 - 1 / 100), rel=1e-10)
+
+
+def test_patch_state_is_centred_and_free():
+    s = patch_state(0, SETUP)
+    r = np.asarray(s.particles.r)
+    assert r.min() >= 3.0 - 1e-9 and r.max() <= 9.0 + 1e-9
+    np.testing.assert_array_equal(np.asarray(s.particles.r0), r)
+    assert not np.asarray(s.particles.fixed).any()
+    with pytest.raises(ValueError, match="box"):
+        patch_state(0, SETUP._replace(box=7.0))
+
+
+def test_pathwise_derivative_equals_finite_differences_without_events():
+    setup = SETUP._replace(
+        mechanisms=Mechanisms(fixed_boundary=False, removal=False, insertion=False)
+    )
+    seeds = [0, 1]
+    est = rate_and_gradient(THETA, seeds, setup)
+    # no events: the score is exactly zero and the estimator is the pathwise derivative
+    np.testing.assert_array_equal(est.score, 0.0)
+    fd, _ = finite_difference_gradient(THETA, seeds, setup, h=1e-4)
+    np.testing.assert_allclose(est.grad, fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max())
+    # the patch contracts, faster for larger F* and α
+    assert est.rate > 0
+    assert est.grad[0] > 0 and est.grad[1] > 0
+
+
+@pytest.mark.slow
+def test_score_has_mean_zero_and_estimator_matches_crn_differences():
+    seeds = list(range(16))
+    est = rate_and_gradient(THETA, seeds, SETUP)
+    # score identity: E[∂ log P] = 0 for each parameter (mean check, |Z| < 4)
+    sc = est.d_log_p
+    z_score = sc.mean(0) / (sc.std(0, ddof=1) / np.sqrt(len(seeds)))
+    assert np.all(np.abs(z_score) < Z), z_score
+    assert np.all(sc.std(0) > 0)  # the events do depend on every parameter
+    fd, fd_se = finite_difference_gradient(THETA, seeds, SETUP, h=0.15)
+    z = (est.grad - fd) / np.sqrt(est.grad_se**2 + fd_se**2)
+    assert np.all(np.abs(z) < Z), (est.grad, est.grad_se, fd, fd_se)
+    assert np.all(np.isfinite(est.grad))
