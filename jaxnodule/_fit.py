@@ -1293,14 +1293,8 @@ def _table_arrays(table):
 
 def _setup_names(route, model, fit_names, fixed, init):
     if model is None:
-        if route == "particle":
-            raise NotImplementedError(
-                "route='particle' is not implemented yet: fitting the stochastic particle model "
-                "(jaxnodule.simulate) is being built separately. Use route='continuum', or pass "
-                "model=callable(theta_dict, overrides) -> rate in µm/h."
-            )
         if route != "continuum":
-            raise FitError(f"route={route!r} is unknown; use 'continuum' (or 'particle' later).")
+            raise FitError(f"route={route!r} is unknown; use 'continuum' or 'particle'.")
         names = _parse_names(fit_names, MODEL_NAMES)
         fixed_d = _positive_dict("fixed", fixed, MODEL_NAMES)
         init_d = _positive_dict("init", init, MODEL_NAMES)
@@ -1349,7 +1343,12 @@ def fit(
         data: :class:`RateData` (e.g. from :func:`read_rates_csv` or
             :func:`rates_from_images`).
         route: ``"continuum"`` (the 1D Maxwell fluid through the bridge) or
-            ``"particle"`` (not implemented yet: raises ``NotImplementedError``).
+            ``"particle"`` (the particle model on a contracting patch, with the pathwise +
+            score-function gradient estimator; returns a
+            :class:`~jaxnodule._particle_fit.ParticleFitResult`, see
+            :func:`~jaxnodule._particle_fit.fit_particle`; ``setup`` is then a
+            :class:`~jaxnodule._particle_grad.PatchSetup`, ``seed`` the first seed of the
+            ensemble, and the optimiser Adam).
         model: optional ``callable(theta_dict, overrides) -> rate`` (µm/h), differentiable
             with JAX; replaces the route's model. ``theta_dict`` maps the fitted and fixed
             names to JAX scalars, ``overrides`` is the condition's dict.
@@ -1372,14 +1371,34 @@ def fit(
     Raises:
         FitError: bad data or options, an override that does not enter the model, or a
             forward solve that fails.
-        NotImplementedError: ``route="particle"`` without ``model``.
     """
-    del seed
     t_start = time.perf_counter()
     if not isinstance(data, RateData):
         raise FitError(
             f"data must be RateData (read_rates_csv / rate_data), got {type(data).__name__}."
         )
+    if route == "particle" and model is None:
+        from ._particle_fit import fit_particle
+        from ._particle_grad import PatchSetup
+
+        if setup is not None and not isinstance(setup, PatchSetup):
+            raise FitError(
+                f"route='particle' takes setup=PatchSetup(...), got {type(setup).__name__}"
+            )
+        if optimizer != "adam":
+            optimizer = "adam"  # the gradient is a Monte-Carlo estimate: no line search
+        return fit_particle(
+            data,
+            init=dict(init) if init else None,
+            fit=fit,
+            fixed=dict(fixed) if fixed else None,
+            setup=setup or PatchSetup(),
+            seed=seed,
+            steps=30 if steps is None else int(steps),
+            lr=0.15 if lr is None else float(lr),
+            progress=progress,
+        )
+    del seed
     route, names, fixed_d, init_d = _setup_names(route, model, fit, fixed, init)
     if optimizer not in ("lbfgs", "adam"):
         raise FitError(f"optimizer={optimizer!r} is unknown; use 'lbfgs' or 'adam'.")

@@ -27,7 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--route",
         default="continuum",
         choices=("continuum", "particle"),
-        help="forward model (default continuum; particle is not implemented yet)",
+        help="forward model: continuum (default; the 1D Maxwell fluid) or particle (the "
+        "particle model on a contracting patch, gradient by a pathwise + score-function "
+        "estimator over 8 seeds per condition; slow: minutes per step)",
     )
     ap.add_argument(
         "--init",
@@ -157,8 +159,7 @@ def main(argv: list[str] | None = None) -> int:
 
     Raises:
         FitError: (a ``ValueError``) for unreadable data and bad options;
-            NotImplementedError (a ``RuntimeError``) for ``--route particle``. The
-            ``jaxnodule`` dispatcher prints them as ``jaxnodule fit: error: ...``.
+            the ``jaxnodule`` dispatcher prints them as ``jaxnodule fit: error: ...``.
     """
     args = build_parser().parse_args(argv)
     import jax
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
 
     init = parse_assignments(args.init, "--init")
     fixed = parse_assignments(args.fix, "--fix")
-    setup = _setup(args)
+    setup = _setup(args) if args.route == "continuum" else None
     data = load_inputs(
         args.inputs,
         pixel_size_um=args.pixel_size,
@@ -197,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             "error_um_per_h": [float(v) for v in data.error],
             "overrides": [dict(o) for o in data.overrides],
         }
-        out["setup"] = {k: v for k, v in setup._asdict().items()}
+        if setup is not None:
+            out["setup"] = {k: v for k, v in setup._asdict().items()}
         print(json.dumps(out, indent=2))
         return 0
     print(res.summary())

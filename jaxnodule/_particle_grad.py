@@ -87,7 +87,11 @@ class PatchSetup(NamedTuple):
     mechanisms: Mechanisms = Mechanisms(fixed_boundary=False)
 
     def config(self) -> SimConfig:
-        return SimConfig(box=self.box, mechanisms=self.mechanisms, leap_tau=self.leap_tau)
+        # a patch can compact far beyond the layer's density (measured: at F* = 7.9 F0 and
+        # C = 0.62 the default 4 soft-core pairs per cell overflowed), so 8 pair slots
+        return SimConfig(
+            box=self.box, mechanisms=self.mechanisms, leap_tau=self.leap_tau, pair_capacity=8
+        )
 
     def n_frames(self) -> int:
         return int(round(self.hours * PER_HOUR)) + 1

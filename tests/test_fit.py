@@ -288,8 +288,8 @@ def test_adam_runs_reduces_the_loss_and_reports_progress(synthetic, capsys):
 
 
 def test_fit_option_errors(synthetic):
-    with pytest.raises(NotImplementedError, match="route='particle' is not implemented"):
-        F.fit(synthetic, route="particle")
+    with pytest.raises(F.FitError, match="route='particle' takes setup=PatchSetup"):
+        F.fit(synthetic, route="particle", setup=SETUP)
     with pytest.raises(F.FitError, match="route='fem' is unknown"):
         F.fit(synthetic, route="fem")
     with pytest.raises(F.FitError, match="'k0' cannot be fitted"):
@@ -384,7 +384,5 @@ def test_cli_text_and_errors(tmp_path, synthetic, capsys):
     assert "identified combinations" in out and "Y27632" in out
     with pytest.raises(F.FitError, match="--init expects NAME=VALUE"):
         fit_main([str(p), "--init", "F_star"])
-    with pytest.raises(NotImplementedError):
-        fit_main([str(p), "--route", "particle", "--quiet"])
     with pytest.raises(F.FitError, match="does not exist"):
         fit_main([str(tmp_path / "none.csv")])

@@ -82,3 +82,31 @@ def test_score_has_mean_zero_and_estimator_matches_crn_differences():
     z = (est.grad - fd) / np.sqrt(est.grad_se**2 + fd_se**2)
     assert np.all(np.abs(z) < Z), (est.grad, est.grad_se, fd, fd_se)
     assert np.all(np.isfinite(est.grad))
+
+
+def test_particle_route_fit_moves_a_far_start_toward_the_truth():
+    from jaxnodule._fit import FitError, fit, rate_data
+    from jaxnodule._particle_fit import particle_rates
+
+    seeds = range(4)
+    proto = rate_data(["control"], [1.0], [1.0])
+    y, _, _ = particle_rates({"F_star": 2.0}, proto, setup=SETUP, seeds=seeds)
+    data = rate_data(["control"], [float(y[0])], [0.05 * float(y[0])])
+    res = fit(
+        data,
+        route="particle",
+        fit="F_star",
+        init={"F_star": 4.0},
+        setup=SETUP,
+        steps=8,
+        lr=0.15,
+        progress=False,
+    )
+    assert res.route == "particle" and res.names == ("F_star",)
+    # the same seeds generated the data: the loss has its minimum near F* = 2, and eight
+    # Adam steps of 0.15 in log F* halve the initial log-distance of log 2 = 0.69
+    assert abs(np.log(res.values["F_star"] / 2.0)) < 0.35, res.path
+    assert res.loss_history[-1] < res.loss_history[0]
+    assert np.isfinite(res.stderr["F_star"]) and res.stderr["F_star"] > 0
+    with pytest.raises(FitError, match="subset of"):
+        fit(data, route="particle", fit="k", setup=SETUP, steps=1, progress=False)

@@ -1,0 +1,99 @@
+"""Parameter recovery through the particle route (jaxnodule.fit(route="particle")).
+
+Synthetic data: contraction rates of the free patch (``PatchSetup``) at known
+θ = (F*, α, C) for several conditions that perturb one parameter each (``*_factor``
+overrides, like drugs), each the mean over ``--data-seeds`` seeds not used by the fit,
+with its standard error (floored at ``--error-floor`` × rate). The fit starts a factor
+``--far`` away in every parameter (up in F* and C, down in α) and runs Adam with the
+pathwise + score-function gradient over ``--seeds`` seeds per condition. Printed: the
+recovered values and their relative errors, Fisher standard errors and the identified
+combinations.
+
+Run:  python benchmarks/particle_fit_recovery.py [--steps 40 --seeds 8 --data-seeds 32]
+      (--out FILE.json saves the result)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+import numpy as np  # noqa: E402
+
+import jaxnodule as jn  # noqa: E402
+from jaxnodule._fit import rate_data  # noqa: E402
+from jaxnodule._particle_fit import particle_rates  # noqa: E402
+from jaxnodule._particle_grad import PatchSetup  # noqa: E402
+
+TRUE = {"F_star": 2.0, "alpha": 0.1, "C": 1 / 6}
+CONDITIONS = {
+    "control": {},
+    "F*/2 (blebbistatin-like)": {"F_star_factor": 0.5},
+    "alpha/3 (slower turnover)": {"alpha_factor": 1 / 3},
+    "C x3 (faster feedback)": {"C_factor": 3.0},
+}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=40)
+    ap.add_argument("--seeds", type=int, default=8)
+    ap.add_argument("--data-seeds", type=int, default=32)
+    ap.add_argument("--far", type=float, default=3.0)
+    ap.add_argument("--lr", type=float, default=0.15)
+    ap.add_argument("--error-floor", type=float, default=0.02)
+    ap.add_argument("--out", default=None)
+    args = ap.parse_args()
+    setup = PatchSetup()
+    t0 = time.perf_counter()
+    names = list(CONDITIONS)
+    proto = rate_data(names, [1.0] * len(names), [1.0] * len(names), list(CONDITIONS.values()))
+    y, se, _ = particle_rates(
+        TRUE, proto, setup=setup, seeds=range(50_000, 50_000 + args.data_seeds)
+    )
+    err = np.maximum(se, args.error_floor * np.abs(y))
+    data = rate_data(names, y.tolist(), err.tolist(), list(CONDITIONS.values()))
+    t_data = time.perf_counter() - t0
+    print(f"synthetic rates at {TRUE} ({args.data_seeds} seeds each, {t_data:.0f} s):")
+    for c, r, e in zip(names, y, err, strict=True):
+        print(f"  {c:28s} {r:7.3f} ± {e:.3f} µm/h")
+    init = {"F_star": TRUE["F_star"] * args.far, "alpha": TRUE["alpha"] / args.far}
+    init["C"] = TRUE["C"] * args.far
+    res = jn.fit(
+        data,
+        route="particle",
+        init=init,
+        steps=args.steps,
+        lr=args.lr,
+        progress=True,
+    )
+    print()
+    print(res.summary())
+    print("\n| parameter | true | start | recovered | rel. error | Fisher s.e. |")
+    print("|---|---|---|---|---|---|")
+    rel = {}
+    for k in res.names:
+        rel[k] = res.values[k] / TRUE[k] - 1
+        print(
+            f"| {k} | {TRUE[k]:.4g} | {init[k]:.4g} | {res.values[k]:.4g} | {rel[k]:+.1%} | "
+            f"{res.stderr[k]:.2g} |"
+        )
+    print(f"\nchi2 at the fit {res.chi2:.2f} for {len(names)} rates; wall {res.wall_s:.0f} s")
+    if args.out:
+        out = res.to_dict()
+        out.update(
+            true=TRUE, init=init, rel_error=rel, data_rate=y.tolist(), data_error=err.tolist()
+        )
+        with open(args.out, "w") as fh:
+            json.dump(out, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()

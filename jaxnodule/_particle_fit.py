@@ -1,0 +1,274 @@
+"""Route (b) of :func:`jaxnodule.fit`: fitting F*, α and C through the particle model.
+
+Each condition's model rate is the ensemble mean contraction rate of a free patch of cells
+(:class:`jaxnodule._particle_grad.PatchSetup`) over a fixed set of seeds (common random
+numbers across conditions), and its gradient is the pathwise +
+score-function estimator of :func:`jaxnodule._particle_grad.rate_and_gradient`. The loss
+χ²/2 = ½ Σ_c ((R̄_c − y_c)/σ_c)² is minimised over log θ with optax Adam; because the
+gradient is a Monte-Carlo estimate, every iteration draws fresh seeds, the step size decays
+as 1/t after the first quarter of the steps, and the reported optimum is the average of
+the last third of the iterates (Polyak averaging). Uncertainties come from the Fisher (Gauss–Newton)
+information F = Σ_c ĝ_c ĝ_cᵀ/σ_c² at that point; its eigenvectors say which parameter
+combinations the rates identify. The Monte-Carlo error of the model rates is reported
+with the predictions.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import NamedTuple
+
+import numpy as np
+
+from ._params import Params
+from ._particle_grad import FITTABLE, PatchSetup, rate_and_gradient
+
+__all__ = ["ParticleFitResult", "fit_particle", "particle_rates"]
+
+_FACTOR = "_factor"
+
+
+class ParticleFitResult(NamedTuple):
+    """Result of a particle-route fit.
+
+    Attributes:
+        names: fitted parameters.
+        values: fitted values (Polyak average of the last third of the iterates).
+        stderr_log, stderr: Fisher standard errors of log θ and of θ (delta method).
+        cov_log: covariance of log θ (pseudo-inverse of the Fisher information).
+        fisher_eigvals, fisher_eigvecs: the identified (large eigenvalue) and poorly
+            identified combinations of log θ.
+        predictions, prediction_se: model rates at the fit and their Monte-Carlo errors.
+        residuals: (prediction − data)/error.
+        chi2: Σ residuals².
+        loss_history: χ²/2 per iteration.
+        path: (steps, P) iterates of the parameters.
+        seeds: the ensemble of the final evaluation (every iteration used fresh seeds).
+        wall_s: fit time.
+        route: ``"particle"``.
+        conditions: condition names.
+    """
+
+    names: tuple
+    values: dict
+    stderr_log: dict
+    stderr: dict
+    cov_log: np.ndarray
+    fisher_eigvals: np.ndarray
+    fisher_eigvecs: np.ndarray
+    predictions: np.ndarray
+    prediction_se: np.ndarray
+    residuals: np.ndarray
+    chi2: float
+    loss_history: list
+    path: np.ndarray
+    seeds: tuple
+    wall_s: float
+    route: str
+    conditions: tuple
+
+    def summary(self) -> str:
+        """Human-readable table of the fit."""
+        lines = [
+            f"particle-route fit ({len(self.seeds)} seeds per condition, "
+            f"{len(self.loss_history)} Adam steps, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}"
+        ]
+        for k in self.names:
+            lines.append(
+                f"  {k:>7s} = {self.values[k]:.4g} ± {self.stderr[k]:.2g} "
+                f"(log s.e. {self.stderr_log[k]:.2g})"
+            )
+        lines.append("identified combinations of log θ (Fisher eigenvalue: vector):")
+        for val, vec in zip(self.fisher_eigvals[::-1], self.fisher_eigvecs.T[::-1], strict=True):
+            comb = " + ".join(f"{c:+.2f}·log {k}" for c, k in zip(vec, self.names, strict=True))
+            lines.append(f"  {val:10.3g}: {comb}")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict."""
+        return {
+            "route": self.route,
+            "names": list(self.names),
+            "values": self.values,
+            "stderr": self.stderr,
+            "stderr_log": self.stderr_log,
+            "cov_log": self.cov_log.tolist(),
+            "fisher_eigvals": self.fisher_eigvals.tolist(),
+            "fisher_eigvecs": self.fisher_eigvecs.tolist(),
+            "predictions": self.predictions.tolist(),
+            "prediction_se": self.prediction_se.tolist(),
+            "residuals": self.residuals.tolist(),
+            "chi2": self.chi2,
+            "loss_history": self.loss_history,
+            "seeds": list(self.seeds),
+            "wall_s": self.wall_s,
+            "conditions": list(self.conditions),
+        }
+
+
+def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
+    """Per-condition parameters, base and setup; and which fitted names it overrides."""
+    from ._fit import FitError
+
+    th = dict(theta)
+    base = fixed
+    absolute = set()
+    window = list(setup.window_h)
+    for key, v in ov.items():
+        if key.endswith(_FACTOR):
+            name = key[: -len(_FACTOR)]
+            if name in th:
+                th[name] = th[name] * v
+            else:
+                base = base._replace(**{name: getattr(base, name) * v})
+        elif key in th:
+            th[key] = v
+            absolute.add(key)
+        elif key in Params._fields:
+            base = base._replace(**{key: v})
+        elif key == "t0_h":
+            window[0] = v
+        elif key == "t1_h":
+            window[1] = v
+        elif key == "width_um":
+            side = v / 10.0
+            n = max(4, int(round(side * side)))
+            setup = setup._replace(n=n, patch=side, box=side + 6.0)
+        else:  # pragma: no cover - the data readers validate keys
+            raise FitError(f"override {key!r} does not enter the particle route")
+    if not (0 <= window[0] < window[1] <= setup.hours):
+        raise FitError(
+            f"rate window t0_h={window[0]}, t1_h={window[1]} must satisfy 0 <= t0_h < t1_h <= "
+            f"{setup.hours} h (PatchSetup.hours); lengthen the simulation or the window"
+        )
+    return th, base, setup._replace(window_h=tuple(window)), absolute
+
+
+def particle_rates(theta: dict, data, *, fixed: Params = Params(), setup=PatchSetup(), seeds):
+    """Model rates and gradient estimates for every condition of ``data``.
+
+    Returns:
+        (rates (M,), rate_se (M,), grads (M, P) with respect to log θ of the fitted names).
+    """
+    names = tuple(theta)
+    rates, ses, grads = [], [], []
+    for ov in data.overrides:
+        th, base, st, absolute = _condition(theta, fixed, dict(ov), setup)
+        est = rate_and_gradient({k: th[k] for k in names}, seeds, st, base)
+        g = np.array([0.0 if k in absolute else est.grad[i] for i, k in enumerate(names)])
+        rates.append(est.rate)
+        ses.append(est.rate_se)
+        grads.append(g)
+    return np.asarray(rates), np.asarray(ses), np.asarray(grads)
+
+
+def fit_particle(
+    data,
+    *,
+    init: dict | None = None,
+    fit=("F_star", "alpha", "C"),
+    fixed: dict | None = None,
+    setup: PatchSetup = PatchSetup(),
+    n_seeds: int = 8,
+    seed: int = 0,
+    steps: int = 30,
+    lr: float = 0.15,
+    progress: bool = True,
+) -> ParticleFitResult:
+    """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
+
+    Args:
+        data: :class:`jaxnodule.RateData` (overrides: any ``Params`` field, ``*_factor``,
+            ``t0_h``/``t1_h`` within ``setup.hours``, ``width_um``).
+        init: starting values (default the ``Params`` defaults).
+        fit: fitted names (subset of F_star, alpha, C).
+        fixed: other ``Params`` values.
+        setup: the patch scene (size, duration, window, leap τ).
+        n_seeds: ensemble size per condition and iteration; iteration t uses seeds
+            ``seed + t·n_seeds`` …, the final evaluation 2·n_seeds further seeds.
+        seed: first seed.
+        steps: Adam iterations.
+        lr: Adam learning rate in log space.
+        progress: print a line per iteration to stderr.
+    """
+    import jax.numpy as jnp
+    import optax
+
+    from ._fit import FitError
+
+    t0 = time.perf_counter()
+    names = (fit,) if isinstance(fit, str) else tuple(fit)
+    bad = [k for k in names if k not in FITTABLE]
+    if bad or not names:
+        raise FitError(f"fit={names!r}: the particle route fits a subset of {FITTABLE}")
+    if n_seeds < 2:
+        raise FitError(f"n_seeds={n_seeds} must be >= 2 (the estimator's baseline)")
+    if steps < 1:
+        raise FitError(f"steps={steps} must be >= 1")
+    base = Params()._replace(**(fixed or {}))
+    start = {k: float((init or {}).get(k, getattr(Params(), k))) for k in names}
+    for k, v in start.items():
+        if not v > 0:
+            raise FitError(f"init {k}={v} must be > 0 (fitted in log space)")
+    y = np.asarray(data.rate, float)
+    err = np.asarray(data.error, float)
+
+    # Stochastic approximation: fresh seeds every iteration (so that the estimator's
+    # noise averages out over iterations instead of drifting the iterate along a poorly
+    # identified direction, as measured with one fixed seed set), a step size that decays
+    # as 1/t after the first quarter of the steps, and the average of the last third.
+    def seeds_at(it):
+        return tuple(range(seed + it * n_seeds, seed + (it + 1) * n_seeds))
+
+    t_decay = max(1, steps // 4)
+    schedule = lambda t: lr * jnp.minimum(1.0, t_decay / (t + 1.0))  # noqa: E731
+    z = jnp.log(jnp.asarray([start[k] for k in names]))
+    opt = optax.adam(schedule)
+    state = opt.init(z)
+    history, path = [], []
+    for it in range(steps):
+        theta = {k: float(np.exp(z[i])) for i, k in enumerate(names)}
+        pred, _, g = particle_rates(theta, data, fixed=base, setup=setup, seeds=seeds_at(it))
+        r = (pred - y) / err
+        loss = 0.5 * float(np.sum(r**2))
+        grad = (r / err) @ g
+        history.append(loss)
+        path.append(np.asarray(z))
+        if progress:
+            vals = ", ".join(f"{k}={v:.4g}" for k, v in theta.items())
+            print(
+                f"[particle fit] step {it + 1}/{steps}: chi2/2={loss:.4g}  {vals}", file=sys.stderr
+            )
+        updates, state = opt.update(jnp.asarray(grad), state, z)
+        z = optax.apply_updates(z, updates)
+    path.append(np.asarray(z))
+    path = np.asarray(path)
+    z_fit = path[-max(1, len(path) // 3) :].mean(0)
+    values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
+    # the final evaluation uses a fresh ensemble twice the size
+    seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
+    pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
+    fisher = (g / err[:, None] ** 2).T @ g
+    cov = np.linalg.pinv(fisher)
+    w, v = np.linalg.eigh(fisher)
+    se_log = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return ParticleFitResult(
+        names=names,
+        values=values,
+        stderr_log=dict(zip(names, se_log.tolist(), strict=True)),
+        stderr={k: values[k] * se_log[i] for i, k in enumerate(names)},
+        cov_log=cov,
+        fisher_eigvals=w,
+        fisher_eigvecs=v,
+        predictions=pred,
+        prediction_se=pred_se,
+        residuals=(pred - y) / err,
+        chi2=float(np.sum(((pred - y) / err) ** 2)),
+        loss_history=history,
+        path=np.exp(path),
+        seeds=seeds,
+        wall_s=time.perf_counter() - t0,
+        route="particle",
+        conditions=tuple(data.condition),
+    )
