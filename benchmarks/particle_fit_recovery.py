@@ -27,9 +27,8 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
-import jaxnodule as jn  # noqa: E402
 from jaxnodule._fit import rate_data  # noqa: E402
-from jaxnodule._particle_fit import particle_rates  # noqa: E402
+from jaxnodule._particle_fit import fit_particle, particle_rates  # noqa: E402
 from jaxnodule._particle_grad import PatchSetup  # noqa: E402
 
 TRUE = {"F_star": 2.0, "alpha": 0.1, "C": 1 / 6}
@@ -49,6 +48,8 @@ def main() -> None:
     ap.add_argument("--far", type=float, default=3.0)
     ap.add_argument("--lr", type=float, default=0.15)
     ap.add_argument("--error-floor", type=float, default=0.02)
+    ap.add_argument("--resample", action="store_true", help="fresh seeds every iteration")
+    ap.add_argument("--seed", type=int, default=0, help="first seed of the fit's ensemble")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     setup = PatchSetup()
@@ -66,13 +67,14 @@ def main() -> None:
         print(f"  {c:28s} {r:7.3f} ± {e:.3f} µm/h")
     init = {"F_star": TRUE["F_star"] * args.far, "alpha": TRUE["alpha"] / args.far}
     init["C"] = TRUE["C"] * args.far
-    res = jn.fit(
+    res = fit_particle(
         data,
-        route="particle",
         init=init,
         steps=args.steps,
         lr=args.lr,
         progress=True,
+        resample=args.resample,
+        seed=args.seed,
     )
     print()
     print(res.summary())

@@ -5,9 +5,10 @@ Each condition's model rate is the ensemble mean contraction rate of a free patc
 numbers across conditions), and its gradient is the pathwise +
 score-function estimator of :func:`jaxnodule._particle_grad.rate_and_gradient`. The loss
 χ²/2 = ½ Σ_c ((R̄_c − y_c)/σ_c)² is minimised over log θ with optax Adam; because the
-gradient is a Monte-Carlo estimate, every iteration draws fresh seeds, the step size decays
-as 1/t after the first quarter of the steps, and the reported optimum is the average of
-the last third of the iterates (Polyak averaging). Uncertainties come from the Fisher (Gauss–Newton)
+gradient is a Monte-Carlo estimate, two strategies are offered: one fixed seed set
+(default; the sample-average objective is then deterministic and the iterate with the
+lowest χ²/2 is returned) or fresh seeds every iteration with a 1/t step decay and Polyak
+averaging of the last third (``resample=True``). Uncertainties come from the Fisher (Gauss–Newton)
 information F = Σ_c ĝ_c ĝ_cᵀ/σ_c² at that point; its eigenvectors say which parameter
 combinations the rates identify. The Monte-Carlo error of the model rates is reported
 with the predictions.
@@ -175,6 +176,7 @@ def fit_particle(
     steps: int = 30,
     lr: float = 0.15,
     progress: bool = True,
+    resample: bool = False,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -191,6 +193,14 @@ def fit_particle(
         steps: Adam iterations.
         lr: Adam learning rate in log space.
         progress: print a line per iteration to stderr.
+        resample: ``False`` (default): one seed set for every iteration (common random
+            numbers), so χ²/2 is a deterministic function of θ (the sample-average
+            objective) and the result is the iterate with the lowest χ²/2 (the
+            estimator's error is smooth in θ with fixed seeds, so the iterates can drift
+            away from that minimum along weakly identified directions: measured in
+            ``docs/fitting.md``). ``True``: fresh seeds every iteration, a 1/t step
+            decay after the first quarter and the average of the last third (stochastic
+            approximation).
     """
     import jax.numpy as jnp
     import optax
@@ -219,10 +229,14 @@ def fit_particle(
     # identified direction, as measured with one fixed seed set), a step size that decays
     # as 1/t after the first quarter of the steps, and the average of the last third.
     def seeds_at(it):
-        return tuple(range(seed + it * n_seeds, seed + (it + 1) * n_seeds))
+        k = it if resample else 0
+        return tuple(range(seed + k * n_seeds, seed + (k + 1) * n_seeds))
 
     t_decay = max(1, steps // 4)
-    schedule = lambda t: lr * jnp.minimum(1.0, t_decay / (t + 1.0))  # noqa: E731
+    if resample:
+        schedule = lambda t: lr * jnp.minimum(1.0, t_decay / (t + 1.0))  # noqa: E731
+    else:
+        schedule = lr
     z = jnp.log(jnp.asarray([start[k] for k in names]))
     opt = optax.adam(schedule)
     state = opt.init(z)
@@ -244,10 +258,14 @@ def fit_particle(
         z = optax.apply_updates(z, updates)
     path.append(np.asarray(z))
     path = np.asarray(path)
-    z_fit = path[-max(1, len(path) // 3) :].mean(0)
+    if resample:
+        z_fit = path[-max(1, len(path) // 3) :].mean(0)
+        # the final evaluation uses a fresh ensemble twice the size
+        seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
+    else:
+        z_fit = path[int(np.argmin(history))]
+        seeds = seeds_at(0)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-    # the final evaluation uses a fresh ensemble twice the size
-    seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
     pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
     fisher = (g / err[:, None] ** 2).T @ g
     cov = np.linalg.pinv(fisher)

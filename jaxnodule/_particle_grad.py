@@ -171,27 +171,31 @@ def _with(params: Params, names, z):
 
 
 @lru_cache(maxsize=4)
-def _compiled(setup: PatchSetup, names: tuple[str, ...]):
+def _compiled(setup: PatchSetup):
+    """One compiled forward-mode pass per setup: the rate, log P and their derivatives with
+    respect to log θ of all of :data:`FITTABLE` (callers select components), so that fits of
+    different parameter subsets and the finite-difference reference share one compile."""
     config = setup.config()
     n_frames = setup.n_frames()
 
     def run(z, state, base):
-        p = _with(base, names, z)
+        p = _with(base, FITTABLE, z)
         carry = initial_carry(state, p, config)
         carry, frames = run_frames(carry, p, config, n_frames, jnp.asarray(0, jnp.int32))
         rate = patch_rate(frames.r, frames.t, setup.window_h)
         return (rate, carry.counters.log_path), (rate, carry)
-
-    def value(z, state, base):
-        _, (rate, carry) = run(z, state, base)
-        return rate, carry
 
     def grad(z, state, base):
         # forward mode: one primal pass carrying P tangents (jacfwd = vmap of jvp)
         (d_rate, d_logp), (rate, carry) = jax.jacfwd(run, has_aux=True)(z, state, base)
         return rate, d_rate, d_logp, carry
 
-    return jax.jit(value), jax.jit(grad)
+    return jax.jit(grad)
+
+
+def _z(theta: dict, base: Params):
+    """log θ of all FITTABLE names: the given values, the others from ``base``."""
+    return jnp.log(jnp.asarray([float(theta.get(k, getattr(base, k))) for k in FITTABLE]))
 
 
 def _check(carry, seed):
@@ -226,16 +230,17 @@ def rate_and_gradient(
     seeds = list(seeds)
     if len(seeds) < 2:
         raise ValueError(f"seeds={seeds}: the estimator needs at least 2 seeds (baseline)")
-    _, grad = _compiled(setup, names)
-    z = jnp.log(jnp.asarray([float(theta[k]) for k in names]))
+    grad = _compiled(setup)
+    z = _z(theta, base)
+    sel = np.asarray([FITTABLE.index(k) for k in names])
     rates, d_rates, d_logps = [], [], []
     for s in seeds:
         st = patch_state(int(s), setup, base)
         rate, d_rate, d_logp, carry = grad(z, st, base)
         _check(carry, s)
         rates.append(float(rate))
-        d_rates.append(np.asarray(d_rate))
-        d_logps.append(np.asarray(d_logp))
+        d_rates.append(np.asarray(d_rate)[sel])
+        d_logps.append(np.asarray(d_logp)[sel])
     rates = np.asarray(rates)
     d_rates = np.asarray(d_rates)
     d_logps = np.asarray(d_logps)
@@ -276,15 +281,15 @@ def finite_difference_gradient(
         ``(grad, grad_se)``: (P,) arrays, µm/h per unit log θ.
     """
     names = tuple(theta)
-    value, _ = _compiled(setup, names)
-    z = jnp.log(jnp.asarray([float(theta[k]) for k in names]))
+    grad = _compiled(setup)  # its primal output is the plain rate (no extra compile)
+    z = _z(theta, base)
     diffs = np.zeros((len(seeds), len(names)))
     for a, s in enumerate(seeds):
         st = patch_state(int(s), setup, base)
-        for k in range(len(names)):
-            e = jnp.zeros(len(names)).at[k].set(h)
-            rp, cp = value(z + e, st, base)
-            rm, cm = value(z - e, st, base)
+        for k, name in enumerate(names):
+            e = jnp.zeros(len(FITTABLE)).at[FITTABLE.index(name)].set(h)
+            rp, _, _, cp = grad(z + e, st, base)
+            rm, _, _, cm = grad(z - e, st, base)
             _check(cp, s)
             _check(cm, s)
             diffs[a, k] = (float(rp) - float(rm)) / (2 * h)
