@@ -51,6 +51,19 @@ def _parse_sets(ap, items):
     return out
 
 
+def plot_dispersion(ax, qa, sp_a, sm_a, qn, sp_n, sm_n, numeric_label="numeric"):
+    """Log-log |s±(q)|: analytic curves (qa, sp_a, sm_a) and measured points (qn, ...)."""
+    import numpy as np
+
+    pos = sp_a > 0
+    ax.loglog(qa[pos], sp_a[pos], "C0-", label=r"$s_+$ analytic")
+    if np.any(~pos):
+        ax.loglog(qa[~pos], -sp_a[~pos], "C0:", label=r"$-s_+$ analytic ($s_+<0$)")
+    ax.loglog(qa, -sm_a, "C1-", label=r"$-s_-$ analytic")
+    ax.loglog(qn, np.abs(sp_n), "C0o", mfc="none", label=rf"$|s_+|$ {numeric_label}")
+    ax.loglog(qn, -sm_n, "C1s", mfc="none", label=rf"$-s_-$ {numeric_label}")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point. Returns 0 on success, 2 on invalid parameter values."""
     ap = build_parser()
@@ -95,13 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         print(" ".join(f"{v:>14.6e}" if i else f"{v:>10.3e}" for i, v in enumerate(row)))
 
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    pos = sp_a > 0
-    ax.loglog(qa[pos], sp_a[pos], "C0-", label=r"$s_+$ analytic")
-    if np.any(~pos):
-        ax.loglog(qa[~pos], -sp_a[~pos], "C0:", label=r"$-s_+$ analytic ($s_+<0$)")
-    ax.loglog(qa, -sm_a, "C1-", label=r"$-s_-$ analytic")
-    ax.loglog(qn, np.abs(sp_n), "C0o", mfc="none", label=r"$|s_+|$ numeric")
-    ax.loglog(qn, -sm_n, "C1s", mfc="none", label=r"$-s_-$ numeric")
+    plot_dispersion(ax, qa, sp_a, sm_a, qn, sp_n, sm_n)
     ax.set_xlabel("wavenumber q")
     ax.set_ylabel("|growth rate|")
     ax.set_title("Maxwell fluid: " + desc, fontsize=8)

@@ -272,6 +272,7 @@ def run_continuum_scene(scene: ContinuumScene, folder: str, *, quiet: bool = Fal
     import numpy as np
 
     import continuum
+    from continuum._cli import plot_dispersion
 
     continuum.limit_blas_threads(1)
     if scene.dtype == "float64" and not jax.config.jax_enable_x64:
@@ -344,15 +345,7 @@ def run_continuum_scene(scene: ContinuumScene, folder: str, *, quiet: bool = Fal
         np.asarray(a, float) for a in continuum.dispersion_relation(jnp.asarray(qa, dt), params)
     )
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    pos = sp_a > 0
-    ax.loglog(qa[pos], sp_a[pos], "C0-", label=r"$s_+$ analytic")
-    if np.any(~pos):
-        ax.loglog(qa[~pos], -sp_a[~pos], "C0:", label=r"$-s_+$ analytic ($s_+<0$)")
-    ax.loglog(qa, -sm_a, "C1-", label=r"$-s_-$ analytic")
-    ax.loglog(
-        sc_q := np.asarray(scene.q), np.abs(sp_n), "C0o", mfc="none", label=r"$|s_+|$ diffrax"
-    )
-    ax.loglog(sc_q, -sm_n, "C1s", mfc="none", label=r"$-s_-$ diffrax")
+    plot_dispersion(ax, qa, sp_a, sm_a, np.asarray(scene.q), sp_n, sm_n, "diffrax")
     ax.set_xlabel(r"wavenumber $q$ (1/$d_0$)")
     ax.set_ylabel(r"|growth rate| (1/(10 min))")
     ax.set_title(

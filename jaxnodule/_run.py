@@ -274,12 +274,11 @@ def run_one(
     return {"out": out, "wall_seconds": wall, "S_final": float(frames.S[-1])}
 
 
-def _run_continuum(args) -> int:
+def _run_continuum(args, scene) -> int:
     """A ``model = "continuum"`` scene: measure s±(q), compare, write figure + summary."""
     from ._continuum_scene import run_continuum_scene
-    from ._scene import SceneError, load_scene
+    from ._scene import SceneError
 
-    scene = load_scene(args.scene)
     unused = [
         f"--{k.replace('_', '-')}"
         for k in ("t_end", "seed", "seeds", "n", "box", "leap_tau", "chunk_frames", "resume")
@@ -361,8 +360,9 @@ def main(argv: list[str] | None = None) -> int:
         from ._continuum_scene import ContinuumScene
         from ._scene import load_scene
 
-        if isinstance(load_scene(args.scene), ContinuumScene):
-            return _run_continuum(args)
+        loaded = load_scene(args.scene)
+        if isinstance(loaded, ContinuumScene):
+            return _run_continuum(args, loaded)
         scene = _scene_from_args(args)
         runs = [(label, s) for label, _ in expand_scan(scene) for s in scene.seeds]
         subs = dict(expand_scan(scene))

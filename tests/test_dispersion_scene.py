@@ -13,6 +13,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+# the TOML writer of the scene fuzz tests; imported here, not inside a @given test (an
+# import of test_scene there would define @given tests inside one: nested_given)
+from test_scene import _doc  # noqa: E402
+
 import continuum
 from jaxnodule import _run
 from jaxnodule._continuum_scene import ContinuumScene
@@ -144,8 +148,6 @@ def test_fuzz_continuum_scene_raises_only_scene_errors(table, key, value):
 
     doc = tomllib.loads(REDUCED)
     doc.setdefault(table, {})[key] = value
-    from test_scene import _doc
-
     try:
         scene = loads_scene(_doc(doc))
     except SceneError:
