@@ -5,6 +5,9 @@ by default, as in the recommended setting of ``docs/speed_accuracy.md``):
 
 * ``sequential``: B calls of :func:`jaxnodule.simulate` in one process (one compile);
 * ``vmap``: one :func:`jaxnodule.simulate_ensemble` call over the B seeds;
+* ``sharded vmap``: the same call with ``devices="all"`` over 2 forced host devices
+  (``--xla_force_host_platform_device_count=2``, set here before jax is imported): each
+  device runs B/2 members as its own batched loop (``jax.shard_map``);
 * ``processes``: B/2 seeds in each of 2 worker processes (``multiprocessing``, spawn),
   each with its own compile; the wall time includes process start and compile, so the
   compile time of one worker is printed next to it;
@@ -28,6 +31,7 @@ import statistics
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("XLA_FLAGS", "--xla_force_host_platform_device_count=2")
 
 
 def _setup():
@@ -77,12 +81,15 @@ def main() -> None:
         for s in states:
             jn.simulate(p, s, t_end=t_end, config=cfg)
 
-    def vmapped(rows):
-        return lambda: jn.simulate_ensemble(rows, batch, t_end=t_end, config=cfg, check=False)
+    def vmapped(rows, devices=None):
+        return lambda: jn.simulate_ensemble(
+            rows, batch, t_end=t_end, config=cfg, check=False, devices=devices
+        )
 
     variants = {
         "sequential": sequential,
         "vmap": vmapped(rows_ok),
+        f"sharded vmap ({jax.device_count()} host devices)": vmapped(rows_ok, "all"),
         "vmap, one member stops": vmapped(rows_bad),
     }
     results = {}

@@ -49,7 +49,11 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=0.15)
     ap.add_argument("--error-floor", type=float, default=0.02)
     ap.add_argument("--resample", action="store_true", help="fresh seeds every iteration")
+    ap.add_argument("--method", default="lm", choices=("lm", "adam"))
     ap.add_argument("--seed", type=int, default=0, help="first seed of the fit's ensemble")
+    ap.add_argument(
+        "--data-seed", type=int, default=50_000, help="first seed of the synthetic data"
+    )
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     setup = PatchSetup()
@@ -57,7 +61,7 @@ def main() -> None:
     names = list(CONDITIONS)
     proto = rate_data(names, [1.0] * len(names), [1.0] * len(names), list(CONDITIONS.values()))
     y, se, _ = particle_rates(
-        TRUE, proto, setup=setup, seeds=range(50_000, 50_000 + args.data_seeds)
+        TRUE, proto, setup=setup, seeds=range(args.data_seed, args.data_seed + args.data_seeds)
     )
     err = np.maximum(se, args.error_floor * np.abs(y))
     data = rate_data(names, y.tolist(), err.tolist(), list(CONDITIONS.values()))
@@ -75,6 +79,7 @@ def main() -> None:
         progress=True,
         resample=args.resample,
         seed=args.seed,
+        method="adam" if args.resample else args.method,
     )
     print()
     print(res.summary())
@@ -91,7 +96,13 @@ def main() -> None:
     if args.out:
         out = res.to_dict()
         out.update(
-            true=TRUE, init=init, rel_error=rel, data_rate=y.tolist(), data_error=err.tolist()
+            true=TRUE,
+            init=init,
+            rel_error=rel,
+            data_rate=y.tolist(),
+            data_error=err.tolist(),
+            data_seed=args.data_seed,
+            fit_seed=args.seed,
         )
         with open(args.out, "w") as fh:
             json.dump(out, fh, indent=1)

@@ -10,6 +10,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 
 from ._init import init_state
 from ._params import Params, validate_params
@@ -25,6 +27,8 @@ from ._simulate import (
     run_frames,
 )
 from ._state import State
+
+_BATCH_AXIS = "ensemble"
 
 
 class GeometryWarning(UserWarning):
@@ -48,7 +52,7 @@ class Trajectory(NamedTuple):
 # (scans over box sizes, capacities, ...) would otherwise reach the kernel's
 # vm.max_map_count (65,530), where compilation aborts. 8 configurations stay compiled.
 @lru_cache(maxsize=8)
-def _jitted(config: SimConfig, n_frames: int, batched: bool):
+def _jitted(config: SimConfig, n_frames: int, batched: bool, mesh=None):
     def run(carry, params, frame0, n_valid):
         return run_frames(carry, params, config, n_frames, frame0, n_valid)
 
@@ -58,6 +62,22 @@ def _jitted(config: SimConfig, n_frames: int, batched: bool):
     if batched:
         run = jax.vmap(run, in_axes=(0, 0, None, None))
         init = jax.vmap(init)
+    if mesh is not None:
+        # shard_map, not a sharded jit: each device runs its own batched while_loop to its
+        # own slowest member, with no cross-device reduction of the loop predicate
+        # (check_vma=False: the loops mix per-member and replicated carries, which is
+        # correct here because no collective is ever taken over the batch axis)
+        batch = P(_BATCH_AXIS)
+        run = jax.shard_map(
+            run,
+            mesh=mesh,
+            in_specs=(batch, batch, P(), P()),
+            out_specs=batch,
+            check_vma=False,
+        )
+        init = jax.shard_map(
+            init, mesh=mesh, in_specs=(batch, batch), out_specs=batch, check_vma=False
+        )
     return jax.jit(init), jax.jit(run)
 
 
@@ -186,6 +206,7 @@ def simulate_ensemble(
     t_end: float = 96.0,
     config: SimConfig = SimConfig(),
     check: bool = True,
+    devices=None,
 ) -> Trajectory:
     """Run a batch of independent simulations in one ``vmap``-ed call.
 
@@ -196,6 +217,12 @@ def simulate_ensemble(
         t_end: end time, units of 1/B.
         config: static settings, shared by the batch.
         check: raise if any member stopped on a flag.
+        devices: ``None`` (default) runs on the default device. A sequence of devices,
+            or ``"all"`` for ``jax.devices()``, splits the batch over them with
+            ``jax.shard_map``: each device runs its share as its own batched loop.
+            B need not divide evenly; the last share is padded with copies of member 0,
+            which are dropped from the result. Members are independent, so the result
+            equals the single-device run.
 
     Returns:
         :class:`Trajectory` with frames of shape (B, F, ...).
@@ -221,9 +248,21 @@ def simulate_ensemble(
         except ValueError as e:
             raise ValueError(f"ensemble member {k}: {e}") from None
     total = n_frames_for(t_end, config.save_every)
-    init, run = _jitted(config, total, True)
+    mesh = _ensemble_mesh(devices)
+    if mesh is not None:
+        n_dev = mesh.devices.size
+        pad = -b % n_dev
+        if pad:
+            states, params = jax.tree_util.tree_map(
+                lambda a: jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]), (states, params)
+            )
+        sharding = NamedSharding(mesh, P(_BATCH_AXIS))
+        states, params = jax.device_put((states, params), sharding)
+    init, run = _jitted(config, total, True, mesh)
     carry = init(states, params)
-    carry, frames = run(carry, params, jnp.asarray(0, jnp.int32), total)
+    carry, frames = run(carry, params, jnp.asarray(0, jnp.int32), jnp.asarray(total, jnp.int32))
+    if mesh is not None:
+        carry, frames = jax.tree_util.tree_map(lambda a: a[:b], (carry, frames))
     if check:
         for k in range(b):
             try:
@@ -241,6 +280,21 @@ def simulate_ensemble(
             stacklevel=2,
         )
     return Trajectory(jax.tree_util.tree_map(np.asarray, frames), carry)
+
+
+def _ensemble_mesh(devices) -> Mesh | None:
+    if devices is None:
+        return None
+    if isinstance(devices, str):
+        if devices != "all":
+            raise ValueError(f'devices={devices!r}: use None, "all" or a list of jax devices')
+        devices = jax.devices()
+    devices = list(devices)
+    if not devices or not all(isinstance(d, jax.Device) for d in devices):
+        raise ValueError(
+            f"devices={devices!r} must be a non-empty list of jax devices (jax.devices())"
+        )
+    return Mesh(np.asarray(devices), (_BATCH_AXIS,))
 
 
 def init_ensemble(seeds, n: int = 400, box: float = 20.0, params: Params = Params()) -> State:

@@ -1358,6 +1358,8 @@ def fit(
         fixed: values of parameters that are not fitted (default ``Params`` defaults).
         setup: :class:`ContinuumSetup` of the continuum route.
         optimizer: ``"lbfgs"`` (optax L-BFGS with zoom line search; default) or ``"adam"``.
+            The particle route, whose gradient is a Monte-Carlo estimate, runs
+            Levenberg–Marquardt for ``"lbfgs"`` or ``"lm"`` and Adam for ``"adam"``.
         steps: iteration limit (default 100 for L-BFGS, 500 for Adam).
         lr: learning rate (L-BFGS: None = line search only; Adam: default 0.05 in log space).
         gtol: stop when max |∂(chi²/2)/∂ log θ| < gtol.
@@ -1385,8 +1387,8 @@ def fit(
             raise FitError(
                 f"route='particle' takes setup=PatchSetup(...), got {type(setup).__name__}"
             )
-        if optimizer != "adam":
-            optimizer = "adam"  # the gradient is a Monte-Carlo estimate: no line search
+        if optimizer not in ("lbfgs", "lm", "adam"):
+            raise FitError(f"optimizer={optimizer!r} is unknown; use 'lm' or 'adam'.")
         return fit_particle(
             data,
             init=dict(init) if init else None,
@@ -1397,6 +1399,7 @@ def fit(
             steps=30 if steps is None else int(steps),
             lr=0.15 if lr is None else float(lr),
             progress=progress,
+            method="adam" if optimizer == "adam" else "lm",
         )
     del seed
     route, names, fixed_d, init_d = _setup_names(route, model, fit, fixed, init)

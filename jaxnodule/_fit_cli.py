@@ -51,7 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="NAME=V[,NAME=V]",
         help="values of parameters that are not fitted (default: Params defaults, k=10)",
     )
-    ap.add_argument("--optimizer", default="lbfgs", choices=("lbfgs", "adam"))
+    ap.add_argument(
+        "--optimizer",
+        default="lbfgs",
+        choices=("lbfgs", "adam", "lm"),
+        help="continuum: lbfgs (default) or adam; particle: lm (Levenberg-Marquardt, also "
+        "for the default) or adam",
+    )
     ap.add_argument("--steps", type=int, default=None, help="iteration limit")
     ap.add_argument("--lr", type=float, default=None, help="learning rate (adam; lbfgs: none)")
     ap.add_argument("--gtol", type=float, default=1e-3, help="gradient tolerance (log space)")

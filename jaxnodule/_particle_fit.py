@@ -177,6 +177,8 @@ def fit_particle(
     lr: float = 0.15,
     progress: bool = True,
     resample: bool = False,
+    method: str = "lm",
+    max_step: float = 1.0,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -200,7 +202,11 @@ def fit_particle(
             away from that minimum along weakly identified directions: measured in
             ``docs/fitting.md``). ``True``: fresh seeds every iteration, a 1/t step
             decay after the first quarter and the average of the last third (stochastic
-            approximation).
+            approximation; Adam only).
+        method: ``"lm"`` (default): Levenberg–Marquardt with the estimated Jacobian of
+            the rates (Marquardt-scaled damping, a trial step is kept only if it lowers
+            χ²/2 on the fixed seeds). ``"adam"``: optax Adam with learning rate ``lr``.
+        max_step: largest LM step in any log θ component (1 = a factor e).
     """
     import jax.numpy as jnp
     import optax
@@ -216,6 +222,15 @@ def fit_particle(
         raise FitError(f"n_seeds={n_seeds} must be >= 2 (the estimator's baseline)")
     if steps < 1:
         raise FitError(f"steps={steps} must be >= 1")
+    if method not in ("lm", "adam"):
+        raise FitError(f"method={method!r}: use 'lm' (Levenberg-Marquardt) or 'adam'")
+    if method == "lm" and resample:
+        raise FitError(
+            "resample=True needs method='adam': Levenberg-Marquardt compares χ² on one "
+            "fixed seed set"
+        )
+    if not max_step > 0:
+        raise FitError(f"max_step={max_step} must be > 0 (log units)")
     base = Params()._replace(**(fixed or {}))
     start = {k: float((init or {}).get(k, getattr(Params(), k))) for k in names}
     for k, v in start.items():
@@ -232,41 +247,71 @@ def fit_particle(
         k = it if resample else 0
         return tuple(range(seed + k * n_seeds, seed + (k + 1) * n_seeds))
 
-    t_decay = max(1, steps // 4)
-    if resample:
-        schedule = lambda t: lr * jnp.minimum(1.0, t_decay / (t + 1.0))  # noqa: E731
-    else:
-        schedule = lr
-    z = jnp.log(jnp.asarray([start[k] for k in names]))
-    opt = optax.adam(schedule)
-    state = opt.init(z)
-    history, path = [], []
-    for it in range(steps):
+    def evaluate(z, it):
         theta = {k: float(np.exp(z[i])) for i, k in enumerate(names)}
-        pred, _, g = particle_rates(theta, data, fixed=base, setup=setup, seeds=seeds_at(it))
+        pred, pred_se, g = particle_rates(theta, data, fixed=base, setup=setup, seeds=seeds_at(it))
         r = (pred - y) / err
         loss = 0.5 * float(np.sum(r**2))
-        grad = (r / err) @ g
         history.append(loss)
         path.append(np.asarray(z))
+        evals.append((pred, pred_se, g))
         if progress:
             vals = ", ".join(f"{k}={v:.4g}" for k, v in theta.items())
             print(
                 f"[particle fit] step {it + 1}/{steps}: chi2/2={loss:.4g}  {vals}", file=sys.stderr
             )
-        updates, state = opt.update(jnp.asarray(grad), state, z)
-        z = optax.apply_updates(z, updates)
-    path.append(np.asarray(z))
-    path = np.asarray(path)
-    if resample:
-        z_fit = path[-max(1, len(path) // 3) :].mean(0)
-        # the final evaluation uses a fresh ensemble twice the size
-        seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
-    else:
-        z_fit = path[int(np.argmin(history))]
+        return loss, r, g / err[:, None]
+
+    history, path, evals = [], [], []
+    z = np.log(np.asarray([start[k] for k in names]))
+    if method == "lm":
+        # Levenberg–Marquardt on the sample-average objective (fixed seeds, so a trial
+        # point's χ² is comparable with the current one): the Gauss–Newton step moves
+        # straight onto the well-identified overall-rate combination and takes damped
+        # steps along the sloppy ones, where Adam's per-coordinate step of size lr
+        # wandered (measured in docs/fitting.md).
+        lam = 1e-2
+        loss, r, jac = evaluate(z, 0)
+        for it in range(1, steps):
+            a = jac.T @ jac
+            step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), jac.T @ r)
+            step *= min(1.0, max_step / max(np.abs(step).max(), 1e-300))
+            trial = evaluate(z + step, it)
+            if trial[0] < loss:
+                z = z + step
+                loss, r, jac = trial
+                lam = max(lam / 3.0, 1e-6)
+            else:
+                lam *= 4.0
+        best = int(np.argmin(history))
+        z_fit = path[best]
         seeds = seeds_at(0)
+        pred, pred_se, g = evals[best]
+    else:
+        t_decay = max(1, steps // 4)
+        if resample:
+            schedule = lambda t: lr * jnp.minimum(1.0, t_decay / (t + 1.0))  # noqa: E731
+        else:
+            schedule = lr
+        zj = jnp.asarray(z)
+        opt = optax.adam(schedule)
+        state = opt.init(zj)
+        for it in range(steps):
+            _, r, jac = evaluate(np.asarray(zj), it)
+            updates, state = opt.update(jnp.asarray(r @ jac), state, zj)
+            zj = optax.apply_updates(zj, updates)
+        path.append(np.asarray(zj))
+        if resample:
+            z_fit = np.asarray(path)[-max(1, len(path) // 3) :].mean(0)
+            # the final evaluation uses a fresh ensemble twice the size
+            seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
+        else:
+            z_fit = path[int(np.argmin(history))]
+            seeds = seeds_at(0)
+        values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
+        pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
+    path = np.asarray(path)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-    pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
     fisher = (g / err[:, None] ** 2).T @ g
     cov = np.linalg.pinv(fisher)
     w, v = np.linalg.eigh(fisher)

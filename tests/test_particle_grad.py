@@ -86,7 +86,7 @@ def test_score_has_mean_zero_and_estimator_matches_crn_differences():
 
 def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     from jaxnodule._fit import FitError, fit, rate_data
-    from jaxnodule._particle_fit import particle_rates
+    from jaxnodule._particle_fit import fit_particle, particle_rates
 
     seeds = range(4)
     proto = rate_data(["control"], [1.0], [1.0])
@@ -100,6 +100,7 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         setup=SETUP,
         steps=8,
         lr=0.15,
+        optimizer="adam",
         progress=False,
     )
     assert res.route == "particle" and res.names == ("F_star",)
@@ -108,5 +109,20 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     assert abs(np.log(res.values["F_star"] / 2.0)) < 0.35, res.path
     assert res.loss_history[-1] < res.loss_history[0]
     assert np.isfinite(res.stderr["F_star"]) and res.stderr["F_star"] > 0
+    # Levenberg-Marquardt (the default) from a factor 3 away on the data's own 4 seeds:
+    # the sample objective is then exactly 0 at F* = 2, and Gauss-Newton steps reach it
+    lm = fit_particle(
+        data,
+        fit="F_star",
+        init={"F_star": 6.0},
+        setup=SETUP,
+        n_seeds=4,
+        steps=6,
+        progress=False,
+    )
+    assert abs(np.log(lm.values["F_star"] / 2.0)) < 0.05, lm.path
+    assert min(lm.loss_history) == pytest.approx(lm.chi2 / 2)
+    with pytest.raises(FitError, match="resample=True needs method='adam'"):
+        fit_particle(data, fit="F_star", resample=True, steps=1, progress=False)
     with pytest.raises(FitError, match="subset of"):
         fit(data, route="particle", fit="k", setup=SETUP, steps=1, progress=False)

@@ -45,18 +45,26 @@ def test_links_beyond_d_max_persist_and_keep_their_tension():
 
 
 def test_ensemble_via_vmap_matches_individual_runs():
+    """A sharded ensemble (2 forced host devices, see conftest; B = 3 is padded to 4)
+    equals the individual runs; a plain vmap-ed one batches parameters."""
+    import jax
+
+    assert jax.device_count() == 2, "conftest forces 2 host devices"
     p = Params()
-    box, seeds = 8.0, [11, 12]
+    box, seeds = 8.0, [11, 12, 13]
     cfg = SimConfig(box=box, save_every=2.0)
     states = init_ensemble(seeds, n=64, box=box, params=p)
-    batch = simulate_ensemble(p, states, t_end=4.0, config=cfg)
+    batch = simulate_ensemble(p, states, t_end=4.0, config=cfg, devices="all")
+    assert batch.frames.r.shape[0] == 3
+    assert len(batch.final.state.particles.r.sharding.device_set) == 2
     for b, s in enumerate(seeds):
         single = simulate(p, init_state(s, n=64, box=box, params=p), t_end=4.0, config=cfg)
         np.testing.assert_array_equal(batch.frames.active[b], single.frames.active)
+        np.testing.assert_array_equal(batch.frames.removals[b], single.frames.removals)
         np.testing.assert_allclose(batch.frames.r[b], single.frames.r, atol=1e-9)
     # parameters can be batched too: no recompilation, different physics
     pb = p._replace(F_star=jnp.array([1.0, 4.0]))
     two = simulate_ensemble(
-        pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end=2.0, config=cfg
+        pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end=4.0, config=cfg
     )
     assert not np.allclose(two.frames.tension[0, -1], two.frames.tension[1, -1])

@@ -409,6 +409,16 @@ def test_simulate_ensemble_rejects_invalid_rows():
         jn.simulate_ensemble(jn.stack(rows), states, t_end=T_END, config=config(jnp.float64, BOX8))
 
 
+@pytest.mark.parametrize("devices", ["gpu0", [], [0, 1]])
+def test_simulate_ensemble_rejects_bad_devices(devices):
+    state, _ = layers(N64, BOX8, jnp.float64)
+    states = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *([state] * BATCH))
+    with pytest.raises(ValueError, match="devices="):
+        jn.simulate_ensemble(
+            BASE, states, t_end=T_END, config=config(jnp.float64, BOX8), devices=devices
+        )
+
+
 # ---------------------------------------------------------------------------------------
 # continuum: dispersion relation at q → 0 and q → ∞, stiff Ẽ/α̃, near-concentration
 # ---------------------------------------------------------------------------------------
