@@ -54,21 +54,33 @@ def main() -> None:
     ap.add_argument(
         "--data-seed", type=int, default=50_000, help="first seed of the synthetic data"
     )
+    ap.add_argument(
+        "--windows",
+        nargs="+",
+        default=["0,0.5", "0.5,2"],
+        help="rate windows t0,t1 in h, each measured for every condition (one simulation "
+        "per seed serves all windows); '0.5,2' alone is the single-rate design",
+    )
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     setup = PatchSetup()
     t0 = time.perf_counter()
-    names = list(CONDITIONS)
-    proto = rate_data(names, [1.0] * len(names), [1.0] * len(names), list(CONDITIONS.values()))
+    windows = [tuple(float(x) for x in w.split(",")) for w in args.windows]
+    names, overrides = [], []
+    for c, ov in CONDITIONS.items():
+        for w0, w1 in windows:
+            names.append(f"{c} [{w0:g}-{w1:g} h]" if len(windows) > 1 else c)
+            overrides.append({**ov, "t0_h": w0, "t1_h": w1})
+    proto = rate_data(names, [1.0] * len(names), [1.0] * len(names), overrides)
     y, se, _ = particle_rates(
         TRUE, proto, setup=setup, seeds=range(args.data_seed, args.data_seed + args.data_seeds)
     )
     err = np.maximum(se, args.error_floor * np.abs(y))
-    data = rate_data(names, y.tolist(), err.tolist(), list(CONDITIONS.values()))
+    data = rate_data(names, y.tolist(), err.tolist(), overrides)
     t_data = time.perf_counter() - t0
     print(f"synthetic rates at {TRUE} ({args.data_seeds} seeds each, {t_data:.0f} s):")
     for c, r, e in zip(names, y, err, strict=True):
-        print(f"  {c:28s} {r:7.3f} ± {e:.3f} µm/h")
+        print(f"  {c:38s} {r:7.3f} ± {e:.3f} µm/h")
     init = {"F_star": TRUE["F_star"] * args.far, "alpha": TRUE["alpha"] / args.far}
     init["C"] = TRUE["C"] * args.far
     res = fit_particle(
@@ -103,6 +115,7 @@ def main() -> None:
             data_error=err.tolist(),
             data_seed=args.data_seed,
             fit_seed=args.seed,
+            windows=windows,
         )
         with open(args.out, "w") as fh:
             json.dump(out, fh, indent=1)

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._params import Params
-from ._particle_grad import FITTABLE, PatchSetup, rate_and_gradient
+from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
 
 __all__ = ["ParticleFitResult", "fit_particle", "particle_rates"]
 
@@ -153,15 +153,28 @@ def particle_rates(theta: dict, data, *, fixed: Params = Params(), setup=PatchSe
         (rates (M,), rate_se (M,), grads (M, P) with respect to log θ of the fitted names).
     """
     names = tuple(theta)
-    rates, ses, grads = [], [], []
-    for ov in data.overrides:
+    # conditions that differ only in their rate window share one simulation per seed
+    groups: dict = {}
+    for c, ov in enumerate(data.overrides):
         th, base, st, absolute = _condition(theta, fixed, dict(ov), setup)
-        est = rate_and_gradient({k: th[k] for k in names}, seeds, st, base)
-        g = np.array([0.0 if k in absolute else est.grad[i] for i, k in enumerate(names)])
-        rates.append(est.rate)
-        ses.append(est.rate_se)
-        grads.append(g)
-    return np.asarray(rates), np.asarray(ses), np.asarray(grads)
+        key = (
+            tuple(float(th[k]) for k in names),
+            tuple(float(np.asarray(v)) for v in base),
+            st._replace(window_h=None),
+        )
+        groups.setdefault(key, []).append((c, th, base, st, absolute))
+    m = len(data.overrides)
+    rates, ses, grads = np.zeros(m), np.zeros(m), np.zeros((m, len(names)))
+    for members in groups.values():
+        _, th, base, st, _ = members[0]
+        ests = rates_and_gradients(
+            {k: th[k] for k in names}, seeds, st, base, [mb[3].window_h for mb in members]
+        )
+        for (c, _, _, _, absolute), est in zip(members, ests, strict=True):
+            rates[c] = est.rate
+            ses[c] = est.rate_se
+            grads[c] = [0.0 if k in absolute else est.grad[i] for i, k in enumerate(names)]
+    return rates, ses, grads
 
 
 def fit_particle(

@@ -55,7 +55,9 @@ __all__ = [
     "patch_state",
     "patch_width",
     "patch_rate",
+    "window_weights",
     "rate_and_gradient",
+    "rates_and_gradients",
     "finite_difference_gradient",
 ]
 
@@ -148,6 +150,23 @@ def patch_width(r):
     return jnp.sqrt(12.0 * var)
 
 
+def window_weights(t, window_h):
+    """Weights a (F,) with −dw/dt = a · w for the least-squares slope over the window.
+
+    The least-squares slope is linear in the widths, so rates of several windows (and
+    their derivatives) follow from one width series.
+
+    Args:
+        t: (F,) frame times, time units.
+        window_h: (start, end), h.
+    """
+    th = t / PER_HOUR
+    sel = ((th >= window_h[0] - 1e-9) & (th <= window_h[1] + 1e-9)).astype(th.dtype)
+    n = jnp.sum(sel)
+    tm = jnp.sum(sel * th) / n
+    return -sel * (th - tm) / jnp.sum(sel * (th - tm) ** 2)
+
+
 def patch_rate(frames_r, t, window_h):
     """Contraction rate −dw/dt (µm/h) by least squares over the frames in the window.
 
@@ -156,25 +175,24 @@ def patch_rate(frames_r, t, window_h):
         t: (F,) frame times, time units.
         window_h: (start, end), h.
     """
-    th = t / PER_HOUR
-    w = patch_width(frames_r) * D0_UM
-    sel = ((th >= window_h[0] - 1e-9) & (th <= window_h[1] + 1e-9)).astype(w.dtype)
-    n = jnp.sum(sel)
-    tm = jnp.sum(sel * th) / n
-    wm = jnp.sum(sel * w) / n
-    slope = jnp.sum(sel * (th - tm) * (w - wm)) / jnp.sum(sel * (th - tm) ** 2)
-    return -slope
+    return window_weights(t, window_h) @ (patch_width(frames_r) * D0_UM)
 
 
 def _with(params: Params, names, z):
     return params._replace(**{k: jnp.exp(z[i]) for i, k in enumerate(names)})
 
 
-@lru_cache(maxsize=4)
 def _compiled(setup: PatchSetup):
-    """One compiled forward-mode pass per setup: the rate, log P and their derivatives with
-    respect to log θ of all of :data:`FITTABLE` (callers select components), so that fits of
-    different parameter subsets and the finite-difference reference share one compile."""
+    return _compiled_widths(setup._replace(window_h=(0.0, setup.hours)))
+
+
+@lru_cache(maxsize=4)
+def _compiled_widths(setup: PatchSetup):
+    """One compiled forward-mode pass per setup (the window is not part of it): the width
+    series w (F,) in µm, log P, and their derivatives with respect to log θ of all of
+    :data:`FITTABLE` (callers select components and windows), so that fits of different
+    parameter subsets and windows and the finite-difference reference share one compile
+    and, for one parameter set, one simulation."""
     config = setup.config()
     n_frames = setup.n_frames()
 
@@ -182,13 +200,13 @@ def _compiled(setup: PatchSetup):
         p = _with(base, FITTABLE, z)
         carry = initial_carry(state, p, config)
         carry, frames = run_frames(carry, p, config, n_frames, jnp.asarray(0, jnp.int32))
-        rate = patch_rate(frames.r, frames.t, setup.window_h)
-        return (rate, carry.counters.log_path), (rate, carry)
+        w = patch_width(frames.r) * D0_UM
+        return (w, carry.counters.log_path), (w, frames.t, carry)
 
     def grad(z, state, base):
         # forward mode: one primal pass carrying P tangents (jacfwd = vmap of jvp)
-        (d_rate, d_logp), (rate, carry) = jax.jacfwd(run, has_aux=True)(z, state, base)
-        return rate, d_rate, d_logp, carry
+        (d_w, d_logp), (w, t, carry) = jax.jacfwd(run, has_aux=True)(z, state, base)
+        return w, d_w, d_logp, t, carry
 
     return jax.jit(grad)
 
@@ -217,11 +235,30 @@ def rate_and_gradient(
         theta: ``{name: value}`` of the differentiated parameters (a subset of
             :data:`FITTABLE`), in physical units (F* in F0, α and C per time unit).
         seeds: the ensemble (≥ 2 seeds; the leave-one-out baseline needs two).
-        setup: the patch scene.
+        setup: the patch scene (its ``window_h`` is the rate window).
         base: the other parameters.
 
     Returns:
         :class:`GradientEstimate`.
+    """
+    return rates_and_gradients(theta, seeds, setup, base, [setup.window_h])[0]
+
+
+def rates_and_gradients(
+    theta: dict,
+    seeds,
+    setup: PatchSetup = PatchSetup(),
+    base: Params = Params(),
+    windows=((0.5, 2.0),),
+) -> list[GradientEstimate]:
+    """:func:`rate_and_gradient` for several rate windows of the same simulations.
+
+    One simulation per seed gives the width series; each window's rate and derivatives
+    are linear in it (:func:`window_weights`), so extra windows cost nothing. Rates of
+    different windows share their seeds and are correlated.
+
+    Returns:
+        One :class:`GradientEstimate` per window, in order.
     """
     names = tuple(theta)
     bad = [k for k in names if k not in FITTABLE]
@@ -230,38 +267,50 @@ def rate_and_gradient(
     seeds = list(seeds)
     if len(seeds) < 2:
         raise ValueError(f"seeds={seeds}: the estimator needs at least 2 seeds (baseline)")
+    for w in windows:
+        if not (0 <= w[0] < w[1] <= setup.hours):
+            raise ValueError(
+                f"rate window {w} must satisfy 0 <= start < end <= {setup.hours} h "
+                "(PatchSetup.hours)"
+            )
     grad = _compiled(setup)
     z = _z(theta, base)
     sel = np.asarray([FITTABLE.index(k) for k in names])
-    rates, d_rates, d_logps = [], [], []
+    ws, d_ws, d_logps = [], [], []
+    t = None
     for s in seeds:
         st = patch_state(int(s), setup, base)
-        rate, d_rate, d_logp, carry = grad(z, st, base)
+        w, d_w, d_logp, t, carry = grad(z, st, base)
         _check(carry, s)
-        rates.append(float(rate))
-        d_rates.append(np.asarray(d_rate)[sel])
+        ws.append(np.asarray(w))
+        d_ws.append(np.asarray(d_w)[:, sel])
         d_logps.append(np.asarray(d_logp)[sel])
-    rates = np.asarray(rates)
-    d_rates = np.asarray(d_rates)
-    d_logps = np.asarray(d_logps)
+    ws, d_ws, d_logps = np.asarray(ws), np.asarray(d_ws), np.asarray(d_logps)
+    out = []
     m = len(seeds)
-    baseline = (rates.sum() - rates) / (m - 1)  # leave-one-out: independent of seed i
-    score_terms = (rates - baseline)[:, None] * d_logps
-    per_seed = d_rates + score_terms
-    se = per_seed.std(0, ddof=1) / np.sqrt(m)
-    return GradientEstimate(
-        names=names,
-        rate=float(rates.mean()),
-        rate_se=float(rates.std(ddof=1) / np.sqrt(m)),
-        grad=per_seed.mean(0),
-        grad_se=se,
-        pathwise=d_rates.mean(0),
-        score=score_terms.mean(0),
-        rates=rates,
-        per_seed=per_seed,
-        d_rate=d_rates,
-        d_log_p=d_logps,
-    )
+    for window in windows:
+        a = np.asarray(window_weights(jnp.asarray(t), window))
+        rates = ws @ a
+        d_rates = np.einsum("f,sfp->sp", a, d_ws)
+        baseline = (rates.sum() - rates) / (m - 1)  # leave-one-out: independent of seed i
+        score_terms = (rates - baseline)[:, None] * d_logps
+        per_seed = d_rates + score_terms
+        out.append(
+            GradientEstimate(
+                names=names,
+                rate=float(rates.mean()),
+                rate_se=float(rates.std(ddof=1) / np.sqrt(m)),
+                grad=per_seed.mean(0),
+                grad_se=per_seed.std(0, ddof=1) / np.sqrt(m),
+                pathwise=d_rates.mean(0),
+                score=score_terms.mean(0),
+                rates=rates,
+                per_seed=per_seed,
+                d_rate=d_rates,
+                d_log_p=d_logps,
+            )
+        )
+    return out
 
 
 def finite_difference_gradient(
@@ -281,17 +330,18 @@ def finite_difference_gradient(
         ``(grad, grad_se)``: (P,) arrays, µm/h per unit log θ.
     """
     names = tuple(theta)
-    grad = _compiled(setup)  # its primal output is the plain rate (no extra compile)
+    grad = _compiled(setup)  # its primal output is the plain width series (no extra compile)
     z = _z(theta, base)
     diffs = np.zeros((len(seeds), len(names)))
     for a, s in enumerate(seeds):
         st = patch_state(int(s), setup, base)
         for k, name in enumerate(names):
             e = jnp.zeros(len(FITTABLE)).at[FITTABLE.index(name)].set(h)
-            rp, _, _, cp = grad(z + e, st, base)
-            rm, _, _, cm = grad(z - e, st, base)
+            wp, _, _, t, cp = grad(z + e, st, base)
+            wm, _, _, _, cm = grad(z - e, st, base)
             _check(cp, s)
             _check(cm, s)
-            diffs[a, k] = (float(rp) - float(rm)) / (2 * h)
+            wt = window_weights(t, setup.window_h)
+            diffs[a, k] = float(wt @ (wp - wm)) / (2 * h)
     m = len(seeds)
     return diffs.mean(0), diffs.std(0, ddof=1) / np.sqrt(m)

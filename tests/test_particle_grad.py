@@ -21,6 +21,7 @@ from jaxnodule._particle_grad import (
     patch_state,
     patch_width,
     rate_and_gradient,
+    window_weights,
 )
 
 SETUP = PatchSetup(n=36, patch=6.0, box=12.0, hours=1.5, window_h=(0.5, 1.5), leap_tau=0.5)
@@ -42,6 +43,13 @@ def test_width_and_rate_of_a_shrinking_uniform_square():
     rate = float(patch_rate(frames, jnp.asarray(t), (0.0, 2.0)))
     # dw/dt = −0.04 d0 per unit × sqrt(1 − 1/n²) = −0.4 µm / 10 min = −2.4 µm/h
     assert rate == pytest.approx(2.4 * np.sqrt(1 - 1 / 100), rel=1e-10)
+    # the slope is linear in w: a quadratic w(t) = 1 + 3 t_h − 2 t_h² has slope 3 − 2(t0+t1)
+    # over any window [t0, t1] of equally spaced frames (they sit symmetric about its centre)
+    th = t / 6.0
+    wq = jnp.asarray(1 + 3 * th - 2 * th**2)
+    for t0, t1 in [(0.0, 0.5), (0.5, 2.0), (0.0, 2.0)]:
+        a = window_weights(jnp.asarray(t), (t0, t1))
+        assert float(a @ wq) == pytest.approx(-(3 - 2 * (t0 + t1)), rel=1e-10)
 
 
 def test_patch_state_is_centred_and_free():
@@ -122,6 +130,20 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     )
     assert abs(np.log(lm.values["F_star"] / 2.0)) < 0.05, lm.path
     assert min(lm.loss_history) == pytest.approx(lm.chi2 / 2)
+    # conditions differing only in their window share the simulations: the same numbers
+    # as separate estimates with each window
+    two = rate_data(
+        ["early", "late"],
+        [1.0, 1.0],
+        [1.0, 1.0],
+        [{"t0_h": 0.0, "t1_h": 0.5}, {"t0_h": 0.5, "t1_h": 1.5}],
+    )
+    r2, _, g2 = particle_rates({"F_star": 2.0}, two, setup=SETUP, seeds=seeds)
+    for c, win in enumerate([(0.0, 0.5), (0.5, SETUP.hours)]):
+        est = rate_and_gradient({"F_star": 2.0}, seeds, SETUP._replace(window_h=win))
+        assert r2[c] == pytest.approx(est.rate, rel=1e-12)
+        assert g2[c, 0] == pytest.approx(est.grad[0], rel=1e-12)
+    assert r2[0] != pytest.approx(r2[1], rel=1e-3)
     with pytest.raises(FitError, match="resample=True needs method='adam'"):
         fit_particle(data, fit="F_star", resample=True, steps=1, progress=False)
     with pytest.raises(FitError, match="subset of"):
