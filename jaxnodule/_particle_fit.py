@@ -3,12 +3,14 @@
 Each condition's model rate is the ensemble mean contraction rate of a free patch of cells
 (:class:`jaxnodule._particle_grad.PatchSetup`) over a fixed set of seeds (common random
 numbers across conditions), and its gradient is the pathwise +
-score-function estimator of :func:`jaxnodule._particle_grad.rate_and_gradient`. The loss
-χ²/2 = ½ Σ_c ((R̄_c − y_c)/σ_c)² is minimised over log θ with optax Adam; because the
-gradient is a Monte-Carlo estimate, two strategies are offered: one fixed seed set
-(default; the sample-average objective is then deterministic and the iterate with the
-lowest χ²/2 is returned) or fresh seeds every iteration with a 1/t step decay and Polyak
-averaging of the last third (``resample=True``). Uncertainties come from the Fisher (Gauss–Newton)
+score-function estimator of :func:`jaxnodule._particle_grad.rates_and_gradients`
+(conditions that differ only in their rate window share one simulation per seed). The
+loss χ²/2 = ½ Σ_c ((R̄_c − y_c)/σ_c)² is minimised over log θ. Default: one fixed seed
+set, so that the sample-average objective is deterministic, minimised by
+Levenberg–Marquardt with the estimated Jacobian; the lowest-χ² evaluation is returned.
+Alternatives: optax Adam on the same objective (``method="adam"``), or fresh seeds every
+iteration with a 1/t step decay and Polyak averaging of the last third
+(``resample=True``, Adam). Uncertainties come from the Fisher (Gauss–Newton)
 information F = Σ_c ĝ_c ĝ_cᵀ/σ_c² at that point; its eigenvectors say which parameter
 combinations the rates identify. The Monte-Carlo error of the model rates is reported
 with the predictions.
@@ -35,7 +37,8 @@ class ParticleFitResult(NamedTuple):
 
     Attributes:
         names: fitted parameters.
-        values: fitted values (Polyak average of the last third of the iterates).
+        values: fitted values (the lowest-χ² evaluation on the fixed seeds; with
+            ``resample=True`` the average of the last third of the iterates).
         stderr_log, stderr: Fisher standard errors of log θ and of θ (delta method).
         cov_log: covariance of log θ (pseudo-inverse of the Fisher information).
         fisher_eigvals, fisher_eigvecs: the identified (large eigenvalue) and poorly
@@ -43,9 +46,9 @@ class ParticleFitResult(NamedTuple):
         predictions, prediction_se: model rates at the fit and their Monte-Carlo errors.
         residuals: (prediction − data)/error.
         chi2: Σ residuals².
-        loss_history: χ²/2 per iteration.
-        path: (steps, P) iterates of the parameters.
-        seeds: the ensemble of the final evaluation (every iteration used fresh seeds).
+        loss_history: χ²/2 per evaluation (LM: of the trial points, kept or not).
+        path: (steps, P) evaluated parameters.
+        seeds: the ensemble of the reported evaluation.
         wall_s: fit time.
         route: ``"particle"``.
         conditions: condition names.
@@ -68,12 +71,14 @@ class ParticleFitResult(NamedTuple):
     wall_s: float
     route: str
     conditions: tuple
+    method: str = "lm"
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
         lines = [
             f"particle-route fit ({len(self.seeds)} seeds per condition, "
-            f"{len(self.loss_history)} Adam steps, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}"
+            f"{len(self.loss_history)} {'Levenberg-Marquardt' if self.method == 'lm' else 'Adam'} "
+            f"evaluations, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}"
         ]
         for k in self.names:
             lines.append(
@@ -103,6 +108,7 @@ class ParticleFitResult(NamedTuple):
             "chi2": self.chi2,
             "loss_history": self.loss_history,
             "seeds": list(self.seeds),
+            "method": self.method,
             "wall_s": self.wall_s,
             "conditions": list(self.conditions),
         }
@@ -217,9 +223,12 @@ def fit_particle(
             decay after the first quarter and the average of the last third (stochastic
             approximation; Adam only).
         method: ``"lm"`` (default): Levenberg–Marquardt with the estimated Jacobian of
-            the rates (Marquardt-scaled damping, a trial step is kept only if it lowers
-            χ²/2 on the fixed seeds). ``"adam"``: optax Adam with learning rate ``lr``.
-        max_step: largest LM step in any log θ component (1 = a factor e).
+            the rates (isotropic damping in log θ and a trust radius; a trial step is
+            kept only if it lowers χ²/2 on the fixed seeds). ``"adam"``: optax Adam with
+            learning rate ``lr``.
+        max_step: largest LM step in any log θ component (1 = a factor e); the trust
+            radius starts there, halves on a rejected step and doubles (up to it) on an
+            accepted one.
     """
     import jax.numpy as jnp
     import optax
@@ -284,18 +293,27 @@ def fit_particle(
         # steps along the sloppy ones, where Adam's per-coordinate step of size lr
         # wandered (measured in docs/fitting.md).
         lam = 1e-2
+        radius = max_step
         loss, r, jac = evaluate(z, 0)
         for it in range(1, steps):
             a = jac.T @ jac
-            step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), jac.T @ r)
-            step *= min(1.0, max_step / max(np.abs(step).max(), 1e-300))
+            # Levenberg damping λ·(mean curvature)·I, not Marquardt's λ·diag(JᵀJ): a
+            # parameter the rates hardly see has a tiny Jacobian column, and scaling its
+            # damping by that column kept its (noise-driven) step at the cap every time;
+            # measured: C ran from 0.5 to 52 on one seed set. The ∞-norm step is also
+            # bounded by a trust radius that halves on every rejected step.
+            damp = lam * max(np.trace(a) / len(names), 1e-300)
+            step = -np.linalg.solve(a + damp * np.eye(len(names)), jac.T @ r)
+            step *= min(1.0, radius / max(np.abs(step).max(), 1e-300))
             trial = evaluate(z + step, it)
             if trial[0] < loss:
                 z = z + step
                 loss, r, jac = trial
                 lam = max(lam / 3.0, 1e-6)
+                radius = min(max_step, 2.0 * radius)
             else:
                 lam *= 4.0
+                radius *= 0.5
         best = int(np.argmin(history))
         z_fit = path[best]
         seeds = seeds_at(0)
@@ -347,4 +365,5 @@ def fit_particle(
         wall_s=time.perf_counter() - t0,
         route="particle",
         conditions=tuple(data.condition),
+        method=method,
     )
