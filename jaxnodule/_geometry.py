@@ -946,6 +946,7 @@ def raise_on_overflow(result, *, degenerate: str = "ignore") -> None:
 
 #: Pairs per fallback row that survive the cheap pre-filter and are tested exactly.
 #: A Voronoi cell rarely has more than ~12 sides; overflowing only sets ``unresolved``.
+_ROW_BLOCK = 8  # fallback rows per conditional block
 _ROW_SURVIVORS = 16
 #: Nearest particles added to a fallback row's own witnesses for the pre-filter.
 _ROW_NEAREST = 16
@@ -1031,6 +1032,7 @@ def voronoi_candidates(
     dt = positions.dtype
     n, kk = nbrs.idx.shape
     nr, npairs = int(fallback_rows), int(fallback_pairs)
+    nr = -(-nr // _ROW_BLOCK) * _ROW_BLOCK  # whole blocks
     m2 = min(_ROW_SURVIVORS, max(n - 1, 1))
     res = delaunay_mask(positions, nbrs, max_distance)
     dmax2 = jnp.asarray(max_distance, dt) ** 2
@@ -1080,7 +1082,7 @@ def voronoi_candidates(
         rs = jnp.minimum(rsel, n - 1).astype(jnp.int32)
         nw = min(_ROW_NEAREST, n)
 
-        def row_exact(_):
+        def row_exact(rs, rok):
             rel = positions[None, :, :] - positions[rs][:, None, :]  # (B_r, N, 2)
             rx, ry = rel[..., 0], rel[..., 1]
             d2 = rx * rx + ry * ry
@@ -1108,11 +1110,24 @@ def voronoi_candidates(
             )  # (B_r, m2) against all N
             return qs, qok, et2.yes, et2.no, over
 
-        def row_skip(_):
-            z = jnp.zeros((nr, m2), bool)
-            return jnp.zeros((nr, m2), jnp.int32), z, z, z, jnp.array(False)
+        def row_skip(rs, rok):
+            z = jnp.zeros((rs.shape[0], m2), bool)
+            return jnp.zeros((rs.shape[0], m2), jnp.int32), z, z, z, jnp.array(False)
 
-        qs, qok, q_yes, q_no, over = jax.lax.cond(jnp.any(rok), row_exact, row_skip, None)
+        # Rows are processed in blocks of _ROW_BLOCK, each under its own cond: selected rows
+        # come first (nonzero order), so the cost follows the number of flagged rows, not
+        # the static capacity `nr` (without vmap).
+        nb = rs.shape[0] // _ROW_BLOCK
+
+        def block(args):
+            b_rs, b_ok = args
+            return jax.lax.cond(jnp.any(b_ok), row_exact, row_skip, b_rs, b_ok)
+
+        qs, qok, q_yes, q_no, over = jax.lax.map(
+            block, (rs.reshape(nb, _ROW_BLOCK), rok.reshape(nb, _ROW_BLOCK))
+        )
+        qs, qok, q_yes, q_no = (a.reshape(nb * _ROW_BLOCK, m2) for a in (qs, qok, q_yes, q_no))
+        over = jnp.any(over)
         qok = qok & rok[:, None]
         ri = jnp.broadcast_to(rs[:, None], qs.shape)
         lo_, hi_ = jnp.minimum(ri, qs), jnp.maximum(ri, qs)
