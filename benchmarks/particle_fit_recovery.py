@@ -50,6 +50,7 @@ def main() -> None:
     ap.add_argument("--error-floor", type=float, default=0.02)
     ap.add_argument("--resample", action="store_true", help="fresh seeds every iteration")
     ap.add_argument("--method", default="lm", choices=("lm", "adam"))
+    ap.add_argument("--starts", type=int, default=1, help="LM multi-start (n_starts)")
     ap.add_argument("--seed", type=int, default=0, help="first seed of the fit's ensemble")
     ap.add_argument(
         "--data-seed", type=int, default=50_000, help="first seed of the synthetic data"
@@ -92,6 +93,7 @@ def main() -> None:
         resample=args.resample,
         seed=args.seed,
         method="adam" if args.resample else args.method,
+        n_starts=args.starts,
     )
     print()
     print(res.summary())

@@ -183,6 +183,16 @@ def particle_rates(theta: dict, data, *, fixed: Params = Params(), setup=PatchSe
     return rates, ses, grads
 
 
+def _halton(k: int, base: int) -> float:
+    """k-th element (k ≥ 1) of the van der Corput sequence in ``base``, in (0, 1)."""
+    f, x = 1.0, 0.0
+    while k:
+        f /= base
+        x += f * (k % base)
+        k //= base
+    return x
+
+
 def fit_particle(
     data,
     *,
@@ -198,6 +208,9 @@ def fit_particle(
     resample: bool = False,
     method: str = "lm",
     max_step: float = 1.0,
+    n_starts: int = 1,
+    start_spread: float = 4.0,
+    explore_steps: int = 6,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -229,6 +242,13 @@ def fit_particle(
         max_step: largest LM step in any log θ component (1 = a factor e); the trust
             radius starts there, halves on a rejected step and doubles (up to it) on an
             accepted one.
+        n_starts: LM only. 1 (default): one run from ``init``. K > 1: multi-start, a
+            short LM run of ``explore_steps`` evaluations from ``init`` and from K − 1
+            Halton points of the box ``init · start_spread^[−1, 1]`` in each parameter;
+            the run that reached the lowest χ²/2 continues for the remaining ``steps``
+            (which count every evaluation).
+        start_spread: half-width factor of the multi-start box.
+        explore_steps: evaluations of each short multi-start run.
     """
     import jax.numpy as jnp
     import optax
@@ -250,6 +270,13 @@ def fit_particle(
         raise FitError(
             "resample=True needs method='adam': Levenberg-Marquardt compares χ² on one "
             "fixed seed set"
+        )
+    if n_starts < 1 or (n_starts > 1 and method != "lm"):
+        raise FitError(f"n_starts={n_starts} must be >= 1 (and > 1 only with method='lm')")
+    if n_starts > 1 and not (start_spread > 1 and steps >= 2 * n_starts):
+        raise FitError(
+            f"multi-start needs start_spread > 1 (got {start_spread}) and steps >= "
+            f"2·n_starts = {2 * n_starts} (got {steps})"
         )
     if not max_step > 0:
         raise FitError(f"max_step={max_step} must be > 0 (log units)")
@@ -292,28 +319,45 @@ def fit_particle(
         # straight onto the well-identified overall-rate combination and takes damped
         # steps along the sloppy ones, where Adam's per-coordinate step of size lr
         # wandered (measured in docs/fitting.md).
-        lam = 1e-2
-        radius = max_step
-        loss, r, jac = evaluate(z, 0)
-        for it in range(1, steps):
-            a = jac.T @ jac
-            # Levenberg damping λ·(mean curvature)·I, not Marquardt's λ·diag(JᵀJ): a
-            # parameter the rates hardly see has a tiny Jacobian column, and scaling its
-            # damping by that column kept its (noise-driven) step at the cap every time;
-            # measured: C ran from 0.5 to 52 on one seed set. The ∞-norm step is also
-            # bounded by a trust radius that halves on every rejected step.
-            damp = lam * max(np.trace(a) / len(names), 1e-300)
-            step = -np.linalg.solve(a + damp * np.eye(len(names)), jac.T @ r)
-            step *= min(1.0, radius / max(np.abs(step).max(), 1e-300))
-            trial = evaluate(z + step, it)
-            if trial[0] < loss:
-                z = z + step
-                loss, r, jac = trial
-                lam = max(lam / 3.0, 1e-6)
-                radius = min(max_step, 2.0 * radius)
-            else:
-                lam *= 4.0
-                radius *= 0.5
+        def lm(z, n_evals, it0):
+            """LM from z for n_evals evaluations; returns its state for continuing."""
+            lam, radius = 1e-2, max_step
+            loss, r, jac = evaluate(z, it0)
+            for it in range(it0 + 1, it0 + n_evals):
+                a = jac.T @ jac
+                # Levenberg damping λ·(mean curvature)·I, not Marquardt's λ·diag(JᵀJ): a
+                # parameter the rates hardly see has a tiny Jacobian column, and scaling
+                # its damping by that column kept its (noise-driven) step at the cap every
+                # time; measured: C ran from 0.5 to 52 on one seed set. The ∞-norm step
+                # is also bounded by a trust radius that halves on every rejected step.
+                damp = lam * max(np.trace(a) / len(names), 1e-300)
+                step = -np.linalg.solve(a + damp * np.eye(len(names)), jac.T @ r)
+                step *= min(1.0, radius / max(np.abs(step).max(), 1e-300))
+                trial = evaluate(z + step, it)
+                if trial[0] < loss:
+                    z = z + step
+                    loss, r, jac = trial
+                    lam = max(lam / 3.0, 1e-6)
+                    radius = min(max_step, 2.0 * radius)
+                else:
+                    lam *= 4.0
+                    radius *= 0.5
+            return z, loss
+
+        if n_starts > 1:
+            # multi-start (as Data2Dynamics / PESTO do for rough, multi-modal fits): a
+            # short LM run from the init and from n_starts − 1 Halton points in the box
+            # init · spread^[−1, 1] per parameter, then the best one continues
+            explore = max(2, min(explore_steps, steps // n_starts))
+            ends = [lm(z, explore, 0)]
+            for k in range(1, n_starts):
+                h = np.array([_halton(k, b) for b in (2, 3, 5, 7)[: len(names)]])
+                zk = z + np.log(start_spread) * (2 * h - 1)
+                ends.append(lm(zk, explore, k * explore))
+            z = min(ends, key=lambda e: e[1])[0]
+            lm(z, steps - n_starts * explore, n_starts * explore)
+        else:
+            lm(z, steps, 0)
         best = int(np.argmin(history))
         z_fit = path[best]
         seeds = seeds_at(0)

@@ -148,3 +148,23 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         fit_particle(data, fit="F_star", resample=True, steps=1, progress=False)
     with pytest.raises(FitError, match="subset of"):
         fit(data, route="particle", fit="k", setup=SETUP, steps=1, progress=False)
+
+
+def test_multistart_points_and_bad_fit_options():
+    from jaxnodule._fit import FitError, rate_data
+    from jaxnodule._particle_fit import _halton, fit_particle
+
+    # van der Corput: base 2 → 1/2, 1/4, 3/4, 1/8; base 3 → 1/3, 2/3, 1/9
+    assert [_halton(k, 2) for k in (1, 2, 3, 4)] == [0.5, 0.25, 0.75, 0.125]
+    np.testing.assert_allclose([_halton(k, 3) for k in (1, 2, 3)], [1 / 3, 2 / 3, 1 / 9])
+    data = rate_data(["control"], [10.0], [0.5])
+    for kw, msg in [
+        (dict(n_starts=2, method="adam"), "n_starts=2"),
+        (dict(n_starts=0), "n_starts=0"),
+        (dict(n_starts=3, steps=4), "steps >= 2"),
+        (dict(n_starts=2, start_spread=1.0), "start_spread > 1"),
+        (dict(method="newton"), "method='newton'"),
+        (dict(max_step=0.0), "max_step=0.0"),
+    ]:
+        with pytest.raises(FitError, match=msg):
+            fit_particle(data, fit="F_star", progress=False, **{"steps": 8, **kw})
