@@ -1329,6 +1329,7 @@ def fit(
     gtol: float = 1e-3,
     progress: bool = True,
     seed: int = 0,
+    n_starts: int = 1,
 ) -> FitResult:
     """Fits particle-model parameters to measured contraction rates by gradient descent.
 
@@ -1366,6 +1367,8 @@ def fit(
         progress: print progress to stderr every 5 steps.
         seed: unused by the deterministic continuum route (kept so a stochastic model can
             take it).
+        n_starts: particle route only: Levenberg–Marquardt multi-start (see
+            :func:`~jaxnodule._particle_fit.fit_particle`).
 
     Returns:
         :class:`FitResult`.
@@ -1400,7 +1403,10 @@ def fit(
             lr=0.15 if lr is None else float(lr),
             progress=progress,
             method="adam" if optimizer == "adam" else "lm",
+            n_starts=n_starts,
         )
+    if n_starts != 1:
+        raise FitError(f"n_starts={n_starts}: multi-start is a particle-route option")
     del seed
     route, names, fixed_d, init_d = _setup_names(route, model, fit, fixed, init)
     if optimizer not in ("lbfgs", "adam"):

@@ -60,6 +60,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--steps", type=int, default=None, help="iteration limit")
     ap.add_argument("--lr", type=float, default=None, help="learning rate (adam; lbfgs: none)")
+    ap.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        help="particle route: Levenberg-Marquardt multi-start from this many points",
+    )
     ap.add_argument("--gtol", type=float, default=1e-3, help="gradient tolerance (log space)")
     ap.add_argument("--json", action="store_true", help="print a JSON object on stdout")
     ap.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -194,6 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         lr=args.lr,
         gtol=args.gtol,
         progress=not args.quiet,
+        n_starts=args.starts,
     )
     if args.json:
         out = res.to_dict()

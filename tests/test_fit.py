@@ -290,6 +290,10 @@ def test_adam_runs_reduces_the_loss_and_reports_progress(synthetic, capsys):
 def test_fit_option_errors(synthetic):
     with pytest.raises(F.FitError, match="route='particle' takes setup=PatchSetup"):
         F.fit(synthetic, route="particle", setup=SETUP)
+    with pytest.raises(F.FitError, match="n_starts=3: multi-start is a particle-route"):
+        F.fit(synthetic, n_starts=3)
+    with pytest.raises(F.FitError, match="optimizer='sgd' is unknown; use 'lm' or 'adam'"):
+        F.fit(synthetic, route="particle", optimizer="sgd")
     with pytest.raises(F.FitError, match="route='fem' is unknown"):
         F.fit(synthetic, route="fem")
     with pytest.raises(F.FitError, match="'k0' cannot be fitted"):
