@@ -319,11 +319,11 @@ def fit_particle(
         # straight onto the well-identified overall-rate combination and takes damped
         # steps along the sloppy ones, where Adam's per-coordinate step of size lr
         # wandered (measured in docs/fitting.md).
-        def lm(z, n_evals, it0):
-            """LM from z for n_evals evaluations; returns its state for continuing."""
-            lam, radius = 1e-2, max_step
-            loss, r, jac = evaluate(z, it0)
-            for it in range(it0 + 1, it0 + n_evals):
+        def lm(state, n_evals, it0):
+            """n_evals more LM evaluations from ``state`` = (z, loss, r, jac, λ, radius)
+            (the point of ``state`` is already evaluated); returns the new state."""
+            z, loss, r, jac, lam, radius = state
+            for it in range(it0, it0 + n_evals):
                 a = jac.T @ jac
                 # Levenberg damping λ·(mean curvature)·I, not Marquardt's λ·diag(JᵀJ): a
                 # parameter the rates hardly see has a tiny Jacobian column, and scaling
@@ -342,22 +342,24 @@ def fit_particle(
                 else:
                     lam *= 4.0
                     radius *= 0.5
-            return z, loss
+            return z, loss, r, jac, lam, radius
+
+        def started(z, it):
+            return (z, *evaluate(z, it), 1e-2, max_step)
 
         if n_starts > 1:
             # multi-start (as Data2Dynamics / PESTO do for rough, multi-modal fits): a
             # short LM run from the init and from n_starts − 1 Halton points in the box
             # init · spread^[−1, 1] per parameter, then the best one continues
             explore = max(2, min(explore_steps, steps // n_starts))
-            ends = [lm(z, explore, 0)]
-            for k in range(1, n_starts):
+            ends = []
+            for k in range(n_starts):
                 h = np.array([_halton(k, b) for b in (2, 3, 5, 7)[: len(names)]])
-                zk = z + np.log(start_spread) * (2 * h - 1)
-                ends.append(lm(zk, explore, k * explore))
-            z = min(ends, key=lambda e: e[1])[0]
-            lm(z, steps - n_starts * explore, n_starts * explore)
+                zk = z + np.log(start_spread) * (2 * h - 1) if k else z
+                ends.append(lm(started(zk, k * explore), explore - 1, k * explore + 1))
+            lm(min(ends, key=lambda e: e[1]), steps - n_starts * explore, n_starts * explore)
         else:
-            lm(z, steps, 0)
+            lm(started(z, 0), steps - 1, 1)
         best = int(np.argmin(history))
         z_fit = path[best]
         seeds = seeds_at(0)
@@ -380,11 +382,12 @@ def fit_particle(
             z_fit = np.asarray(path)[-max(1, len(path) // 3) :].mean(0)
             # the final evaluation uses a fresh ensemble twice the size
             seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
-        else:
-            z_fit = path[int(np.argmin(history))]
-            seeds = seeds_at(0)
-        values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-        pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
+            values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
+            pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
+        else:  # the best iterate was evaluated on these seeds already
+            best = int(np.argmin(history))
+            z_fit, seeds = path[best], seeds_at(0)
+            pred, pred_se, g = evals[best]
     path = np.asarray(path)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
     fisher = (g / err[:, None] ** 2).T @ g
