@@ -489,18 +489,12 @@ def delaunay_mask(
     # Stale list: a non-witness q was at distance >= coverage in its sector; after moves of
     # at most delta each it is >= that - 2 delta away and, if 2 delta < sin(2 pi / S) times
     # its distance, at most one sector over. Particles outside the block moved <= delta in.
-    disp = positions - nbrs.reference.astype(dt)
-    delta = jnp.sqrt(jnp.max(disp[:, 0] ** 2 + disp[:, 1] ** 2, initial=0.0))
-    delta = jnp.where(delta > 0, delta * (1 + 64 * eps) + 8 * eps * jnp.max(jnp.abs(positions)), 0)
+    delta, block_lo, block_hi, glo, ghi = _known_region(positions, nbrs)
     cov_r = jnp.sqrt(nbrs.coverage)
     cov3 = jnp.minimum(jnp.minimum(jnp.roll(cov_r, 1, -1), cov_r), jnp.roll(cov_r, -1, -1))
     cov_moved = jnp.maximum(cov3 - 2 * delta, 0) ** 2
     angle_ok = 2 * delta < math.sin(2 * math.pi / sectors) * jnp.min(cov_r, -1, keepdims=True)
     coverage = jnp.where(delta > 0, jnp.where(angle_ok, cov_moved, 0), nbrs.coverage)
-    block_lo = nbrs.block_lo.astype(dt) + delta - positions  # relative to each particle
-    block_hi = nbrs.block_hi.astype(dt) - delta - positions
-    glo = nbrs.grid_lo.astype(dt) - positions  # grid box relative to each particle
-    ghi = nbrs.grid_hi.astype(dt) - positions
     out_of_grid = nbrs.out_of_grid | ~jnp.all(
         (positions >= nbrs.grid_lo) & (positions <= nbrs.grid_hi)
     )
@@ -641,19 +635,42 @@ class _EdgeTest(NamedTuple):
     t_star: jax.Array  # parameter of the smallest empty circle (where yes)
 
 
+def _known_region(positions, nbrs: NeighborList):
+    """Where every particle is a candidate of its row, for (possibly moved) ``positions``.
+
+    Returns:
+        ``(delta, block_lo, block_hi, glo, ghi)``: ``delta`` () bounds every particle's
+        displacement since the list was built (with rounding); ``block_lo``/``block_hi``
+        (N, 2) are the build-time cell blocks shrunk by ``delta`` (a non-candidate was
+        outside the block and moved at most ``delta`` in) and ``glo``/``ghi`` (N, 2) the
+        grid box, all relative to each particle's current position.
+    """
+    dt = positions.dtype
+    eps = jnp.finfo(dt).eps
+    disp = positions - nbrs.reference.astype(dt)
+    delta = jnp.sqrt(jnp.max(disp[:, 0] ** 2 + disp[:, 1] ** 2, initial=0.0))
+    delta = jnp.where(delta > 0, delta * (1 + 64 * eps) + 8 * eps * jnp.max(jnp.abs(positions)), 0)
+    block_lo = nbrs.block_lo.astype(dt) + delta - positions
+    block_hi = nbrs.block_hi.astype(dt) - delta - positions
+    glo = nbrs.grid_lo.astype(dt) - positions
+    ghi = nbrs.grid_hi.astype(dt) - positions
+    return delta, block_lo, block_hi, glo, ghi
+
+
 def _centre(vx, vy, t):
     """Centre of the circle through 0 and v with parameter t: v/2 + t perp(v)."""
     return vx / 2 - t * vy, vy / 2 + t * vx
 
 
-def _in_known(cx, cy, lo, hi, glo, ghi):
-    """Whether the open disc (centre c, through 0) avoids unseen space.
+def _in_known(cx, cy, lo, hi, glo, ghi, radius=None):
+    """Whether the open disc (centre c, through 0 or of ``radius``) avoids unseen space.
 
     Seen space is the block ``[lo, hi]`` plus everything outside the grid ``[glo, ghi]``
     (no particle lies there, else ``out_of_grid``); so the disc must miss the up to four
     rectangles of grid minus block.
     """
-    rad = jnp.sqrt(cx * cx + cy * cy) * (1 + 64 * jnp.finfo(cx.dtype).eps)
+    rad = jnp.sqrt(cx * cx + cy * cy) if radius is None else radius
+    rad = rad * (1 + 64 * jnp.finfo(cx.dtype).eps)
     lx, ly, hx, hy = lo[..., 0], lo[..., 1], hi[..., 0], hi[..., 1]
     gx0, gy0, gx1, gy1 = glo[..., 0], glo[..., 1], ghi[..., 0], ghi[..., 1]
     pinf = jnp.inf
@@ -966,7 +983,8 @@ class VoronoiCandidates(NamedTuple):
             :func:`delaunay_mask`.
         extra_i: (E,) int32 first particle of pairs found by the exact fallback that are not
             in ``mask``; ``extra_i < extra_j``; padded with ``N``.
-            ``E = fallback_pairs + fallback_rows * 16``.
+            ``E = fallback_pairs + (fallback_rows + global_rows) * 16`` (each count
+            rounded up to a multiple of 8).
         extra_j: (E,) int32 second particle, padded with ``N``.
         extra_mask: (E,) bool, valid ``extra_*`` entries (not compacted).
         unresolved: () bool, some pair could not be decided: a fallback capacity was
@@ -986,6 +1004,30 @@ class VoronoiCandidates(NamedTuple):
     out_of_grid: jax.Array
 
 
+def _blocked(fn, rows, ok, aux=None):
+    """``fn`` on blocks of ``_ROW_BLOCK`` entries, each block under its own ``cond``.
+
+    Selected entries come first (``nonzero`` order), so without ``vmap`` the cost follows
+    the number of selected entries, not the static capacity. ``fn(rows, ok)`` (or
+    ``fn(rows, aux)``) maps a block to a tuple of arrays with a leading block axis.
+    """
+    nb = rows.shape[0] // _ROW_BLOCK
+    second = ok if aux is None else aux
+    spec = jax.eval_shape(fn, rows[:_ROW_BLOCK], second[:_ROW_BLOCK])
+
+    def skip(*_):
+        return jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), spec)
+
+    def block(args):
+        b_rows, b_ok, b_second = args
+        return jax.lax.cond(jnp.any(b_ok), fn, skip, b_rows, b_second)
+
+    split = (rows.reshape(nb, _ROW_BLOCK), ok.reshape(nb, _ROW_BLOCK))
+    split = split + (second.reshape(nb, _ROW_BLOCK),)
+    out = jax.lax.map(block, split)
+    return jax.tree_util.tree_map(lambda o: o.reshape((nb * _ROW_BLOCK,) + o.shape[2:]), out)
+
+
 def voronoi_candidates(
     positions: jax.Array,
     nbrs: NeighborList,
@@ -993,33 +1035,47 @@ def voronoi_candidates(
     *,
     fallback_rows: int = 8,
     fallback_pairs: int = 16,
+    global_rows: int = 8,
 ) -> VoronoiCandidates:
     """Exact Voronoi-neighbour pairs closer than ``max_distance`` (jittable, vmappable).
 
     :func:`delaunay_mask` never reports a wrong pair but leaves some undecided: pairs whose
     empty circle reaches unseen space (``ambiguous``) and rows that may miss a neighbour
-    (``incomplete``). This function settles those few cases against *all* N particles, so no
-    coverage certificate is needed and only true float degeneracy can remain:
+    (``incomplete``). This function settles those cases exactly, locally where the cell
+    block suffices and against *all* N particles where it does not, so that only true
+    float degeneracy (or an exceeded capacity, flagged) can remain:
 
-    * up to ``fallback_pairs`` ambiguous pairs ``(i, j)`` are tested as edges against all
-      other particles (``O(B_p N)``);
-    * up to ``fallback_rows`` incomplete rows ``i`` are recomputed exactly: every particle
-      ``q`` closer than ``max_distance`` (searched among all N, so neither the cell block
-      nor a stale list can hide one) is pre-filtered against row ``i``'s witnesses plus its
-      16 nearest particles (a "not an edge" against any real particles is final), and the
-      at most 16 survivors are tested against all particles (``O(B_r N (K + 16))``).
+    * up to ``fallback_rows`` incomplete rows ``i`` are recomputed exactly among the
+      C candidates of their cell block: every candidate ``q`` closer than
+      ``max_distance`` is pre-filtered against row ``i``'s witnesses plus its 16 nearest
+      candidates (a "not an edge" against any real particles is final), and the at most
+      16 survivors are tested against all C candidates (``O(B_r C (K + 16))``,
+      independent of N). An edge is final if its smallest empty circle lies inside the
+      block; if not (edges across big holes) the pair goes to the pair test below. This
+      settles the rows of dense nodules, where a sector holds more neighbours than
+      witnesses;
+    * up to ``global_rows`` rows the block cannot settle at all (the d_max disc reaching
+      past it, more than 16 survivors, float degeneracy) are recomputed against all N
+      particles: every ``q`` closer than ``max_distance`` is searched among all N, so
+      neither the cell block nor a stale list can hide one (``O(B_g N (K + 16))``);
+    * up to ``fallback_pairs`` pairs, the ambiguous pairs outside those rows and the
+      rows' uncertified edges, are tested as edges against all other particles
+      (``O(B_p N)``).
 
-    Each stage runs under ``jax.lax.cond`` and costs nothing when not needed (under ``vmap``
-    the branches become selects and always run). Gather-only. Works with a stale ``nbrs``
-    (as :func:`delaunay_mask`): the fallbacks use only current positions.
+    Each stage runs in blocks of 8 under ``jax.lax.cond`` and costs nothing when not
+    needed (under ``vmap`` the branches become selects and always run). Gather-only.
+    Works with a stale ``nbrs`` (as :func:`delaunay_mask`): the known block is shrunk by
+    the largest displacement, and the all-N stages use only current positions.
 
     Args:
         positions: (N, 2) current positions, float32 or float64, length units.
         nbrs: :class:`NeighborList` built from these or earlier positions.
         max_distance: scalar ``d_max``; only pairs with distance ``< d_max``.
-        fallback_rows: static number of incomplete rows recomputed exactly.
-        fallback_pairs: static number of ambiguous pairs (outside those rows) decided
-            exactly.
+        fallback_rows: static number of incomplete rows recomputed exactly in their cell
+            block.
+        global_rows: static number of those rows that may be recomputed against all N
+            particles when the block cannot settle them.
+        fallback_pairs: static number of pairs decided against all N particles.
 
     Returns:
         :class:`VoronoiCandidates`. Pairs of a fallback row that ``mask`` already holds
@@ -1049,18 +1105,130 @@ def voronoi_candidates(
     # Ambiguous pairs with an endpoint in a fallback row are settled by that row (the exact
     # row holds every neighbour), so only the others need the pair fallback.
     amb = res.ambiguous & ~processed[:, None] & ~proc_pad[idx]
-    unresolved = unresolved | (jnp.sum(amb) > npairs)
-
+    # Pairs for the all-N pair test, from each source: (i, j, wanted).
+    pair_src = [
+        (
+            jnp.repeat(ar, kk),
+            jnp.minimum(idx.reshape(-1), n - 1).astype(jnp.int32),
+            amb.reshape(-1),
+        )
+    ]
     ex_i, ex_j, ex_ok = [], [], []
 
-    if npairs > 0:
-        (sel,) = jnp.nonzero(amb.reshape(-1), size=npairs, fill_value=n * kk)
-        sok = sel < n * kk
-        sel_c = jnp.minimum(sel, n * kk - 1)
-        pi = (sel_c // kk).astype(jnp.int32)
-        pj = jnp.minimum(idx[pi, sel_c % kk], n - 1).astype(jnp.int32)
+    if nr > 0:
+        (rsel,) = jnp.nonzero(processed, size=nr, fill_value=n)
+        rok = rsel < n
+        rs = jnp.minimum(rsel, n - 1).astype(jnp.int32)
+        _, blo, bhi, glo, ghi = _known_region(positions, nbrs)
+        cands = nbrs.candidates
+        if cands.shape[1] < m2:
+            cands = jnp.pad(cands, ((0, 0), (0, m2 - cands.shape[1])), constant_values=n)
 
-        def pair_exact(_):
+        def survivors(rel, cid, cvalid, rs, nw):
+            """Candidates closer than d_max that no real particle rules out, nearest first.
+
+            The pre-filter witnesses are row ``rs``'s sector witnesses (spread over all
+            directions) and its ``nw`` nearest candidates (the usual blockers); a "no"
+            against any real particles is final. Returns slots into the candidate axis.
+            """
+            rx, ry = rel[..., 0], rel[..., 1]
+            d2 = rx * rx + ry * ry
+            near = cvalid & (d2 < dmax2)
+            _, nearest = jax.lax.top_k(jnp.where(cvalid, -d2, -jnp.inf), nw)
+            wid = jnp.concatenate([idx[rs], jnp.take_along_axis(cid, nearest, 1)], axis=1)
+            w = pos_pad[wid] - positions[rs][:, None, :]
+            wvalid = (wid < n)[:, None, :] & (wid[:, None, :] != cid[:, :, None])  # (B,C,W)
+            et1 = _edge_test(rx, ry, w[:, None, :, 0], w[:, None, :, 1], wvalid, refine=False)
+            surv = near & ~et1.no
+            over = jnp.sum(surv, -1) > m2
+            _, qs = jax.lax.top_k(jnp.where(surv, -d2, -jnp.inf), m2)  # (B, m2)
+            return qs, jnp.take_along_axis(surv, qs, -1), over
+
+        def row_local(rs, rok):
+            # Rows recomputed exactly among the candidates of their cell block: every
+            # particle closer than d_max is one (checked: `covered`), and a "no" is final.
+            # A "yes" is final if its smallest empty circle lies inside the known block;
+            # otherwise (edges across holes) that pair alone goes to the all-N pair test.
+            # O(C (K + 16)) per row, independent of N.
+            cid = cands[rs]  # (B_r, C)
+            cvalid = cid < n
+            rel = pos_pad[cid] - positions[rs][:, None, :]
+            qs, qok, over = survivors(rel, cid, cvalid, rs, min(_ROW_NEAREST, cid.shape[1]))
+            qid = jnp.take_along_axis(cid, qs, -1)
+            v = jnp.take_along_axis(rel, qs[..., None], 1)  # (B_r, m2, 2)
+            pvalid = cvalid[:, None, :] & (cid[:, None, :] != qid[..., None])
+            et2 = _edge_test(v[..., 0], v[..., 1], rel[:, None, :, 0], rel[:, None, :, 1], pvalid)
+            cx, cy = _centre(v[..., 0], v[..., 1], et2.t_star)
+            lo, hi, g0, g1 = (x[rs][:, None] for x in (blo, bhi, glo, ghi))
+            cert = _in_known(cx, cy, lo, hi, g0, g1)
+            zero = jnp.zeros((rs.shape[0],), dt)
+            covered = _in_known(
+                zero, zero, blo[rs], bhi[rs], glo[rs], ghi[rs], radius=jnp.sqrt(dmax2)
+            )
+            yes, open_ = et2.yes & cert, et2.yes & ~cert
+            return qid.astype(jnp.int32), qok, yes, et2.no, open_, over | ~covered
+
+        def row_exact(rs, rok):
+            # Rows recomputed against all N particles: neither the cell block nor a stale
+            # list can hide a neighbour. O(N (K + 16)) per row.
+            rel = positions[None, :, :] - positions[rs][:, None, :]  # (B_r, N, 2)
+            self_ = ar[None] == rs[:, None]
+            cid = jnp.broadcast_to(ar[None], self_.shape)
+            qs, qok, over = survivors(rel, cid, ~self_, rs, min(_ROW_NEAREST, n))
+            qs = qs.astype(jnp.int32)
+            v = jnp.take_along_axis(rel, qs[..., None], 1)  # (B_r, m2, 2)
+            pvalid = ~self_[:, None, :] & (ar[None, None, :] != qs[..., None])
+            et2 = _edge_test(
+                v[..., 0], v[..., 1], rel[:, None, :, 0], rel[:, None, :, 1], pvalid
+            )  # (B_r, m2) against all N
+            return qs, qok, et2.yes, et2.no, jnp.zeros_like(qok), over
+
+        def settle(rs, rok, qs, qok):
+            """Pairs (lo, hi) of recomputed rows and which of them this row reports."""
+            qok = qok & rok[:, None]
+            ri = jnp.broadcast_to(rs[:, None], qs.shape)
+            lo_, hi_ = jnp.minimum(ri, qs), jnp.maximum(ri, qs)
+            # Already in `mask`: the mask holds (lo, hi) in row lo only.
+            in_mask = jnp.any(res.mask[lo_] & (idx[lo_] == hi_[..., None]), axis=-1)
+            # Shared by two recomputed rows: keep it in the lower row only.
+            dup = processed[qs] & (qs < ri)
+            return lo_, hi_, qok & ~in_mask & ~dup
+
+        qs, qok, q_yes, q_no, q_open, fail = _blocked(row_local, rs, rok)
+        lo_, hi_, keep = settle(rs, rok, qs, qok)
+        # Rows the block cannot settle (the d_max disc reaching past it, more survivors
+        # than slots, float degeneracy) go to the all-N recomputation.
+        fail = rok & (fail | jnp.any(keep & ~q_yes & ~q_no & ~q_open, -1))
+        ng = -(-int(global_rows) // _ROW_BLOCK) * _ROW_BLOCK
+        unresolved = unresolved | (jnp.sum(fail) > ng)
+        ex_i.append(lo_.reshape(-1))
+        ex_j.append(hi_.reshape(-1))
+        ex_ok.append((keep & q_yes & ~fail[:, None]).reshape(-1))
+        pair_src.append(
+            (lo_.reshape(-1), hi_.reshape(-1), (keep & q_open & ~fail[:, None]).reshape(-1))
+        )
+        if ng > 0:
+            (gsel,) = jnp.nonzero(fail, size=ng, fill_value=nr)
+            gok = gsel < nr
+            gs = rs[jnp.minimum(gsel, nr - 1)]
+            qs, qok, q_yes, q_no, _, over = _blocked(row_exact, gs, gok)
+            glo_, ghi_, gkeep = settle(gs, gok, qs, qok)
+            unresolved = unresolved | jnp.any(gok & over) | jnp.any(gkeep & ~q_yes & ~q_no)
+            ex_i.append(glo_.reshape(-1))
+            ex_j.append(ghi_.reshape(-1))
+            ex_ok.append((gkeep & q_yes).reshape(-1))
+
+    # All-N pair test of the ambiguous witness pairs and the recomputed rows' open pairs.
+    src_i, src_j, src_want = (jnp.concatenate(x) for x in zip(*pair_src, strict=True))
+    unresolved = unresolved | (jnp.sum(src_want) > npairs)
+    if npairs > 0:
+        npb = -(-npairs // _ROW_BLOCK) * _ROW_BLOCK
+        (sel,) = jnp.nonzero(src_want, size=npb, fill_value=src_want.shape[0])
+        sok = sel < src_want.shape[0]
+        sel_c = jnp.minimum(sel, src_want.shape[0] - 1)
+        pi, pj = src_i[sel_c], src_j[sel_c]
+
+        def pair_exact(pi, pj):
             # Relative coordinates are one rounded subtraction from the inputs, as the error
             # bounds of `_edge_test` assume.
             v = positions[pj] - positions[pi]
@@ -1069,76 +1237,11 @@ def voronoi_candidates(
             et = _edge_test(v[:, 0], v[:, 1], p[..., 0], p[..., 1], pvalid)
             return et.yes, et.no
 
-        none = jnp.zeros((npairs,), bool)
-        p_yes, p_no = jax.lax.cond(jnp.any(sok), pair_exact, lambda _: (none, none), None)
+        p_yes, p_no = _blocked(pair_exact, pi, sok, aux=pj)
         unresolved = unresolved | jnp.any(sok & ~p_yes & ~p_no)
         ex_i.append(pi)
         ex_j.append(pj)
         ex_ok.append(sok & p_yes)
-
-    if nr > 0:
-        (rsel,) = jnp.nonzero(processed, size=nr, fill_value=n)
-        rok = rsel < n
-        rs = jnp.minimum(rsel, n - 1).astype(jnp.int32)
-        nw = min(_ROW_NEAREST, n)
-
-        def row_exact(rs, rok):
-            rel = positions[None, :, :] - positions[rs][:, None, :]  # (B_r, N, 2)
-            rx, ry = rel[..., 0], rel[..., 1]
-            d2 = rx * rx + ry * ry
-            self_ = ar[None] == rs[:, None]
-            near = ~self_ & (d2 < dmax2)
-            # Pre-filter witnesses: the row's sector witnesses (spread over all directions)
-            # and its nearest particles (the usual blockers). A "no" against any real
-            # particles is final; survivors are tested exactly below.
-            _, nearest = jax.lax.top_k(jnp.where(self_, -jnp.inf, -d2), nw)
-            wid = jnp.concatenate([idx[rs], nearest.astype(jnp.int32)], axis=1)  # (B_r, W)
-            w = pos_pad[wid] - positions[rs][:, None, :]
-            wvalid = (wid < n) & (wid != rs[:, None])
-            wvalid = wvalid[:, None, :] & (wid[:, None, :] != ar[None, :, None])  # (B_r,N,W)
-            et1 = _edge_test(rx, ry, w[:, None, :, 0], w[:, None, :, 1], wvalid, refine=False)
-            surv = near & ~et1.no
-            over = jnp.any(rok & (jnp.sum(surv, -1) > m2))
-            key = jnp.where(surv, -d2, -jnp.inf)
-            _, qs = jax.lax.top_k(key, m2)  # (B_r, m2), survivors first
-            qs = qs.astype(jnp.int32)
-            qok = jnp.take_along_axis(surv, qs, -1)
-            v = jnp.take_along_axis(rel, qs[..., None], 1)  # (B_r, m2, 2)
-            pvalid = ~self_[:, None, :] & (ar[None, None, :] != qs[..., None])
-            et2 = _edge_test(
-                v[..., 0], v[..., 1], rx[:, None, :], ry[:, None, :], pvalid
-            )  # (B_r, m2) against all N
-            return qs, qok, et2.yes, et2.no, over
-
-        def row_skip(rs, rok):
-            z = jnp.zeros((rs.shape[0], m2), bool)
-            return jnp.zeros((rs.shape[0], m2), jnp.int32), z, z, z, jnp.array(False)
-
-        # Rows are processed in blocks of _ROW_BLOCK, each under its own cond: selected rows
-        # come first (nonzero order), so the cost follows the number of flagged rows, not
-        # the static capacity `nr` (without vmap).
-        nb = rs.shape[0] // _ROW_BLOCK
-
-        def block(args):
-            b_rs, b_ok = args
-            return jax.lax.cond(jnp.any(b_ok), row_exact, row_skip, b_rs, b_ok)
-
-        qs, qok, q_yes, q_no, over = jax.lax.map(
-            block, (rs.reshape(nb, _ROW_BLOCK), rok.reshape(nb, _ROW_BLOCK))
-        )
-        qs, qok, q_yes, q_no = (a.reshape(nb * _ROW_BLOCK, m2) for a in (qs, qok, q_yes, q_no))
-        over = jnp.any(over)
-        qok = qok & rok[:, None]
-        ri = jnp.broadcast_to(rs[:, None], qs.shape)
-        lo_, hi_ = jnp.minimum(ri, qs), jnp.maximum(ri, qs)
-        # Already in `mask`: the mask holds (lo, hi) in row lo only.
-        in_mask = jnp.any(res.mask[lo_] & (idx[lo_] == hi_[..., None]), axis=-1)
-        # Shared by two fallback rows: keep it in the lower row only.
-        dup = processed[qs] & (qs < ri)
-        unresolved = unresolved | over | jnp.any(qok & ~q_yes & ~q_no & ~in_mask & ~dup)
-        ex_i.append(lo_.reshape(-1))
-        ex_j.append(hi_.reshape(-1))
-        ex_ok.append((qok & q_yes & ~in_mask & ~dup).reshape(-1))
 
     if ex_i:
         e_ok = jnp.concatenate(ex_ok)

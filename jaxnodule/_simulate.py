@@ -298,9 +298,13 @@ def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfi
         return nbrs, None, nbrs.cell_overflow | nbrs.out_of_grid, jnp.array(False)
 
     def pairs(nb):
-        # dense nodules leave many rows with > per_sector neighbours per sector: measured
-        # 53 such rows at N = 400 after 16 h, so the exact fallback gets N/4 rows
-        return voronoi_candidates(r, nb, params.d_max, fallback_rows=max(8, n // 4))
+        # Dense nodules leave many rows with > per_sector neighbours per sector (measured:
+        # 50 of 400 rows after 16 h, 918 of 10,000 in a 5 x 5 tiling of that state), so
+        # N/4 rows are recomputed in their cell block. That tiling also needed 65-128
+        # all-N pair tests (the ambiguous pairs and edges across holes), hence N/32.
+        return voronoi_candidates(
+            r, nb, params.d_max, fallback_rows=max(8, n // 4), fallback_pairs=max(16, n // 32)
+        )
 
     vc = pairs(nbrs)
     stale = jnp.any(nbrs.reference != r)
@@ -319,19 +323,38 @@ def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfi
         ]
     )
     valid = jnp.concatenate([vc.mask.reshape(-1), vc.extra_mask])
-    # (M, K): slot l links i to its k-th witness; pairs are stored with i < j
-    eq = (nbrs.idx[links.i] == links.j[:, None]) & links.active[:, None]
-    linked_w = jnp.zeros(nbrs.idx.shape, bool).at[links.i].max(eq).reshape(-1)
-    linked_x = jnp.any(
-        (vc.extra_i[:, None] == links.i[None, :])
-        & (vc.extra_j[:, None] == links.j[None, :])
-        & links.active[None, :],
-        axis=1,
-    )
+    # (M, K): slot l links lo to its k-th witness; candidate pairs have i < j, links may
+    # not (user-built states)
+    l_lo, l_hi = jnp.minimum(links.i, links.j), jnp.maximum(links.i, links.j)
+    eq = (nbrs.idx[l_lo] == l_hi[:, None]) & links.active[:, None]
+    linked_w = jnp.zeros(nbrs.idx.shape, bool).at[l_lo].max(eq).reshape(-1)
+    linked_x = _linked(vc.extra_i, vc.extra_j, links, n)
     ok = valid & ~jnp.concatenate([linked_w, linked_x])
     ij = jnp.minimum(ij, n - 1)  # padding rows are never ok
     bad = nbrs.cell_overflow | nbrs.out_of_grid
     return nbrs, Candidates(ij, ok), bad, vc.unresolved
+
+
+def _linked(a, b, links: Links, n: int):
+    """(E,) bool: pair (a, b), a < b, is an active link. O((E + M) log M) by sorting.
+
+    The key min(i, j) (N + 1) + max(i, j) identifies an unordered pair; an all-pairs
+    comparison would be O(E M), which is O(N²) here (E and M both grow with N).
+    """
+    wide = n * (n + 1) >= 2**31 - 1
+    if wide and not jax.config.jax_enable_x64:
+        raise ValueError(
+            f"N={n} particles need 64-bit pair keys: enable float64 "
+            "(jax.config.update('jax_enable_x64', True)) or use N <= 46,000"
+        )
+    ity = jnp.int64 if wide else jnp.int32
+    big = jnp.iinfo(ity).max
+    lo, hi = jnp.minimum(links.i, links.j), jnp.maximum(links.i, links.j)
+    lkey = jnp.where(links.active, lo.astype(ity) * (n + 1) + hi, big)
+    lkey = jnp.sort(lkey)
+    ekey = a.astype(ity) * (n + 1) + b
+    pos = jnp.minimum(jnp.searchsorted(lkey, ekey), lkey.shape[0] - 1)
+    return lkey[pos] == ekey
 
 
 def _leap_events(links: Links, particles, logs, cand, dt, key, mech: Mechanisms):

@@ -131,13 +131,15 @@ def truth(r):
     return {tuple(int(x) for x in e) for e in scipy_pairs(np.asarray(r), D_MAX)}
 
 
-@functools.partial(jax.jit, static_argnames=("rows", "pairs"))
-def run(r, reference, grid, rows=16, pairs=16):
+@functools.partial(jax.jit, static_argnames=("rows", "pairs", "global_rows"))
+def run(r, reference, grid, rows=16, pairs=16, global_rows=8):
     """List built from ``reference`` (``grid`` passed as a jit argument), then the exact
     pairs at ``r``; also the flag counts of the certified mask alone."""
     nbrs = neighbor_list(reference, grid)
     res = delaunay_mask(r, nbrs, D_MAX)
-    vc = voronoi_candidates(r, nbrs, D_MAX, fallback_rows=rows, fallback_pairs=pairs)
+    vc = voronoi_candidates(
+        r, nbrs, D_MAX, fallback_rows=rows, fallback_pairs=pairs, global_rows=global_rows
+    )
     return vc, nbrs.idx, jnp.sum(res.incomplete), jnp.sum(res.ambiguous)
 
 
@@ -199,3 +201,43 @@ def test_capacity_exceeded_is_flagged_never_wrong():
     got = reported(vc, idx)
     assert len(got) == len(set(got))
     assert set(got) <= truth(r)  # never a wrong pair
+
+
+def test_local_rows_settle_hard_layers_without_all_n_rows():
+    """The block-local row recomputation plus the all-N pair test settle every hard layer
+    exactly with ``global_rows=0`` (no row is recomputed against all N); without the pair
+    test the edges whose empty circle leaves the block stay open and are flagged."""
+    flagged_without_pairs = 0
+    for seed in HARD_SEEDS:
+        r = hard_layer(seed)
+        rj = jnp.asarray(r)
+        vc, idx, n_inc, _ = run(rj, rj, GRID, rows=16, pairs=16, global_rows=0)
+        check_exact(vc, idx, r)
+        vc0, idx0, _, _ = run(rj, rj, GRID, rows=16, pairs=0, global_rows=0)
+        got = reported(vc0, idx0)
+        assert set(got) <= truth(r)  # never a wrong pair
+        if set(got) != truth(r):
+            assert bool(vc0.unresolved)  # a missing pair is always flagged
+        flagged_without_pairs += bool(vc0.unresolved)
+    assert flagged_without_pairs >= 1  # the pair test has work to do on these layers
+
+
+def test_rows_the_block_cannot_settle_go_to_all_n():
+    """A list stale by 2.5 d0 (one particle moved that far): every block shrinks by the
+    displacement and no longer holds its row's d_max disc, so no row is settled locally;
+    the all-N row recomputation settles them all."""
+    r0 = hard_layer(3)
+    rng = np.random.default_rng(5)
+    r = r0 + rng.normal(0, 1e-4, r0.shape)
+    # Move one particle by 2.5 d0: its build-time block no longer holds its d_max disc.
+    far = int(np.argmin(np.linalg.norm(r0 - 5.0, axis=1)))
+    r[far] += np.array([2.5, 0.0])
+    rj = jnp.asarray(r)
+    for g, exact in ((0, False), (104, True)):
+        vc, idx, _, _ = run(rj, jnp.asarray(r0), GRID, rows=104, pairs=64, global_rows=g)
+        got = reported(vc, idx)
+        assert set(got) <= truth(r)
+        if exact:
+            check_exact(vc, idx, r)
+        else:
+            assert bool(vc.unresolved)

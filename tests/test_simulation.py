@@ -68,3 +68,36 @@ def test_ensemble_via_vmap_matches_individual_runs():
         pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end=4.0, config=cfg
     )
     assert not np.allclose(two.frames.tension[0, -1], two.frames.tension[1, -1])
+
+
+def test_linked_lookup_by_sorted_keys_matches_all_pairs_comparison():
+    """`_linked` (sort + binary search, O((E + M) log M)) against the O(E M) comparison,
+    with links stored in either orientation and inactive slots holding stale pairs."""
+    from jaxnodule._simulate import _linked
+    from jaxnodule._state import Links
+
+    rng = np.random.default_rng(3)
+    n, m, e = 60, 90, 200
+    li = rng.integers(0, n, m)
+    lj = (li + rng.integers(1, n, m)) % n  # never a self pair; either orientation
+    active = rng.random(m) < 0.7
+    links = Links(
+        i=jnp.asarray(li, jnp.int32),
+        j=jnp.asarray(lj, jnp.int32),
+        ell=jnp.ones(m),
+        theta_i=jnp.zeros(m),
+        theta_j=jnp.zeros(m),
+        active=jnp.asarray(active),
+    )
+    # half of the queries are (active or inactive) link pairs, half random pairs
+    pick = rng.integers(0, m, e // 2)
+    qa = np.concatenate([np.minimum(li, lj)[pick], rng.integers(0, n - 1, e // 2)])
+    qb = np.concatenate([np.maximum(li, lj)[pick], rng.integers(0, n, e // 2)])
+    qb = np.where(qb <= qa, qa + 1, qb)
+    got = np.asarray(_linked(jnp.asarray(qa, jnp.int32), jnp.asarray(qb, jnp.int32), links, n))
+    lo, hi = np.minimum(li, lj), np.maximum(li, lj)
+    want = np.array(
+        [np.any(active & (lo == a) & (hi == b)) for a, b in zip(qa, qb, strict=True)]
+    )
+    assert want.sum() > 20 and (~want).sum() > 20
+    np.testing.assert_array_equal(got, want)
