@@ -96,8 +96,6 @@ def test_linked_lookup_by_sorted_keys_matches_all_pairs_comparison():
     qb = np.where(qb <= qa, qa + 1, qb)
     got = np.asarray(_linked(jnp.asarray(qa, jnp.int32), jnp.asarray(qb, jnp.int32), links, n))
     lo, hi = np.minimum(li, lj), np.maximum(li, lj)
-    want = np.array(
-        [np.any(active & (lo == a) & (hi == b)) for a, b in zip(qa, qb, strict=True)]
-    )
+    want = np.array([np.any(active & (lo == a) & (hi == b)) for a, b in zip(qa, qb, strict=True)])
     assert want.sum() > 20 and (~want).sum() > 20
     np.testing.assert_array_equal(got, want)
