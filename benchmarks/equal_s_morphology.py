@@ -38,7 +38,11 @@ def main(argv=None) -> None:
     ap.add_argument("--box", type=float, default=20.0)
     ap.add_argument("--leap-tau", type=float, default=0.5)
     ap.add_argument("--out", default=None)
+    ap.add_argument(
+        "--positions", default=None, help="npz file for the configurations at each S_ref"
+    )
     args = ap.parse_args(argv)
+    saved = {}
     cfg = jn.SimConfig(box=args.box, leap_tau=args.leap_tau, save_every=3.0)
     s_max = max(args.s_ref)
     results = {}
@@ -72,6 +76,7 @@ def main(argv=None) -> None:
                     continue
                 k = int(hit[0])
                 r = np.asarray(frames_r[k])
+                saved[f"F{fs:g}_S{s_ref:g}_seed{seed}"] = r
                 holes = jn.hole_mask(r, args.box)
                 rows[s_ref].append(
                     {
@@ -108,6 +113,8 @@ def main(argv=None) -> None:
                 f"| {fs:g} | {s_ref:g} | {len(rr)} | {ms([x['t_h'] for x in rr])} | "
                 f"{ms([x['edge_contrast'] for x in rr])} | {ms([x['cell_free'] for x in rr])} |"
             )
+    if args.positions:
+        np.savez_compressed(args.positions, **saved)
     if args.out:
         with open(args.out, "w") as fh:
             json.dump({str(k): {str(s): v for s, v in r.items()} for k, r in results.items()}, fh)
