@@ -11,12 +11,14 @@ from ._api import simulate as simulate
 from ._api import simulate_ensemble as simulate_ensemble
 from ._api import stack as stack
 from ._clusters import ClusterStats as ClusterStats
+from ._clusters import RimStats as RimStats
 from ._clusters import characteristic_spacing as characteristic_spacing
 from ._clusters import clusters as clusters
 from ._clusters import edge_contrast as edge_contrast
 from ._clusters import hole_fraction as hole_fraction
 from ._clusters import hole_mask as hole_mask
 from ._clusters import local_density as local_density
+from ._clusters import rim_stats as rim_stats
 from ._clusters import summarize as summarize
 from ._energy import Mechanisms as Mechanisms
 from ._energy import bending_energy as bending_energy

@@ -75,6 +75,8 @@ __all__ = [
     "hole_fraction",
     "hole_mask",
     "local_density",
+    "RimStats",
+    "rim_stats",
     "structure_factor",
     "summarize",
     "summarize_series",
@@ -623,6 +625,76 @@ def edge_contrast(
     return float(rho[near].mean() / rho[far].mean())
 
 
+class RimStats(NamedTuple):
+    """How cells are distributed about the cell-free areas (Fig. Ftgt).
+
+    Attributes:
+        rim_enrichment: ⟨ρ_i⟩ over the cells within ``width`` of a cell-free area,
+            divided by ⟨ρ_i⟩ over all cells (the same estimator on both sides, so its
+            self-count and lattice biases cancel). ≈ 1 for a uniform layer with holes
+            cut into it; > 1 when dense clusters line the holes (the paper's F* < F0
+            morphology). NaN without holes or rim cells.
+        interior_fraction: fraction of the cells farther than 2 ``width`` from every
+            cell-free area: the layer "far from such boundaries" (the paper's asterisk).
+            Near 0 when every cell sits in a strand or nodule next to a hole (F* > F0).
+        density_cv: standard deviation over mean of ρ_i over all cells: 0 for a uniform
+            layer (holes do not count, their area is removed from each disc); larger
+            when dense rims coexist with sparse interiors ("for F* > F0 the density is
+            more uniformly high").
+    """
+
+    rim_enrichment: float
+    interior_fraction: float
+    density_cv: float
+
+
+def rim_stats(
+    r: Any,
+    box: float,
+    *,
+    width: float = 1.0,
+    radius: float = 1.5,
+    grid: float = 0.5,
+    empty_radius: float = 1.0,
+    cell_radius: float = 0.5,
+    holes: np.ndarray | None = None,
+) -> RimStats:
+    """Density at the rims of cell-free areas, against the whole cell-covered area.
+
+    Unlike :func:`edge_contrast`, whose reference group (cells farther than 2 ``width``
+    from a hole) can be a few per cent of the cells in strongly patterned layers, the
+    reference here is every cell, so layers at equal S can be compared whatever their
+    hole geometry. ρ_i is :func:`local_density` with the cell-free area removed from each
+    disc.
+
+    Args:
+        r: (N, 2) positions, d0.
+        box: side length L, d0.
+        width: rim width w, d0 (1: the first row of cells along a hole edge).
+        radius: neighbourhood radius of the local density, d0.
+        grid, empty_radius, cell_radius: of :func:`hole_mask` (ignored with ``holes``).
+        holes: precomputed (n, n) cell-free mask of this configuration.
+
+    Returns:
+        :class:`RimStats`.
+    """
+    p = _points(r)
+    box = _check_box(box)
+    if holes is None:
+        holes = hole_mask(p, box, grid=grid, empty_radius=empty_radius, cell_radius=cell_radius)
+    holes = np.asarray(holes, bool)
+    if len(p) == 0:
+        return RimStats(math.nan, math.nan, math.nan)
+    rho = local_density(p, box, radius, holes=holes)
+    cv = float(rho.std() / rho.mean())
+    if not holes.any():
+        return RimStats(math.nan, 1.0, cv)
+    dist = _distance_to_mask(p, holes, box, 2.0 * width + box / holes.shape[0])
+    near = dist <= width
+    rim = float(rho[near].mean() / rho.mean()) if near.any() else math.nan
+    return RimStats(rim, float(np.mean(dist > 2.0 * width)), cv)
+
+
 # ------------------------------------------------------------------ structure factor
 
 
@@ -782,7 +854,8 @@ def summarize(r: Any, box: float, *, nan_as_none: bool = True, **kwargs: Any) ->
         dict: n, box, mean_density (cells/d0²); cluster_count, cluster_mean_size (cells),
         cluster_fraction, cluster_mean_rg (d0), cluster_mean_area (d0²),
         cluster_max_size (cells), cluster_spacing (d0), density_threshold, link_distance,
-        min_size, radius; hole_fraction, hole_area (d0²), hole_count, edge_contrast;
+        min_size, radius; hole_fraction, hole_area (d0²), hole_count, edge_contrast,
+        rim_enrichment, interior_fraction, density_cv (:func:`rim_stats`);
         characteristic_spacing (d0).
     """
     ckeys = ("density_threshold", "threshold_factor", "link_distance", "min_size", "radius")
@@ -799,6 +872,7 @@ def summarize(r: Any, box: float, *, nan_as_none: bool = True, **kwargs: Any) ->
     mask = hole_mask(p, box, **{k: kwargs[k] for k in hkeys if k in kwargs})
     areas = hole_areas(mask, box)
     ec = edge_contrast(p, box, width=kwargs.get("width", 1.0), radius=cs.radius, holes=mask)
+    rim = rim_stats(p, box, width=kwargs.get("width", 1.0), radius=cs.radius, holes=mask)
     lam = characteristic_spacing(p, box, **{k: kwargs[k] for k in skeys if k in kwargs})
     f = lambda x: _num(x, nan_as_none)  # noqa: E731
     return {
@@ -820,6 +894,9 @@ def summarize(r: Any, box: float, *, nan_as_none: bool = True, **kwargs: Any) ->
         "hole_area": f(areas.sum()),
         "hole_count": int(areas.size),
         "edge_contrast": f(ec),
+        "rim_enrichment": f(rim.rim_enrichment),
+        "interior_fraction": f(rim.interior_fraction),
+        "density_cv": f(rim.density_cv),
         "characteristic_spacing": f(lam),
     }
 

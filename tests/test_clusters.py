@@ -17,6 +17,7 @@ from jaxnodule._clusters import (
     hole_fraction,
     hole_mask,
     local_density,
+    rim_stats,
     structure_factor,
     summarize,
     summarize_series,
@@ -270,6 +271,43 @@ def test_hole_with_rim_at_bulk_density_gives_contrast_one():
     jit = lat + rng.uniform(-0.15, 0.15, lat.shape)
     jit = jit[np.hypot(*(jit - c).T) >= 6.0]
     assert edge_contrast(jit, box) == pytest.approx(1.0, abs=0.1)
+
+
+def test_rim_stats_of_a_uniform_lattice_with_a_hole():
+    """A uniform layer with a hole cut into it: rims at the covered-area density, the
+    interior fraction set by the geometry, and no density variation."""
+    box, c, rad = 30.0, np.array([15.0, 15.0]), 6.0
+    lat = square_lattice(1.0, box)
+    dc = np.hypot(*(lat - c).T)
+    r = lat[dc >= rad]
+    st = rim_stats(r, box)
+    assert st.rim_enrichment == pytest.approx(1.0, abs=0.05)
+    # the hole edge runs between R − 1 and R (lattice gaps, cell radius 0.5), so a cell is
+    # interior (> 2 d0 from it) if |r − c| > R + 2, and not if |r − c| < R + 1
+    d = dc[dc >= rad]
+    assert np.mean(d > rad + 2) <= st.interior_fraction <= np.mean(d > rad + 1)
+    assert st.density_cv < 0.05  # only the pixelated hole area in the rim discs varies
+
+
+def test_rim_stats_see_dense_rings_around_a_hole():
+    box, c = 30.0, (15.0, 15.0)
+    dense = rim_stats(ring_layer(box, c, 6.0, 8.0, 0.5, 1.0, 0.75), box)
+    # rings at 4 cells/d0² (440 cells) vs bulk at 1 (660 cells): the all-cell mean is about
+    # 2.4 in these units, the rim cells about 3.5
+    assert dense.rim_enrichment > 1.3
+    assert dense.density_cv > 0.3
+    assert 0.0 < dense.interior_fraction < 1.0
+
+
+def test_density_cv_of_poisson_points_matches_the_counting_statistics():
+    """ρ_i = (1 + K_i)/A with K_i ~ Poisson(λ), λ = ρ π R²: CV = sqrt(λ)/(1 + λ)."""
+    rng = np.random.default_rng(11)
+    box, n, rad = 60.0, 3600, 1.5
+    r = rng.uniform(0, box, (n, 2))
+    st = rim_stats(r, box, radius=rad, holes=np.zeros((120, 120), bool))
+    lam = n / box**2 * np.pi * rad**2
+    assert st.density_cv == pytest.approx(np.sqrt(lam) / (1 + lam), abs=0.02)
+    assert math.isnan(st.rim_enrichment) and st.interior_fraction == 1.0
 
 
 def test_two_holes_are_counted_separately():
