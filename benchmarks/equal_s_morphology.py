@@ -7,8 +7,12 @@ S ≥ S_ref, the script measures
 * the edge contrast (:func:`jaxnodule.edge_contrast`: local density of the cells within
   1 d0 of a cell-free area over that of the cells farther than 2 d0 from it; the paper's
   claim "for F* < F0, dense clusters sit at the boundary of cell-free areas" means > 1
-  and larger for F* < F0), and
-* the cell-free fraction.
+  and larger for F* < F0),
+* the cell-free fraction, and
+* :func:`jaxnodule.rim_stats`: rim enrichment (density of the cells next to a cell-free
+  area over that of all cells), interior fraction (cells farther than 2 d0 from every
+  cell-free area: "density remains low far from such boundaries") and the coefficient
+  of variation of the local density ("for F* > F0 the density is more uniformly high").
 It prints mean ± s.e.m. over the seeds that reached S_ref and writes a JSON.
 
 Run:  python benchmarks/equal_s_morphology.py [--seeds 3 --s-ref 1.5 2.0 --t-max 96]
@@ -78,6 +82,7 @@ def main(argv=None) -> None:
                 r = np.asarray(frames_r[k])
                 saved[f"F{fs:g}_S{s_ref:g}_seed{seed}"] = r
                 holes = jn.hole_mask(r, args.box)
+                rim = jn.rim_stats(r, args.box, holes=holes)
                 rows[s_ref].append(
                     {
                         "seed": seed,
@@ -85,6 +90,9 @@ def main(argv=None) -> None:
                         "S": float(s_arr[k]),
                         "edge_contrast": float(jn.edge_contrast(r, args.box, holes=holes)),
                         "cell_free": float(holes.mean()),
+                        "rim_enrichment": rim.rim_enrichment,
+                        "interior_fraction": rim.interior_fraction,
+                        "density_cv": rim.density_cv,
                     }
                 )
             print(
@@ -95,8 +103,11 @@ def main(argv=None) -> None:
         results[fs] = rows
     print(f"\nMorphology at equal S (N = {args.n}, L = {args.box:g}, leap {args.leap_tau}, ")
     print(f"{args.seeds} seeds, ≤ {args.t_max:g} h); mean ± s.e.m. over seeds that reached S\n")
-    print("| F*/F0 | S_ref | seeds | time (h) | edge contrast | cell-free fraction |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| F*/F0 | S_ref | seeds | time (h) | edge contrast | cell-free fraction | "
+        "rim enrichment | interior fraction | density CV |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
 
     def ms(v):
         v = np.asarray(v, float)
@@ -111,7 +122,10 @@ def main(argv=None) -> None:
         for s_ref, rr in rows.items():
             print(
                 f"| {fs:g} | {s_ref:g} | {len(rr)} | {ms([x['t_h'] for x in rr])} | "
-                f"{ms([x['edge_contrast'] for x in rr])} | {ms([x['cell_free'] for x in rr])} |"
+                f"{ms([x['edge_contrast'] for x in rr])} | {ms([x['cell_free'] for x in rr])} | "
+                f"{ms([x['rim_enrichment'] for x in rr])} | "
+                f"{ms([x['interior_fraction'] for x in rr])} | "
+                f"{ms([x['density_cv'] for x in rr])} |"
             )
     if args.positions:
         np.savez_compressed(args.positions, **saved)

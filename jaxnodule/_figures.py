@@ -9,7 +9,9 @@ follows the scene's purpose (its name), each in the spirit of one of the paper's
 * ``paper_target_force`` (Figs. param a, Ftgt): S(t) per F*; the time to reach S = 1.5;
   morphologies at equal S, and the *edge contrast* (density next to cell-free areas over
   density far from them, :func:`jaxnodule.edge_contrast`) there: > 1 means dense
-  clusters line the holes (the paper's F* < F0 morphology).
+  clusters line the holes (the paper's F* < F0 morphology); and
+  :func:`jaxnodule.rim_stats` there: the interior fraction (cells far from every hole)
+  and the CV of the local density (low when "the density is more uniformly high").
 * ``paper_adhesion`` (Figs. param b, adhAdj): per α, cluster count, mean cluster size,
   centroid spacing and the characteristic spacing of the density field at the end.
 * ``rock_inhibitor`` (Fig. dev_ROCK): cluster radius of gyration, footprint area and count
@@ -27,7 +29,13 @@ import os
 
 import numpy as np
 
-from ._clusters import characteristic_spacing, clusters, edge_contrast, hole_fraction
+from ._clusters import (
+    characteristic_spacing,
+    clusters,
+    edge_contrast,
+    hole_fraction,
+    rim_stats,
+)
 from ._output import read_run
 from ._params import PER_HOUR
 
@@ -174,10 +182,9 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
         eq = {}
         for ax, (label, rfs) in zip(np.atleast_1d(axes), groups.items(), strict=True):
             ks = [int(np.argmax(np.asarray(rf.frames.S) >= level)) for rf in rfs]
-            contrast = [
-                edge_contrast(np.asarray(rf.frames.r[k], float), box)
-                for rf, k in zip(rfs, ks, strict=True)
-            ]
+            confs = [np.asarray(rf.frames.r[k], float) for rf, k in zip(rfs, ks, strict=True)]
+            contrast = [edge_contrast(r, box) for r in confs]
+            rims = [rim_stats(r, box) for r in confs]
             eq[label] = {
                 "S_level": level,
                 "t_h": _mean_sd(
@@ -185,6 +192,11 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
                 ),
                 "edge_contrast": _mean_sd(contrast),
                 "edge_contrast_per_seed": contrast,
+                "rim_enrichment": _mean_sd([x.rim_enrichment for x in rims]),
+                "interior_fraction": _mean_sd([x.interior_fraction for x in rims]),
+                "interior_fraction_per_seed": [x.interior_fraction for x in rims],
+                "density_cv": _mean_sd([x.density_cv for x in rims]),
+                "density_cv_per_seed": [x.density_cv for x in rims],
             }
             _draw(ax, rfs[0], ks[0], box, f"{label}: S = {float(rfs[0].frames.S[ks[0]]):.2f}")
         summary["equal_S"] = eq

@@ -984,7 +984,7 @@ class VoronoiCandidates(NamedTuple):
         extra_i: (E,) int32 first particle of pairs found by the exact fallback that are not
             in ``mask``; ``extra_i < extra_j``; padded with ``N``.
             ``E = fallback_pairs + (fallback_rows + global_rows) * 16`` (each count
-            rounded up to a multiple of 8).
+            rounded up to a multiple of 8), in that order.
         extra_j: (E,) int32 second particle, padded with ``N``.
         extra_mask: (E,) bool, valid ``extra_*`` entries (not compacted).
         unresolved: () bool, some pair could not be decided: a fallback capacity was
@@ -1239,9 +1239,12 @@ def voronoi_candidates(
 
         p_yes, p_no = _blocked(pair_exact, pi, sok, aux=pj)
         unresolved = unresolved | jnp.any(sok & ~p_yes & ~p_no)
-        ex_i.append(pi)
-        ex_j.append(pj)
-        ex_ok.append(sok & p_yes)
+        # The pair results come first, then the rows': the slot order of the insertion
+        # candidates (and so the random draw each one gets) is the same as before the
+        # rows were made local, whenever no row needs the all-N recomputation.
+        ex_i.insert(0, pi)
+        ex_j.insert(0, pj)
+        ex_ok.insert(0, sok & p_yes)
 
     if ex_i:
         e_ok = jnp.concatenate(ex_ok)
