@@ -174,9 +174,10 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
         summary["snapshots"] = per
         figs.append(("time_course.png", fig))
     if kind == "paper_target_force":
-        # morphologies at equal S: the level every label reaches (80 % of the lowest
-        # final mean S), in the first seed's run
-        finals = [e["S_end"][0] for e in summary["labels"].values()]
+        # morphologies at equal S: a level every run reaches (80 % of the lowest maximum S
+        # of any run; the mean over seeds could hide a seed that never gets there), drawn
+        # from the first seed's run
+        finals = [float(np.max(np.asarray(rf.frames.S))) for rfs in groups.values() for rf in rfs]
         level = 0.8 * min(finals)
         fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.4))
         eq = {}

@@ -115,3 +115,26 @@ def test_rock_inhibitor_arrests_compaction_until_wash_out(tmp_path):
     assert after > during + 0.03, (during, after)
     assert "spread" in s and len(s["spread"]["run"]["mean_rg"]) == len(s["spread"]["run"]["t_h"])
     assert (out / "nodule_spread.png").stat().st_size > 5_000
+
+
+@pytest.mark.slow
+def test_paper_target_force_low_force_layers_keep_sparse_interiors_at_equal_s(tmp_path):
+    """Fig. Ftgt at equal S: for F* < F0 part of the layer stays far (> 2 d0) from every
+    cell-free area ("the particle density remains low far from such boundaries"), while
+    for F* > F0 nearly every cell sits in a strand or nodule next to a hole. Measured at
+    N = 400 (docs/scenes.md): interior fraction 0.24 against 0.02 at S = 3.85; here
+    (N = 100, seeds 0 and 1, 60 h) measured 0.62 against 0.31 at S = 1.7."""
+    from jaxnodule._scene import _scene_dir
+
+    text = _scene_dir().joinpath("paper_target_force.toml").read_text(encoding="utf-8")
+    assert "F_star = [4.0, 2.0, 1.0, 0.5]" in text
+    toml = tmp_path / "paper_target_force.toml"
+    toml.write_text(text.replace("F_star = [4.0, 2.0, 1.0, 0.5]", "F_star = [4.0, 0.5]"))
+    out = tmp_path / "tf"
+    # F* = 0.5 needs ~50 h to pattern at this size (S = 2 at 28-54 h over seeds 0-3)
+    assert run_main([str(toml), *SMALL, "--t-end", "60", "--out", str(out)]) == 0
+    eq = json.loads((out / "summary.json").read_text())["equal_S"]
+    hi, lo = eq["F_star=4"], eq["F_star=0.5"]
+    assert lo["S_level"] > 1.5  # both are patterned, not the initial layer (S ≈ 0.8)
+    assert lo["interior_fraction"][0] - hi["interior_fraction"][0] > 0.15, (lo, hi)
+    assert _diff_z(lo["interior_fraction"], hi["interior_fraction"]) > 2, (lo, hi)
