@@ -659,7 +659,7 @@ def rim_stats(
     cell_radius: float = 0.5,
     holes: np.ndarray | None = None,
 ) -> RimStats:
-    """Density at the rims of cell-free areas, against the whole cell-covered area.
+    """Rim density against all cells, the fraction of cells far from holes, and the CV.
 
     Unlike :func:`edge_contrast`, whose reference group (cells farther than 2 ``width``
     from a hole) can be a few per cent of the cells in strongly patterned layers, the
