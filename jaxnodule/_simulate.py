@@ -41,7 +41,7 @@ import jax.numpy as jnp
 from ._energy import Mechanisms, Pairs, link_tension, pack
 from ._equilibrium import equilibrate
 from ._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
-from ._minimise import NewtonCG, SolverInfo
+from ._minimise import NewtonCG
 from ._observables import density_std
 from ._params import Params
 from ._state import Links, State
@@ -292,9 +292,9 @@ def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfi
     """
     r = state.particles.r
     n = r.shape[0]
-    moved = jnp.max(jnp.abs(r - nbrs.reference)) > config.skin
+    disp = jnp.max(jnp.abs(r - nbrs.reference))
+    nbrs = jax.lax.cond(disp > config.skin, lambda: _build(r, config, grid), lambda: nbrs)
     if not config.mechanisms.insertion:
-        nbrs = jax.lax.cond(moved, lambda: _build(r, config, grid), lambda: nbrs)
         return nbrs, None, nbrs.cell_overflow | nbrs.out_of_grid, jnp.array(False)
 
     def pairs(nb):
@@ -306,19 +306,14 @@ def _geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfi
             r, nb, params.d_max, fallback_rows=max(8, n // 4), fallback_pairs=max(16, n // 32)
         )
 
-    # At most two attempts, the second with a fresh list, in one loop so that the list
-    # build and the candidate search are traced (and compiled) once, not once per attempt.
-    def attempt(c):
-        nb, _, k = c
-        nb = jax.lax.cond(moved | (k > 0), lambda: _build(r, config, grid), lambda: nb)
-        return nb, pairs(nb), k + 1
+    vc = pairs(nbrs)
+    stale = jnp.any(nbrs.reference != r)
 
-    def again(c):
-        nb, vc, k = c
-        return (k == 0) | ((k == 1) & vc.unresolved & jnp.any(nb.reference != r))
+    def retry():
+        fresh = _build(r, config, grid)
+        return fresh, pairs(fresh)
 
-    vc0 = jax.tree_util.tree_map(lambda a: jnp.zeros(a.shape, a.dtype), jax.eval_shape(pairs, nbrs))
-    nbrs, vc, _ = jax.lax.while_loop(again, attempt, (nbrs, vc0, jnp.zeros((), jnp.int32)))
+    nbrs, vc = jax.lax.cond(vc.unresolved & stale, retry, lambda: (nbrs, vc))
     links = state.links
     kk = nbrs.idx.shape[1]
     ij = jnp.concatenate(
@@ -540,32 +535,18 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None):
         moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
         return p2, info, over, moved > _PAIR_MARGIN**2
 
-    # The first solve is the loop's first iteration, so the solver is traced (and
-    # compiled) once, not once before and once inside the loop.
     def cond(c):
         _, _, _, stale, tries, _ = c
-        return (tries == 0) | (stale & (tries < 5))
-
-    i32 = jnp.int32
-    dt = state.particles.r.dtype
+        return stale & (tries < 5)
 
     def body(c):
         particles, _, over, _, tries, evals = c
         p2, info, o2, stale = solve(particles)
-        info = SolverInfo(
-            info.iterations.astype(i32),
-            info.evaluations.astype(i32),
-            info.residual.astype(dt),
-            info.converged,
-        )
         return p2, info, over | o2, stale, tries + 1, evals + info.evaluations
 
-    false = jnp.array(False)
-    info0 = SolverInfo(jnp.zeros((), i32), jnp.zeros((), i32), jnp.zeros((), dt), false)
+    p1, info1, over1, stale1 = solve(state.particles)
     particles, info, over, stale, _, evals = jax.lax.while_loop(
-        cond,
-        body,
-        (state.particles, info0, false, false, jnp.zeros((), jnp.int32), info0.evaluations),
+        cond, body, (p1, info1, over1, stale1, jnp.ones((), jnp.int32), info1.evaluations)
     )
     return particles, info._replace(evaluations=evals), over | stale
 
