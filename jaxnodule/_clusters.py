@@ -578,6 +578,22 @@ def _distance_to_mask(p: np.ndarray, mask: np.ndarray, box: float, reach: float)
     return best
 
 
+def _hole_distances(r, box, width, grid, empty_radius, cell_radius, holes):
+    """Points, box, cell-free mask and each point's distance to it (None without holes).
+
+    Distances are exact up to 2 ``width`` plus a pixel, ``inf`` beyond (all that the rim
+    and interior groups of :func:`edge_contrast` and :func:`rim_stats` need).
+    """
+    p = _points(r)
+    box = _check_box(box)
+    if holes is None:
+        holes = hole_mask(p, box, grid=grid, empty_radius=empty_radius, cell_radius=cell_radius)
+    holes = np.asarray(holes, bool)
+    if not holes.any():
+        return p, box, holes, None
+    return p, box, holes, _distance_to_mask(p, holes, box, 2.0 * width + box / holes.shape[0])
+
+
 def edge_contrast(
     r: Any,
     box: float,
@@ -609,14 +625,9 @@ def edge_contrast(
     Returns:
         The ratio; NaN if there is no cell-free area or no particle in either group.
     """
-    p = _points(r)
-    box = _check_box(box)
-    if holes is None:
-        holes = hole_mask(p, box, grid=grid, empty_radius=empty_radius, cell_radius=cell_radius)
-    holes = np.asarray(holes, bool)
-    if not holes.any() or len(p) == 0:
+    p, box, holes, dist = _hole_distances(r, box, width, grid, empty_radius, cell_radius, holes)
+    if dist is None or len(p) == 0:
         return math.nan
-    dist = _distance_to_mask(p, holes, box, 2.0 * width + box / holes.shape[0])
     near = dist <= width
     far = dist > 2.0 * width
     if not near.any() or not far.any():
@@ -678,18 +689,13 @@ def rim_stats(
     Returns:
         :class:`RimStats`.
     """
-    p = _points(r)
-    box = _check_box(box)
-    if holes is None:
-        holes = hole_mask(p, box, grid=grid, empty_radius=empty_radius, cell_radius=cell_radius)
-    holes = np.asarray(holes, bool)
+    p, box, holes, dist = _hole_distances(r, box, width, grid, empty_radius, cell_radius, holes)
     if len(p) == 0:
         return RimStats(math.nan, math.nan, math.nan)
     rho = local_density(p, box, radius, holes=holes)
     cv = float(rho.std() / rho.mean())
-    if not holes.any():
+    if dist is None:
         return RimStats(math.nan, 1.0, cv)
-    dist = _distance_to_mask(p, holes, box, 2.0 * width + box / holes.shape[0])
     near = dist <= width
     rim = float(rho[near].mean() / rho.mean()) if near.any() else math.nan
     return RimStats(rim, float(np.mean(dist > 2.0 * width)), cv)

@@ -1022,9 +1022,7 @@ def _blocked(fn, rows, ok, aux=None):
         b_rows, b_ok, b_second = args
         return jax.lax.cond(jnp.any(b_ok), fn, skip, b_rows, b_second)
 
-    split = (rows.reshape(nb, _ROW_BLOCK), ok.reshape(nb, _ROW_BLOCK))
-    split = split + (second.reshape(nb, _ROW_BLOCK),)
-    out = jax.lax.map(block, split)
+    out = jax.lax.map(block, tuple(x.reshape(nb, _ROW_BLOCK) for x in (rows, ok, second)))
     return jax.tree_util.tree_map(lambda o: o.reshape((nb * _ROW_BLOCK,) + o.shape[2:]), out)
 
 
