@@ -22,6 +22,7 @@ from jax.scipy.sparse.linalg import cg
 from ._energy import Mechanisms, energy_fn, pack, unpack
 from ._minimise import NewtonCG, SolverInfo
 from ._params import Params
+from ._precondition import diagonal_estimate
 from ._state import Links, Particles
 
 
@@ -56,26 +57,38 @@ def _root_fn(energy, free, x_hold, args, z):
     return jax.grad(fun_free)(z) + (1 - mask) * (z - x_hold)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2))
-def _equilibrium_core(energy, solver, tangent, x0, free, args):
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3))
+def _equilibrium_core(energy, diag, solver, tangent, x0, free, args):
     fun_free, mask = _restricted(energy, free, x0, args)
-    y, info = solver.minimise(fun_free, x0)
+    diag_free = None
+    if diag is not None:
+        diag_free, _ = _restricted(diag, free, x0, args)
+    y, info = solver.minimise(fun_free, x0, diag_free)
     return mask * y + (1 - mask) * x0, info
 
 
 @_equilibrium_core.defjvp
-def _equilibrium_core_jvp(energy, solver, tangent, primals, tangents):
+def _equilibrium_core_jvp(energy, diag, solver, tangent, primals, tangents):
     x0, free, args = primals
     dx0, _, dargs = tangents
-    y, info = _equilibrium_core(energy, solver, tangent, x0, free, args)
+    y, info = _equilibrium_core(energy, diag, solver, tangent, x0, free, args)
     # Implicit function theorem: (∂F/∂z) dy = −(∂F/∂x0 dx0 + ∂F/∂args dargs).
     _, rhs = jax.jvp(lambda xh, a: _root_fn(energy, free, xh, a, y), (x0, args), (dx0, dargs))
 
     def matvec(v):
         return jax.jvp(lambda z: _root_fn(energy, free, x0, args, z), (y,), (v,))[1]
 
+    precond = None
+    if diag is not None:
+        # Same Jacobi scaling as the minimiser; the held rows' equations are the identity.
+        mask = free[:, None].astype(y.dtype)
+        inv = mask / diag(y, *args) + (1 - mask)
+
+        def precond(v):
+            return inv * v
+
     def cg_solve(mv, b):
-        return cg(mv, b, tol=tangent.tol, maxiter=tangent.max_iter)[0]
+        return cg(mv, b, tol=tangent.tol, maxiter=tangent.max_iter, M=precond)[0]
 
     dy = jax.lax.custom_linear_solve(matvec, -rhs, cg_solve, symmetric=True)
     dinfo = jax.tree_util.tree_map(_zero_tangent, info)
@@ -96,6 +109,7 @@ def solve_equilibrium(
     args=(),
     solver=NewtonCG(),
     tangent: TangentSolve = TangentSolve(),
+    diag=None,
 ) -> tuple[jax.Array, SolverInfo]:
     """Minimise ``energy(x, *args)`` over the free rows of ``x``, holding the others.
 
@@ -112,12 +126,15 @@ def solve_equilibrium(
         args: tuple of pytrees the energy depends on (differentiable).
         solver: a minimiser from :mod:`jaxnodule._minimise` (default :class:`NewtonCG`).
         tangent: CG settings of the implicit-differentiation solve.
+        diag: optional ``diag(x, *args) -> (N, 3)``, a positive estimate of the Hessian
+            diagonal (e.g. :func:`jaxnodule.diagonal_estimate`), used by a preconditioned
+            solver; static, like ``energy``.
 
     Returns:
         (x, info): the equilibrium (N, 3) and :class:`SolverInfo`. Non-convergence is
         reported by ``info.converged``; callers decide whether to stop.
     """
-    return _equilibrium_core(energy, solver, tangent, x0, free, tuple(args))
+    return _equilibrium_core(energy, diag, solver, tangent, x0, free, tuple(args))
 
 
 def equilibrate(
@@ -161,6 +178,7 @@ def equilibrate(
         free,
         (particles, links, params, neighbors),
         solver,
+        diag=diagonal_estimate(mechanisms) if getattr(solver, "precondition", False) else None,
     )
     r, phi = unpack(x)
     return particles._replace(r=r, phi=phi), info

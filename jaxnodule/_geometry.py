@@ -91,6 +91,11 @@ DEFAULT_PER_SECTOR = 3
 #: always covers the disc of radius ``max_distance`` (completeness); the extra room lets
 #: the empty circles of edges along holes be certified.
 DEFAULT_CELL_FACTOR = 1.5
+#: Angular half-widths, as fractions of a sector, of the bands along sector edges whose
+#: nearest non-witness the list records (``NeighborList.edge_coverage``): a stale list whose
+#: particles moved by delta uses the narrowest band that a turn of asin(2 delta / coverage)
+#: cannot leave. At most a quarter sector, so a direction is near one edge only.
+_EDGE_BANDS = (1 / 4, 1 / 16, 1 / 64)
 
 
 # ----------------------------------------------------------------------------------------
@@ -207,6 +212,11 @@ class NeighborList(NamedTuple):
         cell_overflow: () bool, some cell held more than ``capacity`` particles (some
             candidates were dropped: results are unreliable).
         out_of_grid: () bool, some particle lies outside the grid (or is not finite).
+        edge_coverage: (N, S, L) squared distance of the nearest non-witness candidate
+            whose direction lies within ``_EDGE_BANDS[l]`` sectors of the lower edge of
+            sector ``s`` (on either side; ``inf`` if none). It lets a slightly stale list
+            keep most of its coverage (see :func:`delaunay_mask`): a particle that was
+            not a witness can only have crossed into a sector from such a band.
         candidates: (N, C) int32 all particles of the cell block (padded with ``N``),
             used to settle the few cases the sector coverage cannot certify.
         grid_lo: (2,) ``CellGrid.lo`` enlarged by a rounding tolerance; no particle lies
@@ -221,6 +231,7 @@ class NeighborList(NamedTuple):
 
     idx: jax.Array
     coverage: jax.Array
+    edge_coverage: jax.Array
     block_lo: jax.Array
     block_hi: jax.Array
     cell_overflow: jax.Array
@@ -232,7 +243,10 @@ class NeighborList(NamedTuple):
 
 
 def _sector(x, y, sectors: int):
-    ang = jnp.arctan2(y, x)
+    return _sector_of(jnp.arctan2(y, x), sectors)
+
+
+def _sector_of(ang, sectors: int):
     s = jnp.floor(ang * (sectors / (2 * math.pi))).astype(jnp.int32)
     return jnp.clip(jnp.mod(s, sectors), 0, sectors - 1)
 
@@ -338,7 +352,8 @@ def neighbor_list(
     rel = pos_pad[cand] - positions[:, None, :]
     valid = cand < n
     d2 = rel[..., 0] ** 2 + rel[..., 1] ** 2
-    sec = _sector(rel[..., 0], rel[..., 1], sectors)
+    ang = jnp.arctan2(rel[..., 1], rel[..., 0])
+    sec = _sector_of(ang, sectors)
     in_sec = sec[:, None, :] == jnp.arange(sectors)[None, :, None]
     # Per-sector selection by m+1 rounds of a plain min over integer keys: the bit pattern
     # of a non-negative float is monotone, and its low bits are replaced by the candidate
@@ -368,9 +383,38 @@ def neighbor_list(
     ).astype(jnp.int32)
     cov_d2 = jax.lax.bitcast_convert_type(picks[..., m] & ~low, dt)
     coverage = jnp.where(found[..., m], cov_d2, jnp.inf)
+
+    # Edge bands: for each sector edge, the nearest non-witness within angle beta_l of it.
+    # Without them a stale list must assume that any non-witness of a neighbouring sector
+    # may have crossed, so its coverage drops to the minimum over three sectors the moment
+    # anything moves (measured on the 16 h layer: 50 -> 138 of 400 rows incomplete after a
+    # 1e-4 d0 move, which overflowed the fallback and forced a rebuild on every event).
+    wslot = slot[..., :m].reshape(n, -1)
+    is_wit = (
+        jnp.zeros((n, c), bool)
+        .at[jnp.arange(n)[:, None], wslot]
+        .max(found[..., :m].reshape(n, -1), mode="drop")
+    )
+    u = ang * (sectors / (2 * math.pi))
+    edge = jnp.round(u)
+    off = jnp.abs(u - edge) * (2 * math.pi / sectors)  # angle to the nearest sector edge
+    edge = jnp.mod(edge.astype(jnp.int32), sectors)
+    # rounded down a little, as `coverage` (the bound must not exceed the true distance)
+    far = jnp.where(valid & ~is_wit, d2 * (1 - 16 * jnp.finfo(dt).eps), jnp.inf)
+    rows_c = jnp.broadcast_to(jnp.arange(n)[:, None], edge.shape)
+    edge_cov = jnp.stack(
+        [
+            jnp.full((n, sectors), jnp.inf, dt)
+            .at[rows_c, edge]
+            .min(jnp.where(off < frac * (2 * math.pi / sectors), far, jnp.inf))
+            for frac in _EDGE_BANDS
+        ],
+        axis=-1,
+    )
     return NeighborList(
         idx=widx.reshape(n, sectors * m),
         coverage=coverage,
+        edge_coverage=edge_cov,
         block_lo=block_lo,
         block_hi=block_hi,
         cell_overflow=overflow,
@@ -441,6 +485,34 @@ def _halfplane_hits(wx, wy, sectors: int):
     return (dots[..., :-1] > 0) | (dots[..., 1:] > 0)
 
 
+def _stale_coverage(nbrs: NeighborList, delta) -> jax.Array:
+    """(N, S) squared coverage of a list whose particles moved by at most ``delta`` since
+    it was built: every particle now in sector s of row i and closer than it is a witness
+    (inside the build-time block; :func:`_known_region` handles the rest).
+
+    A non-witness q was at distance >= coverage in its build-time sector; after moves of at
+    most delta each it is >= that - 2 delta away, and it turned by at most
+    asin(2 delta / |q|). If that turn is less than one sector it is at most one sector
+    over (the three-sector minimum); if it is less than an edge band, it could only have
+    crossed into sector s from that band along one of s's edges, and is no nearer than
+    the band's edge coverage. The second bound keeps the coverage continuous as delta -> 0.
+    """
+    sectors = nbrs.coverage.shape[1]
+    cov_r = jnp.sqrt(nbrs.coverage)
+    min_cov = jnp.min(cov_r, -1, keepdims=True)  # |q| >= min_cov for every non-witness
+    cov3 = jnp.minimum(jnp.minimum(jnp.roll(cov_r, 1, -1), cov_r), jnp.roll(cov_r, -1, -1))
+    angle_ok = 2 * delta < math.sin(2 * math.pi / sectors) * min_cov
+    cov_eff = jnp.where(angle_ok, cov3, 0)
+    edge_r = jnp.sqrt(nbrs.edge_coverage)  # (N, S, L); edge s is the lower edge of sector s
+    for lvl, frac in enumerate(_EDGE_BANDS):
+        band_ok = 2 * delta < math.sin(frac * 2 * math.pi / sectors) * min_cov
+        lower, upper = edge_r[..., lvl], jnp.roll(edge_r[..., lvl], -1, -1)
+        fine = jnp.minimum(cov_r, jnp.minimum(lower, upper))
+        cov_eff = jnp.maximum(cov_eff, jnp.where(band_ok, fine, 0))
+    moved = jnp.maximum(cov_eff - 2 * delta, 0) ** 2
+    return jnp.where(delta > 0, moved, nbrs.coverage)
+
+
 def delaunay_mask(
     positions: jax.Array,
     nbrs: NeighborList,
@@ -486,15 +558,8 @@ def delaunay_mask(
     w = pos_pad[idx] - positions[:, None, :]
     wx, wy = w[..., 0], w[..., 1]
 
-    # Stale list: a non-witness q was at distance >= coverage in its sector; after moves of
-    # at most delta each it is >= that - 2 delta away and, if 2 delta < sin(2 pi / S) times
-    # its distance, at most one sector over. Particles outside the block moved <= delta in.
     delta, block_lo, block_hi, glo, ghi = _known_region(positions, nbrs)
-    cov_r = jnp.sqrt(nbrs.coverage)
-    cov3 = jnp.minimum(jnp.minimum(jnp.roll(cov_r, 1, -1), cov_r), jnp.roll(cov_r, -1, -1))
-    cov_moved = jnp.maximum(cov3 - 2 * delta, 0) ** 2
-    angle_ok = 2 * delta < math.sin(2 * math.pi / sectors) * jnp.min(cov_r, -1, keepdims=True)
-    coverage = jnp.where(delta > 0, jnp.where(angle_ok, cov_moved, 0), nbrs.coverage)
+    coverage = _stale_coverage(nbrs, delta)
     out_of_grid = nbrs.out_of_grid | ~jnp.all(
         (positions >= nbrs.grid_lo) & (positions <= nbrs.grid_hi)
     )

@@ -9,9 +9,12 @@ assumed (``benchmarks/bench_equilibrium.py``):
 * :class:`FIRE` — the fast inertial relaxation engine (Bitzek et al. 2006).
 * :class:`LBFGS` — ``optax.lbfgs`` with its zoom line search.
 
-Each has ``init(fun, x0) -> state`` and ``step(fun, state) -> state`` plus
-``minimise(fun, x0) -> (x, SolverInfo)`` that runs the steps in a ``lax.while_loop`` until
-the largest gradient component (force or torque) is at most ``tol``.
+Each has ``init(fun, x0) -> state`` and ``step(fun, state, diag=None) -> state`` plus
+``minimise(fun, x0, diag=None) -> (x, SolverInfo)`` that runs the steps in a
+``lax.while_loop`` until the largest gradient component (force or torque) is at most
+``tol``. ``diag(x) -> (N, 3)``, a positive estimate of the Hessian diagonal, is used by
+:class:`NewtonCG` with ``precondition=True`` (Jacobi-preconditioned CG) and ignored
+otherwise.
 """
 
 from __future__ import annotations
@@ -55,43 +58,54 @@ class _NewtonState(NamedTuple):
     nev: jax.Array
 
 
-def _steihaug_cg(hvp, g, rtol, max_iter):
+def _steihaug_cg(hvp, g, rtol, max_iter, psolve=None):
     """Approximately solve H p = −g; stop at negative curvature (Steihaug 1983).
 
+    With ``psolve`` (v -> M⁻¹v, M symmetric positive definite) this is preconditioned CG;
+    the stopping test is on the unpreconditioned residual, ‖r‖ ≤ rtol ‖g‖, either way.
     Returns the step and the number of Hessian-vector products used. On negative curvature
-    at the first iteration the steepest-descent direction −g is returned, so the result is
-    always a descent direction.
+    at the first iteration the (preconditioned) steepest-descent direction −M⁻¹g is
+    returned, so the result is always a descent direction.
     """
+    if psolve is None:
+        psolve = _identity
     gnorm2 = _dot(g, g)
     tol2 = (rtol**2) * gnorm2
 
     def cond(c):
-        p, r, d, rr, k, stop = c
+        p, r, d, rr, rz, k, stop = c
         return (~stop) & (rr > tol2) & (k < max_iter)
 
     def body(c):
-        p, r, d, rr, k, stop = c
+        p, r, d, rr, rz, k, stop = c
         hd = hvp(d)
         dhd = _dot(d, hd)
         neg = dhd <= 1e-14 * _dot(d, d)
-        a = rr / jnp.where(neg, 1.0, dhd)
+        a = rz / jnp.where(neg, 1.0, dhd)
         p_new = jnp.where(neg, jnp.where(k == 0, d, p), p + a * d)
         r_new = r - a * hd
-        rr_new = _dot(r_new, r_new)
-        d_new = r_new + (rr_new / rr) * d
+        z_new = psolve(r_new)
+        rz_new = _dot(r_new, z_new)
+        d_new = z_new + (rz_new / rz) * d
         return (
             p_new,
             jnp.where(neg, r, r_new),
             jnp.where(neg, d, d_new),
-            jnp.where(neg, rr, rr_new),
+            jnp.where(neg, rr, _dot(r_new, r_new)),
+            jnp.where(neg, rz, rz_new),
             k + 1,
             neg,
         )
 
     r0 = -g
-    init = (jnp.zeros_like(g), r0, r0, gnorm2, jnp.array(0), jnp.array(False))
-    p, _, _, _, k, _ = jax.lax.while_loop(cond, body, init)
+    z0 = psolve(r0)
+    init = (jnp.zeros_like(g), r0, z0, gnorm2, _dot(r0, z0), jnp.array(0), jnp.array(False))
+    p, _, _, _, _, k, _ = jax.lax.while_loop(cond, body, init)
     return p, k
+
+
+def _identity(v):
+    return v
 
 
 class NewtonCG(NamedTuple):
@@ -104,6 +118,10 @@ class NewtonCG(NamedTuple):
         forcing: cap on the Eisenstat–Walker relative CG tolerance
             η = min(forcing, sqrt(‖g‖)); smaller η gives fewer, more expensive steps.
         max_backtracks: maximum step halvings in the line search.
+        precondition: precondition CG with the inverse of the caller's diagonal
+            estimate (``diag``; :func:`jaxnodule.equilibrate` supplies
+            ``diagonal_estimate``). Changes the CG path, not the result or the
+            convergence test; measured in ``benchmarks/bench_equilibrium.py``.
     """
 
     tol: float = 1e-8
@@ -111,17 +129,25 @@ class NewtonCG(NamedTuple):
     cg_max_iter: int = 400
     forcing: float = 0.01
     max_backtracks: int = 30
+    precondition: bool = True
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)
         return _NewtonState(x0, f, g, jnp.array(0), jnp.array(1))
 
-    def step(self, fun, s: _NewtonState) -> _NewtonState:
+    def step(self, fun, s: _NewtonState, diag=None) -> _NewtonState:
         grad = jax.grad(fun)
         _, hvp = jax.linearize(grad, s.x)
         gnorm = jnp.sqrt(_dot(s.g, s.g))
         eta = jnp.minimum(self.forcing, jnp.sqrt(gnorm))
-        p, ncg = _steihaug_cg(hvp, s.g, eta, self.cg_max_iter)
+        psolve = None
+        if self.precondition and diag is not None:
+            inv = 1.0 / diag(s.x)
+
+            def psolve(v):
+                return inv * v
+
+        p, ncg = _steihaug_cg(hvp, s.g, eta, self.cg_max_iter, psolve)
         slope = _dot(s.g, p)
         # The energy is O(N) while the decrease near convergence is O(|g|^2): allow
         # rounding-level slack so that the full Newton step is still accepted there.
@@ -145,8 +171,8 @@ class NewtonCG(NamedTuple):
     def residual(self, s: _NewtonState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0):
-        return _run(self, fun, x0)
+    def minimise(self, fun, x0, diag=None):
+        return _run(self, fun, x0, diag)
 
 
 class _FireState(NamedTuple):
@@ -194,7 +220,7 @@ class FIRE(NamedTuple):
             jnp.array(1),
         )
 
-    def step(self, fun, s: _FireState) -> _FireState:
+    def step(self, fun, s: _FireState, diag=None) -> _FireState:
         force = -s.g
         power = _dot(force, s.v)
         fnorm = jnp.sqrt(_dot(force, force))
@@ -217,7 +243,7 @@ class FIRE(NamedTuple):
     def residual(self, s: _FireState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0):
+    def minimise(self, fun, x0, diag=None):
         return _run(self, fun, x0)
 
 
@@ -250,7 +276,7 @@ class LBFGS(NamedTuple):
         g = jax.grad(fun)(x0)
         return _LbfgsState(x0, opt_state, g, jnp.array(0), jnp.array(1))
 
-    def step(self, fun, s: _LbfgsState) -> _LbfgsState:
+    def step(self, fun, s: _LbfgsState, diag=None) -> _LbfgsState:
         opt = self._opt()
         value_and_grad = optax.value_and_grad_from_state(fun)
         value, g = value_and_grad(s.x, state=s.opt)
@@ -263,11 +289,11 @@ class LBFGS(NamedTuple):
     def residual(self, s: _LbfgsState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0):
+    def minimise(self, fun, x0, diag=None):
         return _run(self, fun, x0)
 
 
-def _run(solver, fun, x0):
+def _run(solver, fun, x0, diag=None):
     """Drive ``solver.step`` in a while loop until the residual is ≤ tol or max_iter."""
     s0 = solver.init(fun, x0)
 
@@ -275,7 +301,7 @@ def _run(solver, fun, x0):
         res = solver.residual(s)
         return (res > solver.tol) & (s.it < solver.max_iter) & jnp.isfinite(res)
 
-    s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s), s0)
+    s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s, diag), s0)
     res = solver.residual(s)
     info = SolverInfo(
         iterations=jnp.asarray(s.it),

@@ -116,3 +116,62 @@ def test_implicit_gradient_wrt_rest_lengths_and_anchors(layer):
         e = jnp.zeros_like(particles.r0).at[a, 0].set(h)
         fd = (j_of(links.ell, particles.r0 + e) - j_of(links.ell, particles.r0 - e)) / (2 * h)
         np.testing.assert_allclose(g_r0[a, 0], fd, rtol=1e-5, atol=1e-9)
+
+
+@pytest.fixture(scope="module")
+def nodule_layer():
+    """The small layer with a contracted disc (rest lengths halved inside r < 2.5, all
+    soft-core pairs listed): a dense, stiff nodule next to a sparse layer."""
+    from jaxnodule._energy import Pairs
+
+    particles, links = small_layer(seed=3)
+    r = np.asarray(particles.r)
+    mid = np.linalg.norm(r - 5.0, axis=1) < 2.5
+    inside = mid[np.asarray(links.i)] & mid[np.asarray(links.j)]
+    links = links._replace(ell=jnp.where(jnp.asarray(inside), links.ell * 0.5, links.ell * 0.95))
+    ii, jj = np.triu_indices(r.shape[0], 1)
+    pairs = Pairs(jnp.asarray(ii, dtype=jnp.int32), jnp.asarray(jj, dtype=jnp.int32))
+    return particles, links, pairs
+
+
+def test_preconditioning_changes_the_path_not_the_equilibrium(nodule_layer):
+    """Jacobi-preconditioned and plain CG reach the same equilibrium (within the 1e-8
+    residual over the smallest stiffness ~k0), the preconditioned one with fewer
+    evaluations, cold and warm-started after one link change (measured 53 vs 62 and
+    42 vs 51 here; on the default scene's 16 h layer 85 vs 127)."""
+    particles, links, pairs = nodule_layer
+    p, mech = Params(), Mechanisms()
+    res = {}
+    for pc in (False, True):
+        solver = NewtonCG(precondition=pc)
+        out, cold = equilibrate(particles, links, p, mech, neighbors=pairs, solver=solver)
+        changed = links._replace(ell=links.ell.at[7].multiply(0.8))
+        _, warm = equilibrate(out, changed, p, mech, neighbors=pairs, solver=solver)
+        assert bool(cold.converged) and bool(warm.converged)
+        res[pc] = (out, int(cold.evaluations), int(warm.evaluations))
+    np.testing.assert_allclose(res[True][0].r, res[False][0].r, atol=1e-8 / p.k0)
+    np.testing.assert_allclose(res[True][0].phi, res[False][0].phi, atol=1e-8 / p.g0)
+    assert res[True][1] < res[False][1] and res[True][2] < res[False][2], res
+
+
+def test_diagonal_estimate_tracks_the_hessian_and_lowers_its_condition_number(nodule_layer):
+    """The estimate is within a factor [0.5, 3] of the exact Hessian diagonal (measured
+    1.0–1.8: it counts each link's full k where one direction sees k n_x² plus a smaller
+    geometric part), and scaling by it lowers the condition number of the free-particle
+    Hessian by more than 25 % (measured 16.5 -> 10.6)."""
+    from jaxnodule._precondition import diagonal_estimate
+
+    particles, links, pairs = nodule_layer
+    p, mech = Params(), Mechanisms()
+    base, _ = equilibrate(particles, links, p, mech, neighbors=pairs)
+    x = pack(base.r, base.phi)
+    energy = energy_fn(mech)
+    h = jax.hessian(lambda y: energy(y.reshape(-1, 3), base, links, p, pairs))(x.reshape(-1))
+    free = np.repeat(~np.asarray(base.fixed), 3)
+    h = np.asarray(h)[np.ix_(free, free)]
+    d = np.asarray(diagonal_estimate(mech)(x, base, links, p, pairs)).reshape(-1)[free]
+    ratio = d / np.diag(h)
+    assert ratio.min() > 0.5 and ratio.max() < 3.0, (ratio.min(), ratio.max())
+    w = np.linalg.eigvalsh(h)
+    wp = np.linalg.eigvalsh(h / np.sqrt(np.outer(d, d)))
+    assert w[0] > 0 and wp[-1] / wp[0] < 0.75 * (w[-1] / w[0]), (w[-1] / w[0], wp[-1] / wp[0])

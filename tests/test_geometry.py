@@ -234,3 +234,74 @@ def test_each_pair_once(batch, grid):
     j = np.asarray(nbrs.idx)[r, k]
     assert np.all(r < j)
     assert len(set(zip(r.tolist(), j.tolist(), strict=True))) == len(r)
+
+
+def _coverage_violations(p0, p, nbrs, coverage, sectors=8):
+    """Rows/sectors where a non-witness now lies nearer than the claimed coverage."""
+    idx = np.asarray(nbrs.idx)
+    lo, hi = np.asarray(nbrs.block_lo), np.asarray(nbrs.block_hi)
+    delta = np.max(np.linalg.norm(p - p0, axis=1))
+    bad = 0
+    for i in range(len(p)):
+        rel = p - p[i]
+        d2 = np.sum(rel**2, axis=1)
+        sec = np.mod(np.floor(np.arctan2(rel[:, 1], rel[:, 0]) * sectors / (2 * np.pi)), sectors)
+        # inside the build-time block shrunk by delta (what _known_region vouches for)
+        inside = np.all((p >= lo[i] + delta) & (p <= hi[i] - delta), axis=1)
+        other = inside & (np.arange(len(p)) != i) & ~np.isin(np.arange(len(p)), idx[i])
+        for s in range(sectors):
+            q = other & (sec == s)
+            bad += int(np.any(d2[q] < coverage[i, s]))
+    return bad
+
+
+def test_stale_coverage_bound_holds_and_stays_sharp(batch, grid):
+    """The stale-list coverage is a true bound after random moves of 1e-6 to 0.05 d0, and
+    it does not collapse for tiny moves: at 1e-6 d0 it keeps > 97 % of the fresh coverage
+    (summed over finite sectors). The three-sector minimum alone, the bound before the
+    edge bands, keeps 0.886 on this layer; the edge bands keep 0.994."""
+    from jaxnodule._geometry import _known_region, _stale_coverage
+
+    p0 = batch[14]
+    nbrs = nl_fn(jnp.asarray(p0), grid)
+    rng = np.random.default_rng(3)
+    cov_fresh = np.asarray(nbrs.coverage)
+    for size in [1e-6, 1e-4, 1e-3, 1e-2, 5e-2]:
+        p = p0 + size * rng.uniform(-1, 1, p0.shape)
+        delta = _known_region(jnp.asarray(p), nbrs)[0]
+        cov = np.asarray(_stale_coverage(nbrs, delta))
+        assert _coverage_violations(p0, p, nbrs, cov) == 0, size
+        if size == 1e-6:
+            fin = np.isfinite(cov_fresh)
+            kept = np.sum(np.sqrt(cov[fin])) / np.sum(np.sqrt(cov_fresh[fin]))
+            assert kept > 0.97, kept
+
+
+def test_stale_coverage_sees_a_non_witness_cross_a_sector_edge():
+    """Constructed crossing: row 0 has three witnesses at 0.9 d0 in sector 7 ([-45°, 0°))
+    and a fourth particle q there at 1.0 d0, 0.01° below the edge; sector 0 holds three
+    witnesses at 1.5 d0 and its nearest non-witness at 2.0 d0. Turning q by 0.02° about
+    particle 0 carries it into sector 0. The bound must drop to ≤ |q| = 1 there, where
+    "fresh coverage minus 2 delta" would still claim 2 - 2 delta; sector 3, far from q,
+    keeps its fresh coverage minus 2 delta."""
+    from jaxnodule._geometry import _known_region, _stale_coverage
+
+    def at(rho, deg):
+        a = np.deg2rad(deg)
+        return [rho * np.cos(a), rho * np.sin(a)]
+
+    pts = [[0.0, 0.0]]
+    pts += [at(0.9, a) for a in (-20, -30, -40)] + [at(1.0, -0.01)]  # sector 7; q = 4
+    pts += [at(1.5, a) for a in (10, 20, 30)] + [at(2.0, 25)]  # sector 0
+    pts += [at(1.2, a) for a in (140, 150, 160)] + [at(1.8, 155)]  # sector 3
+    p0 = np.array(pts) + 10.0
+    nbrs = neighbor_list(jnp.asarray(p0), None, per_sector=3, sectors=8)
+    assert 4 not in np.asarray(nbrs.idx)[0]  # q is a non-witness of row 0
+    p = p0.copy()
+    p[4] = np.array(at(1.0, 0.01)) + 10.0
+    delta = float(_known_region(jnp.asarray(p), nbrs)[0])
+    cov = np.asarray(_stale_coverage(nbrs, delta))
+    assert 0 < delta < 1e-3
+    assert cov[0, 0] <= 1.0  # q, now in sector 0, is not claimed covered
+    assert (2.0 - 2 * delta) ** 2 > 1.0  # what ignoring the crossing would claim
+    np.testing.assert_allclose(np.sqrt(cov[0, 3]), 1.8 - 2 * delta, rtol=1e-12)

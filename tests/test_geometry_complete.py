@@ -191,10 +191,11 @@ def test_stale_list():
 
 
 def test_capacity_exceeded_is_flagged_never_wrong():
-    """A list stale by ~0.01 leaves > 16 rows incomplete: more than the capacity."""
+    """A list stale by ~0.05 leaves > 16 rows incomplete: more than the capacity. (At
+    0.01 the edge-band coverage keeps all but 5 rows complete; see the stale-list test.)"""
     rng = np.random.default_rng(2)
     r0 = hard_layer(2)
-    r = r0 + rng.normal(0, 1e-2, r0.shape)
+    r = r0 + rng.normal(0, 5e-2, r0.shape)
     vc, idx, n_inc, _ = run(jnp.asarray(r), jnp.asarray(r0), GRID)
     assert int(n_inc) > 16
     assert bool(vc.unresolved)
