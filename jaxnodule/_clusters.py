@@ -8,8 +8,10 @@ adhAdj) beyond the single number S of :mod:`jaxnodule._observables`:
   wavelength of the density field);
 * for F* < F0 dense clusters sit at the edges of cell-free areas, for F* > F0 the density
   is more uniform: :func:`hole_mask`, :func:`hole_fraction` and :func:`edge_contrast`;
-* Y27632 makes nodules flatten and spread laterally: the clusters' radius of gyration and
-  area (:class:`ClusterStats` ``mean_rg``, ``mean_area``) over the frames.
+* Y27632 makes nodules flatten and spread laterally: the cell-free area fraction
+  (:func:`hole_fraction`; spreading re-covers the substrate), the upper percentiles of
+  :func:`local_density` (thinning piles) and the clusters' radius of gyration and area
+  (:class:`ClusterStats` ``mean_rg``, ``mean_area``) over the frames.
 
 Units: positions and lengths in d0 (10 µm, one cell diameter), densities in cells per d0²
 (1 cell/d0² is the default layer density N/L² = 400/20²), areas in d0². The box is the

@@ -205,46 +205,46 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
     if kind == "rock_inhibitor":
         thr = 1.5 * scene.n / box**2  # fixed density threshold: comparable over time
         spread = {}
-        fig, ax = plt.subplots(1, 2, figsize=(9, 3.4))
+        fig, ax = plt.subplots(1, 3, figsize=(13, 3.4))
         for label, rfs in groups.items():
             n = min(rf.frames.t.shape[0] for rf in rfs)
             t_h = np.asarray(rfs[0].frames.t[:n], float) / PER_HOUR
             step = max(1, int(round(PER_HOUR / (rfs[0].frames.t[1] - rfs[0].frames.t[0]))))
             ks = np.arange(0, n, step)
-            rg = np.array(
+            cs = [
                 [
-                    [
-                        clusters(
-                            np.asarray(rf.frames.r[k], float), box, density_threshold=thr
-                        ).mean_rg
-                        for k in ks
-                    ]
-                    for rf in rfs
+                    clusters(np.asarray(rf.frames.r[k], float), box, density_threshold=thr)
+                    for k in ks
                 ]
+                for rf in rfs
+            ]
+            rg = np.array([[c.mean_rg for c in run] for run in cs])
+            area = np.array([[c.mean_area for c in run] for run in cs])
+            # Lateral spreading shows as cells covering more of the substrate (a smaller
+            # cell-free fraction) and as the densest piles thinning (the 90th percentile
+            # of the local density, which `clusters` has computed already).
+            holes = np.array(
+                [[hole_fraction(np.asarray(rf.frames.r[k], float), box) for k in ks] for rf in rfs]
             )
-            area = np.array(
-                [
-                    [
-                        clusters(
-                            np.asarray(rf.frames.r[k], float), box, density_threshold=thr
-                        ).mean_area
-                        for k in ks
-                    ]
-                    for rf in rfs
-                ]
-            )
+            rho90 = np.array([[float(np.percentile(c.density, 90)) for c in run] for run in cs])
             spread[label or "run"] = {
                 "t_h": t_h[ks].tolist(),
                 "mean_rg": np.nanmean(rg, 0).tolist(),
                 "mean_area": np.nanmean(area, 0).tolist(),
+                "hole_fraction": holes.mean(0).tolist(),
+                "hole_fraction_per_seed": holes.tolist(),
+                "rho90": rho90.mean(0).tolist(),
+                "rho90_per_seed": rho90.tolist(),
             }
             ax[0].plot(t_h[ks], np.nanmean(rg, 0), label=label or "run")
             ax[1].plot(t_h[ks], np.nanmean(area, 0), label=label or "run")
+            ax[2].plot(t_h[ks], holes.mean(0), label=label or "run")
         for step_ in scene.schedule:
             for a in ax:
                 a.axvspan(step_.t_start_h, step_.t_end_h, color="0.85", zorder=0)
         ax[0].set_ylabel("cluster radius of gyration (d0)")
         ax[1].set_ylabel("cluster footprint area (d0²)")
+        ax[2].set_ylabel("cell-free area fraction")
         for a in ax:
             a.set_xlabel("t (h)")
         summary["spread"] = spread

@@ -116,6 +116,24 @@ def test_rock_inhibitor_arrests_compaction_until_wash_out(tmp_path):
     assert "spread" in s and len(s["spread"]["run"]["mean_rg"]) == len(s["spread"]["run"]["t_h"])
     assert (out / "nodule_spread.png").stat().st_size > 5_000
 
+    # Lateral spreading while F* is low (Fig. dev_ROCK), in every seed: the cells re-cover
+    # the substrate (cell-free fraction falls within 4 h of the drop) and the densest piles
+    # thin (90th percentile of the local density falls); after the wash-out the holes
+    # open again. Measured (seeds 0, 1): cell-free 0.362 -> 0.320 and 0.348 -> 0.272 from
+    # 8 to 12 h, then 0.320 -> 0.442 and 0.285 -> 0.452 from 20 to 24 h; rho90 2.14 ->
+    # 1.84 and 1.93 -> 1.74. The bounds are about half the smallest measured change.
+    sp = s["spread"]["run"]
+    th = np.asarray(sp["t_h"])
+    holes, rho90 = np.asarray(sp["hole_fraction_per_seed"]), np.asarray(sp["rho90_per_seed"])
+    assert holes.shape == rho90.shape == (2, th.size)
+
+    def col(a, h):
+        return a[:, np.argmin(np.abs(th - h))]
+
+    assert np.all(col(holes, 12) < col(holes, 8) - 0.02), holes
+    assert np.all(col(rho90, 12) < 0.95 * col(rho90, 8)), rho90
+    assert np.all(col(holes, 24) > col(holes, 20) + 0.05), holes
+
 
 @pytest.mark.slow
 def test_paper_target_force_low_force_layers_keep_sparse_interiors_at_equal_s(tmp_path):
