@@ -77,6 +77,7 @@ from ._params import TIME_UNIT_MIN as TIME_UNIT_MIN
 from ._params import Params as Params
 from ._params import replace_params as replace_params
 from ._params import validate_params as validate_params
+from ._precondition import diagonal_estimate as diagonal_estimate
 from ._rate import KymographError as KymographError
 from ._rate import RateResult as RateResult
 from ._rate import contraction_rate as contraction_rate
