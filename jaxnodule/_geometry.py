@@ -384,7 +384,7 @@ def neighbor_list(
     cov_d2 = jax.lax.bitcast_convert_type(picks[..., m] & ~low, dt)
     coverage = jnp.where(found[..., m], cov_d2, jnp.inf)
 
-    # Edge bands: for each sector edge, the nearest non-witness within angle beta_l of it.
+    # Edge bands: for each sector edge, the nearest non-witness within each band of it.
     # Without them a stale list must assume that any non-witness of a neighbouring sector
     # may have crossed, so its coverage drops to the minimum over three sectors the moment
     # anything moves (measured on the 16 h layer: 50 -> 138 of 400 rows incomplete after a

@@ -172,6 +172,16 @@ def test_diagonal_estimate_tracks_the_hessian_and_lowers_its_condition_number(no
     d = np.asarray(diagonal_estimate(mech)(x, base, links, p, pairs)).reshape(-1)[free]
     ratio = d / np.diag(h)
     assert ratio.min() > 0.5 and ratio.max() < 3.0, (ratio.min(), ratio.max())
+    # The (N, K) neighbour-row form of the soft core (each pair in both rows) gives the
+    # same estimate as the pair list. A core of 0.9 d0 makes pairs overlap here (at
+    # 0.5 d0 none do at this equilibrium), so the soft-core term is really compared.
+    n = x.shape[0]
+    rows = jnp.asarray(np.array([[j for j in range(n) if j != i] for i in range(n)], np.int32))
+    big = p._replace(d_core=0.9)
+    d_pairs = diagonal_estimate(mech)(x, base, links, big, pairs)
+    no_core = diagonal_estimate(mech._replace(repulsion=False))(x, base, links, big, pairs)
+    assert np.sum(np.asarray(d_pairs - no_core)[:, 0] > 0) >= 10
+    np.testing.assert_allclose(diagonal_estimate(mech)(x, base, links, big, rows), d_pairs)
     w = np.linalg.eigvalsh(h)
     wp = np.linalg.eigvalsh(h / np.sqrt(np.outer(d, d)))
     assert w[0] > 0 and wp[-1] / wp[0] < 0.75 * (w[-1] / w[0]), (w[-1] / w[0], wp[-1] / wp[0])
