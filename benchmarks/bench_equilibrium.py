@@ -21,16 +21,24 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxnodule._energy import Mechanisms, energy_fn, pack  # noqa: E402
-from jaxnodule._equilibrium import equilibrate  # noqa: E402
-from jaxnodule._init import boundary_mask, random_packing  # noqa: E402
-from jaxnodule._minimise import FIRE, LBFGS, NewtonCG  # noqa: E402
-from jaxnodule._params import Params  # noqa: E402
-from jaxnodule._state import Particles, make_links  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402  # noqa: E402  # noqa: E402  # noqa: E402
+    FIRE,
+    LBFGS,
+    Mechanisms,
+    NewtonCG,
+    Params,  # noqa: E402
+    Particles,
+    boundary_mask,
+    energy_fn,
+    equilibrate,  # noqa: E402
+    make_links,
+    pack,
+    random_packing,
+)
 
 
 def layer(seed=0, n=400, box=20.0):
-    from jaxnodule._geometry import delaunay_pairs
+    from jaxnodule.internal import delaunay_pairs
 
     r = random_packing(n, box, 0.8, seed)
     pairs = delaunay_pairs(jnp.asarray(r), 2.0)

@@ -16,7 +16,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxnodule._geometry import (  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
     cell_grid,
     delaunay_mask,
     delaunay_pairs,

@@ -28,7 +28,7 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
-from jaxnodule._simulate import SimConfig, _build, _equilibrate, initial_carry, make_grid  # noqa: E402
+from jaxnodule.internal import SimConfig, _build, _equilibrate, initial_carry, make_grid  # noqa: E402
 
 
 def late_state(seed: int = 0):

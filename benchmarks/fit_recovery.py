@@ -45,8 +45,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 import continuum  # noqa: E402
-from jaxnodule import _fit as F  # noqa: E402
-from jaxnodule._kymograph import continuum_kymograph  # noqa: E402
+from jaxnodule import internal as F  # noqa: E402
+from jaxnodule.internal import continuum_kymograph  # noqa: E402
 
 continuum.limit_blas_threads(1)
 

@@ -36,7 +36,7 @@ import jax.numpy as jnp  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
-from jaxnodule import _simulate as sim  # noqa: E402
+from jaxnodule import internal as sim  # noqa: E402
 
 M = jn.Mechanisms
 VARIANTS = {

@@ -27,9 +27,12 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
-from jaxnodule._fit import rate_data  # noqa: E402
-from jaxnodule._particle_fit import fit_particle, particle_rates  # noqa: E402
-from jaxnodule._particle_grad import PatchSetup  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
+    PatchSetup,  # noqa: E402
+    fit_particle,
+    particle_rates,
+    rate_data,  # noqa: E402
+)
 
 TRUE = {"F_star": 2.0, "alpha": 0.1, "C": 1 / 6}
 CONDITIONS = {

@@ -29,7 +29,7 @@ import jax  # noqa: E402
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
-from jaxnodule._particle_grad import (  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
     PatchSetup,
     finite_difference_gradient,
     rate_and_gradient,

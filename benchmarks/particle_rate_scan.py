@@ -18,7 +18,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxnodule._particle_grad import PatchSetup, rates_and_gradients  # noqa: E402
+from jaxnodule.internal import PatchSetup, rates_and_gradients  # noqa: E402
 
 
 def main(argv=None) -> None:

@@ -29,7 +29,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
-from jaxnodule._clusters import clusters  # noqa: E402
+from jaxnodule.internal import clusters  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DOCS = os.path.join(HERE, "..", "docs")

@@ -4,8 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import Delaunay
 
-from jaxnodule._init import boundary_mask, random_packing
-from jaxnodule._state import Particles, make_links
+from jaxnodule.internal import Particles, boundary_mask, make_links, random_packing
 
 
 def scipy_pairs(r, d_max):

@@ -45,9 +45,9 @@ def _n_maps() -> int:
 def _bounded_compiled_code():
     yield
     if _n_maps() > _MAP_LIMIT:
-        from jaxnodule import _api
+        from jaxnodule.internal import _jitted
 
-        _api._jitted.cache_clear()
+        _jitted.cache_clear()
         jax.clear_caches()
         gc.collect()
 

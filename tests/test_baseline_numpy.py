@@ -1,4 +1,4 @@
-"""The plain NumPy/SciPy baseline (benchmarks/baseline_numpy.py) implements the same model.
+"""The plain NumPy/SciPy baseline (jaxnodule.internal.baseline_numpy) implements the same model.
 
 Checks: the hand-written gradient against central finite differences and against
 ``jax.grad`` of :func:`jaxnodule.energy_fn`; the equilibrium residual; the rules against
@@ -8,23 +8,15 @@ of a short run.
 
 from __future__ import annotations
 
-import importlib.util
-import pathlib
-import sys
-
 import numpy as np
 import pytest
-
-_PATH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "baseline_numpy.py"
 
 
 @pytest.fixture(scope="module")
 def bl():
-    spec = importlib.util.spec_from_file_location("baseline_numpy", _PATH)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses resolve annotations through sys.modules
-    spec.loader.exec_module(mod)
-    return mod
+    from jaxnodule.internal import baseline_numpy
+
+    return baseline_numpy
 
 
 def _random_state(bl, seed=3):
@@ -162,7 +154,7 @@ def test_rules_match_jax(bl):
     import jax.numpy as jnp
 
     import jaxnodule as jn
-    from jaxnodule._simulate import adapt_rest_lengths, drift_anchors
+    from jaxnodule.internal import adapt_rest_lengths, drift_anchors
 
     rng = np.random.default_rng(0)
     p = bl.as_param_dict()

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from jaxnodule._clusters import (
+from jaxnodule.internal import (
     _components,
     _disc_box_area,
     _pairs,

@@ -5,7 +5,7 @@ import pathlib
 
 import pytest
 
-from continuum._cli import main
+from jaxnodule.internal import dispersion_main as main
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

@@ -18,9 +18,15 @@ from hypothesis import strategies as st
 from test_scene import _doc  # noqa: E402
 
 import continuum
-from jaxnodule import _run
-from jaxnodule._continuum_scene import ContinuumScene
-from jaxnodule._scene import SceneError, list_scenes, load_scene, loads_scene, scene_to_toml
+from jaxnodule.internal import (
+    ContinuumScene,
+    SceneError,
+    list_scenes,
+    load_scene,
+    loads_scene,
+    run_main,
+    scene_to_toml,
+)
 
 REDUCED = """
 [scene]
@@ -57,7 +63,7 @@ def test_builtin_dispersion_scene_is_listed_and_round_trips():
 def test_reduced_dispersion_scene_from_the_cli(tmp_path):
     path = tmp_path / "d.toml"
     path.write_text(REDUCED)
-    rc = _run.main([str(path), "--out", str(tmp_path / "out"), "--quiet"])
+    rc = run_main([str(path), "--out", str(tmp_path / "out"), "--quiet"])
     assert rc == 0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert (tmp_path / "out" / "dispersion.png").stat().st_size > 1000
@@ -81,7 +87,7 @@ def test_a_failing_check_returns_nonzero(tmp_path):
     # a tolerance below the solver's rtol cannot be met: the run reports FAILED and exit 1
     path = tmp_path / "d.toml"
     path.write_text(REDUCED.replace("tolerance = 1e-6", "tolerance = 1e-15"))
-    rc = _run.main([str(path), "--out", str(tmp_path / "out"), "--quiet"])
+    rc = run_main([str(path), "--out", str(tmp_path / "out"), "--quiet"])
     assert rc == 1
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["passed"] is False
 
@@ -89,7 +95,7 @@ def test_a_failing_check_returns_nonzero(tmp_path):
 def test_set_overrides_a_parameter(tmp_path):
     path = tmp_path / "d.toml"
     path.write_text(REDUCED.replace("q = [0.05, 1.0, 20.0]", "q = [20.0]"))
-    rc = _run.main([str(path), "--out", str(tmp_path / "o"), "--quiet", "--set", "E=20"])
+    rc = run_main([str(path), "--out", str(tmp_path / "o"), "--quiet", "--set", "E=20"])
     assert rc == 0
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert s["params"]["E"] == 20.0
@@ -123,7 +129,7 @@ def test_invalid_continuum_scenes_name_the_key(edit, match):
 
 def test_particle_options_are_refused_for_the_continuum_scene():
     with pytest.raises(SceneError, match="--t-end.*do not apply"):
-        _run.main(["dispersion", "--t-end", "2", "--quiet"])
+        run_main(["dispersion", "--t-end", "2", "--quiet"])
 
 
 _LEAF = st.one_of(
@@ -159,7 +165,7 @@ def test_fuzz_continuum_scene_raises_only_scene_errors(table, key, value):
 
 def test_float32_dispersion_error_is_measured(tmp_path):
     """float32 runs at rtol 1e-4; its error against the semi-discrete rates is bounded."""
-    rc = _run.main([_reduced(tmp_path), "--float32", "--quiet", "--out", str(tmp_path / "o")])
+    rc = run_main([_reduced(tmp_path), "--float32", "--quiet", "--out", str(tmp_path / "o")])
     assert rc == 0
     out = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert out["dtype"] == "float32" and out["rtol"] == 1e-4

@@ -6,10 +6,17 @@ import numpy as np
 import pytest
 from _layers import small_layer
 
-from jaxnodule._energy import Mechanisms, energy_fn, forces_and_torques, pack
-from jaxnodule._equilibrium import equilibrate
-from jaxnodule._minimise import FIRE, LBFGS, NewtonCG
-from jaxnodule._params import Params
+from jaxnodule.internal import (
+    FIRE,
+    LBFGS,
+    Mechanisms,
+    NewtonCG,
+    Params,
+    energy_fn,
+    equilibrate,
+    forces_and_torques,
+    pack,
+)
 
 MECH = Mechanisms(repulsion=False)
 
@@ -122,7 +129,7 @@ def test_implicit_gradient_wrt_rest_lengths_and_anchors(layer):
 def nodule_layer():
     """The small layer with a contracted disc (rest lengths halved inside r < 2.5, all
     soft-core pairs listed): a dense, stiff nodule next to a sparse layer."""
-    from jaxnodule._energy import Pairs
+    from jaxnodule.internal import Pairs
 
     particles, links = small_layer(seed=3)
     r = np.asarray(particles.r)
@@ -159,7 +166,7 @@ def test_diagonal_estimate_tracks_the_hessian_and_lowers_its_condition_number(no
     1.0–1.8: it counts each link's full k where one direction sees k n_x² plus a smaller
     geometric part), and scaling by it lowers the condition number of the free-particle
     Hessian by more than 25 % (measured 16.5 -> 10.6)."""
-    from jaxnodule._precondition import diagonal_estimate
+    from jaxnodule.internal import diagonal_estimate
 
     particles, links, pairs = nodule_layer
     p, mech = Params(), Mechanisms()

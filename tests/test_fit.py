@@ -18,8 +18,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import continuum
-from jaxnodule import _fit as F
-from jaxnodule._fit_cli import main as fit_main
+from jaxnodule import internal as F
+from jaxnodule.internal import fit_main as fit_main
 
 continuum.limit_blas_threads(1)
 

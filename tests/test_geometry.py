@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from jaxnodule._geometry import (
+from jaxnodule.internal import (
     cell_grid,
     delaunay_mask,
     delaunay_pairs,
@@ -161,7 +161,7 @@ def test_cell_overflow_flag(batch):
 
 
 def _flags(nbrs):
-    from jaxnodule._geometry import DelaunayMask
+    from jaxnodule.internal import DelaunayMask
 
     f = jnp.array(False)
     return DelaunayMask(None, None, None, f, f, nbrs.cell_overflow, nbrs.out_of_grid)
@@ -260,7 +260,7 @@ def test_stale_coverage_bound_holds_and_stays_sharp(batch, grid):
     it does not collapse for tiny moves: at 1e-6 d0 it keeps > 97 % of the fresh coverage
     (summed over finite sectors). The three-sector minimum alone, the bound before the
     edge bands, keeps 0.886 on this layer; the edge bands keep 0.994."""
-    from jaxnodule._geometry import _known_region, _stale_coverage
+    from jaxnodule.internal import _known_region, _stale_coverage
 
     p0 = batch[14]
     nbrs = nl_fn(jnp.asarray(p0), grid)
@@ -284,7 +284,7 @@ def test_stale_coverage_sees_a_non_witness_cross_a_sector_edge():
     particle 0 carries it into sector 0. The bound must drop to ≤ |q| = 1 there, where
     "fresh coverage minus 2 delta" would still claim 2 - 2 delta; sector 3, far from q,
     keeps its fresh coverage minus 2 delta."""
-    from jaxnodule._geometry import _known_region, _stale_coverage
+    from jaxnodule.internal import _known_region, _stale_coverage
 
     def at(rho, deg):
         a = np.deg2rad(deg)

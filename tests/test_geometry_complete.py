@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from _layers import scipy_pairs
 
-from jaxnodule._geometry import cell_grid, delaunay_mask, neighbor_list, voronoi_candidates
+from jaxnodule.internal import cell_grid, delaunay_mask, neighbor_list, voronoi_candidates
 
 D_MAX = 2.0
 

@@ -5,9 +5,7 @@ import pytest
 from _layers import scipy_pairs
 
 from jaxnodule import Mechanisms, PackingError, Params, forces_and_torques, init_state, pack
-from jaxnodule._energy import energy_fn
-from jaxnodule._init import RSA_JAMMING_COVERAGE, random_packing
-from jaxnodule._state import default_capacity
+from jaxnodule.internal import RSA_JAMMING_COVERAGE, default_capacity, energy_fn, random_packing
 
 
 def test_packing_respects_d_min_box_and_seed():

@@ -8,15 +8,17 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from jaxnodule._kymograph import (
+from jaxnodule.internal import (
     META_KEY,
     Kymograph,
+    KymographError,
     continuum_kymograph,
+    contraction_rate,
     line_density,
     particle_kymograph,
+    read_kymograph_image,
     save_kymograph,
 )
-from jaxnodule._rate import KymographError, contraction_rate, read_kymograph_image
 
 
 def _lattice(n=20, spacing=1.0):

@@ -5,15 +5,17 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnodule._energy import (
+from jaxnodule.internal import (
+    Links,
     Mechanisms,
+    Params,
+    Particles,
     energy_fn,
     forces_and_torques,
     link_tension,
+    make_links,
     pack,
 )
-from jaxnodule._params import Params
-from jaxnodule._state import Links, Particles, make_links
 
 NO_SUBSTRATE = Mechanisms(substrate=False, repulsion=False)
 

@@ -13,7 +13,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxnodule._run import main as run_main
+from jaxnodule.internal import run_main as run_main
 
 SMALL = ["--n", "100", "--box", "10", "--seeds", "0,1", "--leap-tau", "0.5", "--quiet"]
 
@@ -142,7 +142,7 @@ def test_paper_target_force_low_force_layers_keep_sparse_interiors_at_equal_s(tm
     for F* > F0 nearly every cell sits in a strand or nodule next to a hole. Measured at
     N = 400 (docs/scenes.md): interior fraction 0.24 against 0.02 at S = 3.85; here
     (N = 100, seeds 0 and 1, 60 h) measured 0.62 against 0.31 at S = 1.7."""
-    from jaxnodule._scene import _scene_dir
+    from jaxnodule.internal import _scene_dir
 
     text = _scene_dir().joinpath("paper_target_force.toml").read_text(encoding="utf-8")
     assert "F_star = [4.0, 2.0, 1.0, 0.5]" in text

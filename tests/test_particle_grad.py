@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from jaxnodule import Mechanisms
-from jaxnodule._particle_grad import (
+from jaxnodule.internal import (
     PatchSetup,
     finite_difference_gradient,
     patch_rate,
@@ -93,8 +93,7 @@ def test_score_has_mean_zero_and_estimator_matches_crn_differences():
 
 
 def test_particle_route_fit_moves_a_far_start_toward_the_truth():
-    from jaxnodule._fit import FitError, fit, rate_data
-    from jaxnodule._particle_fit import fit_particle, particle_rates
+    from jaxnodule.internal import FitError, fit, fit_particle, particle_rates, rate_data
 
     seeds = range(4)
     proto = rate_data(["control"], [1.0], [1.0])
@@ -151,8 +150,7 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
 
 
 def test_multistart_points_and_bad_fit_options():
-    from jaxnodule._fit import FitError, rate_data
-    from jaxnodule._particle_fit import _halton, fit_particle
+    from jaxnodule.internal import FitError, _halton, fit_particle, rate_data
 
     # van der Corput: base 2 → 1/2, 1/4, 3/4, 1/8; base 3 → 1/3, 2/3, 1/9
     assert [_halton(k, 2) for k in (1, 2, 3, 4)] == [0.5, 0.25, 0.75, 0.125]

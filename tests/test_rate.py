@@ -12,8 +12,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from PIL import Image
 
-from jaxnodule._kymograph import Kymograph
-from jaxnodule._rate import (
+from jaxnodule.internal import (
+    Kymograph,
     KymographError,
     contraction_rate,
     otsu_threshold,
@@ -21,7 +21,7 @@ from jaxnodule._rate import (
     soft_contraction_rate,
     soft_extent,
 )
-from jaxnodule._rate_cli import main as rate_main
+from jaxnodule.internal import rate_main as rate_main
 
 PX_UM = 2.0  # pixel size
 DT_MIN = 12.0  # frame interval: 51 frames over 10 h

@@ -15,9 +15,8 @@ import time
 import numpy as np
 import pytest
 
-from jaxnodule._output import read_run
-from jaxnodule._run import main as run_main
-from jaxnodule._simulate import Frames
+from jaxnodule.internal import Frames, read_run
+from jaxnodule.internal import run_main as run_main
 
 ARGS = ["small", "--t-end", "4", "--chunk-frames", "1", "--quiet"]
 TOTAL = 25  # 4 h at 10 min
@@ -98,7 +97,7 @@ def test_run_file_is_self_describing(reference):
 
 def test_resume_of_a_complete_file_does_nothing(reference, tmp_path, capsys):
     path = tmp_path / "copy.npz"
-    from jaxnodule._output import write_run
+    from jaxnodule.internal import write_run
 
     write_run(str(path), reference.meta, reference.frames, reference.fixed, reference.carry_leaves)
     assert run_main(["--resume", str(path)]) == 0

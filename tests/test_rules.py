@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from jaxnodule import Mechanisms, Params, simulate
-from jaxnodule._simulate import SimConfig, SimulationError
-from jaxnodule._state import Particles, State, make_links
+from jaxnodule.internal import Particles, SimConfig, SimulationError, State, make_links
 
 Z = 4.0
 QUIET = Mechanisms(

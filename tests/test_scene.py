@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxnodule import FIRE, LBFGS, Mechanisms, NewtonCG, Params
-from jaxnodule._scene import (
+from jaxnodule.internal import (
     SUMMARIES,
     Scene,
     SceneError,

@@ -33,7 +33,7 @@ import pytest
 from jax.extend.core import Literal
 
 import jaxnodule as jn
-from jaxnodule import _simulate as sim
+from jaxnodule import internal as sim
 
 N, BOX = 16, 4.0
 
@@ -444,7 +444,7 @@ def test_parameter_values_do_not_change_the_energy_or_recompile(layer):
 def test_simulate_passes_parameters_as_arrays_of_the_state_dtype(layer):
     # what simulate() hands to the jitted loop: same avals for any values, never
     # weak-typed Python scalars (those would be baked in or change the cache key)
-    from jaxnodule._api import _as_dtype
+    from jaxnodule.internal import _as_dtype
 
     state, _ = layer
     a = _as_dtype(jn.Params(), state)

@@ -73,8 +73,7 @@ def test_ensemble_via_vmap_matches_individual_runs():
 def test_linked_lookup_by_sorted_keys_matches_all_pairs_comparison():
     """`_linked` (sort + binary search, O((E + M) log M)) against the O(E M) comparison,
     with links stored in either orientation and inactive slots holding stale pairs."""
-    from jaxnodule._simulate import _linked
-    from jaxnodule._state import Links
+    from jaxnodule.internal import Links, _linked
 
     rng = np.random.default_rng(3)
     n, m, e = 60, 90, 200

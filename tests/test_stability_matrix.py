@@ -35,7 +35,7 @@ import pytest
 
 import continuum as cm
 import jaxnodule as jn
-from jaxnodule._simulate import SimulationError, check_status
+from jaxnodule.internal import SimulationError, check_status
 
 BASE = jn.Params()
 T_END = 3.0

@@ -12,7 +12,7 @@ def _run(argv: list[str]) -> int:
 
 
 def _dispersion(argv: list[str]) -> int:
-    from continuum._cli import main as dispersion_main
+    from ._dispersion import main as dispersion_main
 
     return dispersion_main(argv)
 
@@ -20,7 +20,7 @@ def _dispersion(argv: list[str]) -> int:
 def _scenes(argv: list[str]) -> int:
     import argparse
 
-    from ._scene import list_scenes, load_scene, scene_to_toml
+    from .._scenes import list_scenes, load_scene, scene_to_toml
 
     ap = argparse.ArgumentParser(
         prog="jaxnodule scenes", description="List the built-in scenes, or show one as TOML."
@@ -45,13 +45,13 @@ def _bench(argv: list[str]) -> int:
 
 
 def _fit(argv: list[str]) -> int:
-    from ._fit_cli import main as fit_main
+    from ._fit import main as fit_main
 
     return fit_main(argv)
 
 
 def _rate(argv: list[str]) -> int:
-    from ._rate_cli import main as rate_main
+    from ._rate import main as rate_main
 
     return rate_main(argv)
 

@@ -148,7 +148,7 @@ def init_state(
         ValueError: if a parameter is invalid or the capacity is too small for the
             initial links.
     """
-    from ._geometry import delaunay_pairs, raise_on_overflow
+    from .._geometry import delaunay_pairs, raise_on_overflow
 
     validate_params(params)
     dtype = dtype or jnp.zeros(()).dtype

@@ -7,7 +7,7 @@ import json
 import math
 from pathlib import Path
 
-from ._fit import FitError
+from .._fit import FitError
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 
@@ -125,7 +125,7 @@ def parse_assignments(items: list[str], option: str) -> dict[str, float]:
 
 def load_inputs(paths, *, pixel_size_um=None, frame_interval_min=None, dark=None):
     """CSV files and kymograph images -> one RateData."""
-    from ._fit import concat_rate_data, rates_from_images, read_rates_csv
+    from .._fit import concat_rate_data, rates_from_images, read_rates_csv
 
     datasets, images = [], []
     for p in paths:
@@ -146,7 +146,7 @@ def load_inputs(paths, *, pixel_size_um=None, frame_interval_min=None, dark=None
 
 
 def _setup(args):
-    from ._fit import ContinuumSetup
+    from .._fit import ContinuumSetup
 
     kw = {}
     if args.n_cells is not None:
@@ -177,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from ._fit import fit
+    from .._fit import fit
 
     init = parse_assignments(args.init, "--init")
     fixed = parse_assignments(args.fix, "--fix")

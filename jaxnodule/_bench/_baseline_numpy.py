@@ -29,8 +29,8 @@ The random numbers come from NumPy's PCG64, so a run is statistically, not bitwi
 to a JAX run. The initial state is taken from :func:`jaxnodule.init_state` (the only use
 of JAX, once, before the clock starts) so both codes start from the identical layer.
 
-Run:  python benchmarks/baseline_numpy.py --t-end 6        (1 h simulated)
-      python benchmarks/baseline_numpy.py                  (default scene, 16 h = 96 units)
+Run:  python -m jaxnodule._bench._baseline_numpy --t-end 6        (1 h simulated)
+      python -m jaxnodule._bench._baseline_numpy                  (default scene, 16 h = 96 units)
 """
 
 from __future__ import annotations

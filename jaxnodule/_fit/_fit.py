@@ -49,7 +49,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._params import D0_UM, PER_HOUR, Params
+from .._core import D0_UM, PER_HOUR, Params
 
 __all__ = [
     "FitError",
@@ -442,7 +442,7 @@ def rates_from_images(
     Raises:
         FitError: for unreadable images, failed measurements or bad overrides.
     """
-    from ._rate import KymographError, contraction_rate, read_kymograph_image
+    from .._observables import KymographError, contraction_rate, read_kymograph_image
 
     paths = [paths] if isinstance(paths, (str, Path)) else list(paths)
     if not paths:
@@ -711,7 +711,7 @@ def _frame_times_units(t0_h, t1_h, setup):
 
 
 def _rate_one(values, width_um, t0_h, t1_h, setup: ContinuumSetup, adjoint):
-    from ._rate import soft_contraction_rate
+    from .._observables import soft_contraction_rate
 
     ts = _frame_times_units(t0_h, t1_h, setup)
     sol, x, _ = _solve_one(values, width_um, t1_h, ts, setup, adjoint)

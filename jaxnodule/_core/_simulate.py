@@ -38,11 +38,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
+from ._density import density_std
 from ._energy import Mechanisms, Pairs, link_tension, pack
 from ._equilibrium import equilibrate
-from ._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
 from ._minimise import NewtonCG
-from ._observables import density_std
 from ._params import Params
 from ._state import Links, State
 

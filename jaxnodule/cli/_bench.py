@@ -2,35 +2,30 @@
 
 Prints compile time, wall time, events/s, time per equilibrium solve and per
 energy+gradient evaluation for exact mode and the leap settings, and the same numbers for
-the plain NumPy/SciPy implementation of the same model (``benchmarks/baseline_numpy.py``,
-which needs scipy and a source checkout), with the ratios. Every number comes from this
+the plain NumPy/SciPy implementation of the same model (``jaxnodule/_bench/_baseline_numpy.py``,
+which needs scipy), with the ratios. Every number comes from this
 run; the machine is shared, so read the ratios.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
-import os
 import statistics
 import sys
 import time
 
 
 def _baseline_module():
-    here = os.path.dirname(os.path.abspath(__file__))
-    path = os.path.join(here, "..", "benchmarks", "baseline_numpy.py")
-    if not os.path.exists(path):
+    """The NumPy/SciPy reference implementation, shipped in the package (needs scipy)."""
+    try:
+        from .._bench import _baseline_numpy
+    except ImportError as exc:  # scipy is a test/bench extra, not a core dependency
         raise RuntimeError(
-            "the NumPy/SciPy baseline lives in benchmarks/baseline_numpy.py of a source "
-            "checkout; run `jaxnodule bench --no-baseline` or install from the repository"
-        )
-    spec = importlib.util.spec_from_file_location("_jn_baseline_numpy", path)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up here
-    spec.loader.exec_module(mod)
-    return mod
+            f"the NumPy/SciPy baseline needs scipy ({exc}); install it with "
+            "`pip install scipy` or run `jaxnodule bench --no-baseline`"
+        ) from exc
+    return _baseline_numpy
 
 
 def build_parser():
@@ -59,11 +54,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
 
-    from ._api import simulate
-    from ._energy import energy_fn, pack
-    from ._init import init_state
-    from ._params import PER_HOUR, Params
-    from ._simulate import SimConfig
+    from .._core import PER_HOUR, Params, SimConfig, energy_fn, init_state, pack, simulate
 
     p = Params()
     t_end = args.hours * PER_HOUR
@@ -98,7 +89,7 @@ def main(argv=None) -> int:
     # one energy+gradient evaluation at the final state of the exact run (median of 50)
     st = tr.final.state
     e = energy_fn(SimConfig().mechanisms)
-    from ._simulate import _PAIR_MARGIN, repulsion_pairs
+    from .._core import _PAIR_MARGIN, repulsion_pairs
 
     cap = SimConfig().pair_capacity * args.n
     nb, _ = repulsion_pairs(st.particles.r, tr.final.nbrs.idx, p.d_core + 2 * _PAIR_MARGIN, cap)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._params import PARAM_NAMES
+from continuum import PARAM_NAMES
 
 __all__ = ["main", "build_parser"]
 
@@ -51,19 +51,6 @@ def _parse_sets(ap, items):
     return out
 
 
-def plot_dispersion(ax, qa, sp_a, sm_a, qn, sp_n, sm_n, numeric_label="numeric"):
-    """Log-log |s±(q)|: analytic curves (qa, sp_a, sm_a) and measured points (qn, ...)."""
-    import numpy as np
-
-    pos = sp_a > 0
-    ax.loglog(qa[pos], sp_a[pos], "C0-", label=r"$s_+$ analytic")
-    if np.any(~pos):
-        ax.loglog(qa[~pos], -sp_a[~pos], "C0:", label=r"$-s_+$ analytic ($s_+<0$)")
-    ax.loglog(qa, -sm_a, "C1-", label=r"$-s_-$ analytic")
-    ax.loglog(qn, np.abs(sp_n), "C0o", mfc="none", label=rf"$|s_+|$ {numeric_label}")
-    ax.loglog(qn, -sm_n, "C1s", mfc="none", label=rf"$-s_-$ {numeric_label}")
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point. Returns 0 on success, 2 on invalid parameter values."""
     ap = build_parser()
@@ -73,16 +60,14 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
-    from ._dispersion import dispersion_relation
-    from ._growth import measure_growth_rates
-    from ._params import MaxwellParams
-    from ._threads import limit_blas_threads
+    from continuum import (
+        MaxwellParams,
+        dispersion_relation,
+        limit_blas_threads,
+        measure_growth_rates,
+    )
 
     limit_blas_threads(1)
     try:
@@ -107,15 +92,17 @@ def main(argv: list[str] | None = None) -> int:
     for row in zip(qn, sp_c, sp_n, sm_c, sm_n, strict=True):
         print(" ".join(f"{v:>14.6e}" if i else f"{v:>10.3e}" for i, v in enumerate(row)))
 
-    fig, ax = plt.subplots(figsize=(6, 4.2))
-    plot_dispersion(ax, qa, sp_a, sm_a, qn, sp_n, sm_n)
-    ax.set_xlabel("wavenumber q")
-    ax.set_ylabel("|growth rate|")
-    ax.set_title("Maxwell fluid: " + desc, fontsize=8)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=120)
-    plt.close(fig)
+    from .._plot import save_dispersion_figure
+
+    save_dispersion_figure(
+        args.out,
+        (qa, sp_a, sm_a),
+        (qn, sp_n, sm_n),
+        title="Maxwell fluid: " + desc,
+        xlabel="wavenumber q",
+        ylabel="|growth rate|",
+        title_size=8,
+    )
     print(f"# wrote {args.out}")
     return 0
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._params import Params
+from .._core import Params
 from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
 
 __all__ = ["ParticleFitResult", "fit_particle", "particle_rates"]

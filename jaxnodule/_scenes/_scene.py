@@ -46,11 +46,19 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     except ModuleNotFoundError:
         tomllib = None  # type: ignore[assignment]
 
-from ._energy import Mechanisms
-from ._init import RSA_JAMMING_COVERAGE
-from ._minimise import FIRE, LBFGS, NewtonCG
-from ._params import _RANGES, PER_HOUR, TIME_UNIT_MIN, Params, validate_params
-from ._simulate import SimConfig
+from .._core import (
+    _RANGES,
+    FIRE,
+    LBFGS,
+    PER_HOUR,
+    RSA_JAMMING_COVERAGE,
+    TIME_UNIT_MIN,
+    Mechanisms,
+    NewtonCG,
+    Params,
+    SimConfig,
+    validate_params,
+)
 
 __all__ = [
     "SUMMARIES",

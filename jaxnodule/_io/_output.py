@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._simulate import Frames
+from .._core import Frames
 
 FORMAT = "jaxnodule-run/1"
 

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.special import erf
 
-from ._params import D0_UM, PER_HOUR
+from .._core import D0_UM, PER_HOUR
 
 #: Key of the embedded metadata (PNG text chunk; JSON object in the TIFF description).
 META_KEY = "jaxnodule_kymograph"

@@ -29,15 +29,9 @@ import os
 
 import numpy as np
 
-from ._clusters import (
-    characteristic_spacing,
-    clusters,
-    edge_contrast,
-    hole_fraction,
-    rim_stats,
-)
-from ._output import read_run
-from ._params import PER_HOUR
+from .._core import PER_HOUR
+from .._io import read_run
+from .._observables import characteristic_spacing, clusters, edge_contrast, hole_fraction, rim_stats
 
 S_LEVEL = 1.5  # "patterned": S of 1.5 (the initial RSA layer has S ≈ 0.8)
 
@@ -251,8 +245,12 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
         figs.append(("nodule_spread.png", fig))
     kymos = []
     for li, line in enumerate(scene.output.kymograph_lines):
-        from ._kymograph import particle_kymograph, save_kymograph
-        from ._rate import KymographError, contraction_rate
+        from .._observables import (
+            KymographError,
+            contraction_rate,
+            particle_kymograph,
+            save_kymograph,
+        )
 
         for label, rfs in groups.items():
             rf = rfs[0]

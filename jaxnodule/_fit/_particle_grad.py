@@ -43,10 +43,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._energy import Mechanisms
-from ._init import init_state
-from ._params import PER_HOUR, Params
-from ._simulate import SimConfig, SimulationError, check_status, initial_carry, run_frames
+from .._core import (
+    PER_HOUR,
+    Mechanisms,
+    Params,
+    SimConfig,
+    SimulationError,
+    check_status,
+    init_state,
+    initial_carry,
+    run_frames,
+)
 
 __all__ = [
     "FITTABLE",

@@ -1,0 +1,1 @@
+"""The plain NumPy/SciPy reference implementation of the model, shipped for ``jaxnodule bench``."""

@@ -1,0 +1,31 @@
+"""TODO docstring."""
+
+from ._clusters import ClusterStats as ClusterStats
+from ._clusters import RimStats as RimStats
+from ._clusters import _components as _components
+from ._clusters import _disc_box_area as _disc_box_area
+from ._clusters import _pairs as _pairs
+from ._clusters import characteristic_spacing as characteristic_spacing
+from ._clusters import clusters as clusters
+from ._clusters import edge_contrast as edge_contrast
+from ._clusters import hole_areas as hole_areas
+from ._clusters import hole_fraction as hole_fraction
+from ._clusters import hole_mask as hole_mask
+from ._clusters import local_density as local_density
+from ._clusters import rim_stats as rim_stats
+from ._clusters import structure_factor as structure_factor
+from ._clusters import summarize as summarize
+from ._clusters import summarize_series as summarize_series
+from ._kymograph import META_KEY as META_KEY
+from ._kymograph import Kymograph as Kymograph
+from ._kymograph import continuum_kymograph as continuum_kymograph
+from ._kymograph import line_density as line_density
+from ._kymograph import particle_kymograph as particle_kymograph
+from ._kymograph import save_kymograph as save_kymograph
+from ._rate import KymographError as KymographError
+from ._rate import RateResult as RateResult
+from ._rate import contraction_rate as contraction_rate
+from ._rate import otsu_threshold as otsu_threshold
+from ._rate import read_kymograph_image as read_kymograph_image
+from ._rate import soft_contraction_rate as soft_contraction_rate
+from ._rate import soft_extent as soft_extent

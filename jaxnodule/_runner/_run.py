@@ -1,0 +1,222 @@
+"""The scene runner: one (scene point, seed) run to an incremental file, and a whole scan.
+
+Output is written after every chunk of frames, atomically (:func:`jaxnodule.internal.write_run`),
+so an interrupted run (Ctrl-C, SIGTERM, a killed process) keeps every finished chunk in a
+readable file, and ``jaxnodule run --resume FILE`` continues it bit for bit. This module
+parses no argv: :mod:`jaxnodule.cli` does.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+
+from .._core import PER_HOUR
+
+
+def _progress(done_h: float, total_h: float, t0: float, extra: str = "") -> None:
+    width = 30
+    frac = 0.0 if total_h <= 0 else min(done_h / total_h, 1.0)
+    bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
+    sys.stderr.write(f"\r[{bar}] {done_h:5.1f}/{total_h:.1f} h  {time.time() - t0:6.1f} s  {extra}")
+    sys.stderr.flush()
+
+
+class Interrupted(KeyboardInterrupt):
+    pass
+
+
+def on_sigterm(signum, frame):  # noqa: ARG001
+    raise Interrupted()
+
+
+def output_paths(scene, runs, out_arg):
+    """One output path per (label, seed) run."""
+    single = len(runs) == 1
+    if single:
+        if out_arg is None:
+            out_arg = "out/run.npz" if scene.name == "default" else f"out/{scene.name}.npz"
+        return [out_arg if out_arg.endswith(".npz") else out_arg + ".npz"]
+    folder = out_arg or f"out/{scene.name}"
+    folder = folder[:-4] if folder.endswith(".npz") else folder
+    return [
+        os.path.join(folder, f"{(label or 'run').replace('=', '').replace(',', '_')}_seed{s}.npz")
+        for label, s in runs
+    ]
+
+
+def is_complete(path: str) -> bool:
+    from .._io import read_run
+
+    try:
+        return bool(read_run(path).meta.get("complete"))
+    except ValueError:
+        return False
+
+
+def run_one(
+    sub,
+    seed: int,
+    out: str,
+    *,
+    label: str = "",
+    chunk_frames: int = 8,
+    quiet: bool = False,
+    resume_file=None,
+) -> dict:
+    """Run one (scene, seed) to ``out``, writing after every chunk. Returns a summary."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .._core import Frames, carry_treedef, init_state, simulate
+    from .._io import write_run
+    from .._plot import save_final_png
+    from .._scenes import scene_to_toml, schedule_segments, sim_config, t_end_units
+    from .._version import __version__
+
+    dtype = jnp.float32 if sub.numerics.dtype == "float32" else jnp.float64
+    config = sim_config(sub)._replace(leap_tau=sub.numerics.leap_tau)
+    t_end = t_end_units(sub)
+    state = init_state(seed, sub.n, sub.box, sub.params, dtype=dtype)
+    schedule = [(t0 * PER_HOUR, p) for t0, _, p in schedule_segments(sub)[1:]]
+    fixed = np.asarray(state.particles.fixed)
+    meta = {
+        "version": __version__,
+        "scene_toml": scene_to_toml(sub),
+        "scene": sub.name,
+        "label": label,
+        "seed": seed,
+        "n": sub.n,
+        "box": sub.box,
+        "t_end_hours": sub.output.t_end_h,
+        "dtype": sub.numerics.dtype,
+        "leap_tau": sub.numerics.leap_tau,
+        "chunk_frames": chunk_frames,
+        "params": {k: float(v) for k, v in sub.params._asdict().items()},
+        "units": {"length": "d0 = 10 um", "time": "1/B = 10 min", "force": "F0"},
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "jaxlib": getattr(__import__("jaxlib"), "__version__", "?"),
+        "devices": [str(d) for d in jax.devices()],
+    }
+    resume = None
+    chunks: list = []
+    wall_before = 0.0
+    if resume_file is not None:
+        treedef = carry_treedef(state, sub.params, config)
+        carry = jax.tree_util.tree_unflatten(
+            treedef, [jnp.asarray(a) for a in resume_file.carry_leaves]
+        )
+        done = int(resume_file.meta["frames_done"])
+        resume = (carry, done)
+        chunks.append(resume_file.frames)
+        wall_before = float(resume_file.meta.get("wall_seconds", 0.0))
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    t0 = time.time()
+
+    def write(carry, complete):
+        frames = Frames(*(np.concatenate([getattr(c, f) for c in chunks]) for f in Frames._fields))
+        m = dict(
+            meta,
+            complete=complete,
+            frames_done=int(frames.t.shape[0]),
+            wall_seconds=wall_before + time.time() - t0,
+            error=int(carry.status.error),
+        )
+        leaves = [np.asarray(a) for a in jax.tree_util.tree_leaves(carry)]
+        write_run(out, m, frames, fixed, leaves)
+        return frames
+
+    def on_chunk(frames, carry):
+        chunks.append(frames)
+        write(carry, complete=False)
+        if not quiet:
+            ev = int(carry.counters.removals) + int(carry.counters.insertions)
+            _progress(float(frames.t[-1]) / PER_HOUR, sub.output.t_end_h, t0, f"{ev} events")
+
+    traj = simulate(
+        sub.params,
+        state,
+        t_end=t_end,
+        config=config,
+        chunk_frames=chunk_frames,
+        on_chunk=on_chunk,
+        schedule=schedule,
+        resume=resume,
+        check=False,
+    )
+    frames = write(traj.final, complete=int(traj.final.status.error) == 0)
+    if not quiet:
+        sys.stderr.write("\n")
+    from .._core import check_status
+
+    check_status(traj.final)
+    png = os.path.splitext(out)[0] + ".png"
+    save_final_png(
+        png,
+        frames,
+        fixed,
+        sub.box,
+        title=f"t = {float(frames.t[-1]) / PER_HOUR:.1f} h, S = {float(frames.S[-1]):.2f}",
+    )
+    c = traj.final.counters
+    wall = wall_before + time.time() - t0
+    print(
+        f"done: {len(frames.t)} frames to t = {float(frames.t[-1]) / PER_HOUR:.2f} h in "
+        f"{wall:.1f} s; removals {int(c.removals)}, insertions {int(c.insertions)}, "
+        f"links {int(frames.n_links[-1])}, S = {float(frames.S[-1]):.3f}"
+    )
+    print(f"wrote {out} and {png}")
+    return {"out": out, "wall_seconds": wall, "S_final": float(frames.S[-1])}
+
+
+def run_scan(
+    scene,
+    out: str | None = None,
+    *,
+    chunk_frames: int = 8,
+    skip_complete: bool = False,
+    summary: bool = True,
+    quiet: bool = False,
+) -> list[str]:
+    """Run every (scan point, seed) of a particle scene, each to its own atomic file.
+
+    Args:
+        scene: a validated :class:`jaxnodule.Scene`.
+        out: a ``.npz`` path for a single run, or a folder for several (default
+            ``out/SCENE``; see :func:`output_paths`).
+        chunk_frames: frames per chunk written to disk.
+        skip_complete: skip runs whose file is already complete (continue a scan).
+        summary: write ``summary.json`` and the scene's figures after the runs.
+        quiet: no progress bar.
+
+    Returns:
+        The output paths, one per run, in scan order.
+    """
+    from .._scenes import expand_scan
+
+    runs = [(label, s) for label, _ in expand_scan(scene) for s in scene.seeds]
+    subs = dict(expand_scan(scene))
+    outs = output_paths(scene, runs, out)
+    for (label, seed), path in zip(runs, outs, strict=True):
+        if len(runs) > 1 and not quiet:
+            print(f"run {label or scene.name} seed {seed} -> {path}", file=sys.stderr)
+        if skip_complete and is_complete(path):
+            print(f"{path} is complete; skipped")
+            continue
+        run_one(subs[label], seed, path, label=label, chunk_frames=chunk_frames, quiet=quiet)
+    if summary:
+        from .._plot import summarize_scene
+
+        folder = os.path.dirname(os.path.abspath(outs[0]))
+        prefix = "" if len(runs) > 1 else os.path.splitext(os.path.basename(outs[0]))[0] + "_"
+        summarize_scene(
+            scene, [(lab, s, o) for (lab, s), o in zip(runs, outs, strict=True)], folder, prefix
+        )
+        print(f"wrote {os.path.join(folder, prefix + 'summary.json')} and figures")
+    return outs
