@@ -15,11 +15,9 @@ from ._core import Frames as Frames
 from ._core import Links as Links
 from ._core import Mechanisms as Mechanisms
 from ._core import NewtonCG as NewtonCG
-from ._core import PackingError as PackingError
 from ._core import Params as Params
 from ._core import Particles as Particles
 from ._core import SimConfig as SimConfig
-from ._core import SimulationError as SimulationError
 from ._core import SolverInfo as SolverInfo
 from ._core import State as State
 from ._core import Status as Status
@@ -48,8 +46,15 @@ from ._core import stack as stack
 from ._core import substrate_energy as substrate_energy
 from ._core import unpack as unpack
 from ._core import validate_params as validate_params
+from ._errors import FitError as FitError
+from ._errors import GeometryError as GeometryError
+from ._errors import GeometryWarning as GeometryWarning
+from ._errors import JaxnoduleError as JaxnoduleError
+from ._errors import KymographError as KymographError
+from ._errors import PackingError as PackingError
+from ._errors import SceneError as SceneError
+from ._errors import SimulationError as SimulationError
 from ._fit import ContinuumSetup as ContinuumSetup
-from ._fit import FitError as FitError
 from ._fit import FitResult as FitResult
 from ._fit import Identifiability as Identifiability
 from ._fit import RateData as RateData
@@ -74,7 +79,6 @@ from ._geometry import raise_on_overflow as raise_on_overflow
 from ._geometry import voronoi_candidates as voronoi_candidates
 from ._observables import ClusterStats as ClusterStats
 from ._observables import Kymograph as Kymograph
-from ._observables import KymographError as KymographError
 from ._observables import RateResult as RateResult
 from ._observables import RimStats as RimStats
 from ._observables import characteristic_spacing as characteristic_spacing
@@ -99,7 +103,6 @@ from ._scenes import Numerics as Numerics
 from ._scenes import Output as Output
 from ._scenes import Scan as Scan
 from ._scenes import Scene as Scene
-from ._scenes import SceneError as SceneError
 from ._scenes import ScheduleStep as ScheduleStep
 from ._scenes import expand_scan as expand_scan
 from ._scenes import list_scenes as list_scenes

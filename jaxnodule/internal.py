@@ -21,7 +21,6 @@ from ._core import Pairs as Pairs
 from ._core import Params as Params
 from ._core import Particles as Particles
 from ._core import SimConfig as SimConfig
-from ._core import SimulationError as SimulationError
 from ._core import State as State
 from ._core import _as_dtype as _as_dtype
 from ._core import _build as _build
@@ -48,7 +47,6 @@ from ._core import repulsion_pairs as repulsion_pairs
 from ._core import run_frames as run_frames
 from ._fit import MODEL_NAMES as MODEL_NAMES
 from ._fit import ContinuumSetup as ContinuumSetup
-from ._fit import FitError as FitError
 from ._fit import PatchSetup as PatchSetup
 from ._fit import _cond_table as _cond_table
 from ._fit import _continuum_fns as _continuum_fns
@@ -90,7 +88,6 @@ from ._io import read_run as read_run
 from ._io import write_run as write_run
 from ._observables import META_KEY as META_KEY
 from ._observables import Kymograph as Kymograph
-from ._observables import KymographError as KymographError
 from ._observables import _components as _components
 from ._observables import _disc_box_area as _disc_box_area
 from ._observables import _pairs as _pairs
@@ -122,7 +119,6 @@ from ._runner import run_scan as run_scan
 from ._scenes import SUMMARIES as SUMMARIES
 from ._scenes import ContinuumScene as ContinuumScene
 from ._scenes import Scene as Scene
-from ._scenes import SceneError as SceneError
 from ._scenes import ScheduleStep as ScheduleStep
 from ._scenes import _scene_dir as _scene_dir
 from ._scenes import expand_scan as expand_scan

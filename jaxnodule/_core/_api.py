@@ -13,6 +13,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from .._errors import GeometryWarning
 from ._init import init_state
 from ._params import Params, validate_params
 from ._simulate import (
@@ -29,10 +30,6 @@ from ._simulate import (
 from ._state import State
 
 _BATCH_AXIS = "ensemble"
-
-
-class GeometryWarning(UserWarning):
-    """Some steps used an uncertified Voronoi-neighbour row (see Counters)."""
 
 
 class Trajectory(NamedTuple):

@@ -18,16 +18,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._errors import PackingError
 from ._params import Params, validate_params
 from ._state import Particles, State, default_capacity, make_links
 
 #: Jamming coverage of 2D random sequential adsorption of discs (Feder 1980; Hinrichsen,
 #: Feder & Jøssang 1986: 0.5472). Above it RSA cannot place the requested particles.
 RSA_JAMMING_COVERAGE = 0.5472
-
-
-class PackingError(ValueError):
-    """The requested N, L and d_min cannot be packed at random."""
 
 
 def random_packing(

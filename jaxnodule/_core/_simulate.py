@@ -38,6 +38,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .._errors import SimulationError
 from .._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
 from ._density import density_std
 from ._energy import Mechanisms, Pairs, link_tension, pack
@@ -63,10 +64,6 @@ _ERROR_TEXT = {
     "SimConfig.solver max_iter or relax its tol",
     ERR_NONFINITE: "a non-finite value (NaN/inf) appeared in positions, rest lengths or tensions",
 }
-
-
-class SimulationError(RuntimeError):
-    """A run stopped because a flag was raised; the message names the cause and the fix."""
 
 
 class SimConfig(NamedTuple):

@@ -50,6 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core import D0_UM, PER_HOUR, Params
+from .._errors import FitError
 
 __all__ = [
     "FitError",
@@ -82,10 +83,6 @@ DEFAULT_FIT = ("F_star", "alpha", "C")
 SETUP_COLUMNS = ("width_um", "t0_h", "t1_h")
 _REQUIRED = ("condition", "rate", "error")
 _FACTOR = "_factor"
-
-
-class FitError(ValueError):
-    """Bad fitting input (data file, overrides, options); the message names the cause and fix."""
 
 
 # --------------------------------------------------------------------------------------

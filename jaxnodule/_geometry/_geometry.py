@@ -70,6 +70,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._errors import GeometryError
+
 __all__ = [
     "CellGrid",
     "DelaunayMask",
@@ -1002,7 +1004,7 @@ def raise_on_overflow(result, *, degenerate: str = "ignore") -> None:
         degenerate: ``"ignore"`` or ``"raise"`` for near co-circular pairs.
 
     Raises:
-        RuntimeError: naming the capacity or parameter to raise.
+        GeometryError: (a ``RuntimeError``) naming the capacity or parameter to raise.
     """
     msgs = []
     if bool(np.any(getattr(result, "pair_overflow", False))):
@@ -1019,7 +1021,7 @@ def raise_on_overflow(result, *, degenerate: str = "ignore") -> None:
     if degenerate == "raise" and bool(np.any(result.degenerate)):
         msgs.append("near co-circular (degenerate) pairs left undecided")
     if msgs:
-        raise RuntimeError("delaunay_pairs: " + "; ".join(msgs))
+        raise GeometryError("delaunay_pairs: " + "; ".join(msgs))
 
 
 # ----------------------------------------------------------------------------------------

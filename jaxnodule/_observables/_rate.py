@@ -43,11 +43,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._errors import KymographError
 from ._kymograph import META_KEY, Kymograph
-
-
-class KymographError(ValueError):
-    """Bad kymograph input (file, image, parameters); the message names the cause and fix."""
 
 
 class RateResult(NamedTuple):

@@ -59,6 +59,7 @@ from .._core import (
     SimConfig,
     validate_params,
 )
+from .._errors import SceneError
 
 __all__ = [
     "SUMMARIES",
@@ -123,10 +124,6 @@ _TABLES = (
     "scan",
 )
 _SC = SimConfig()
-
-
-class SceneError(ValueError):
-    """A scene file is invalid; the message names the table, key, bad value and the fix."""
 
 
 class Numerics(NamedTuple):
