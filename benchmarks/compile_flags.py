@@ -44,10 +44,10 @@ out = {}
 for name, tau in (("exact", 0.0), ("leap 0.5", 0.5)):
     cfg = jn.SimConfig(box=20.0, leap_tau=tau)
     t0 = time.perf_counter()
-    jn.simulate(p, state, t_end=1.0, config=cfg)
+    jn.simulate(p, state, t_end_h=1.0 / jn.PER_HOUR, config=cfg)
     out[name + " first call"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    tr = jn.simulate(p, state, t_end=hours * jn.PER_HOUR, config=cfg)
+    tr = jn.simulate(p, state, t_end_h=hours, config=cfg)
     out[name + " run"] = time.perf_counter() - t0
     out[name + " events"] = int(tr.final.counters.removals + tr.final.counters.insertions)
 with open("/proc/self/maps") as fh:

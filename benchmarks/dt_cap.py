@@ -38,11 +38,11 @@ def main(argv=None):
     for cap in caps:
         cfg = jn.SimConfig(box=args.box, save_every=6.0, dt_cap=cap)
         walls, steps, events, s_end, l_end = [], [], [], [], []
-        jn.simulate(p, jn.init_state(99, args.n, args.box, p), t_end=6.0, config=cfg)  # compile
+        jn.simulate(p, jn.init_state(99, args.n, args.box, p), t_end_h=1.0, config=cfg)  # compile
         for seed in range(args.seeds):
             st = jn.init_state(seed, args.n, args.box, p)
             t0 = time.perf_counter()
-            tr = jn.simulate(p, st, t_end=args.hours * jn.PER_HOUR, config=cfg)
+            tr = jn.simulate(p, st, t_end_h=args.hours, config=cfg)
             walls.append(time.perf_counter() - t0)
             c = tr.final.counters
             steps.append(int(c.solves))

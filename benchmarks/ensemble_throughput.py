@@ -13,7 +13,7 @@ by default, as in the recommended setting of ``docs/speed_accuracy.md``):
   compile time of one worker is printed next to it;
 * ``vmap, one member stops``: the vmap batch with one member given k = 1e9, so that its
   equilibrium cannot converge and it stops at its first step. Before the fix in
-  ``jaxnodule/_simulate.py`` (a stopped member takes zero steps), that member re-ran its
+  ``jaxnodule/_core/_loop.py`` (a stopped member takes zero steps), that member re-ran its
   failing Newton solve to max_iter on every iteration of the batched loop.
 
 Compile and run are separated by a warm-up call of the same static shapes. Times are
@@ -48,12 +48,12 @@ def _worker(args):
     _, jn = _setup()
     cfg = jn.SimConfig(box=box, leap_tau=leap)
     t0 = time.perf_counter()
-    jn.simulate(jn.Params(), jn.init_state(seeds[0], n=n, box=box), t_end=1.0, config=cfg)
+    jn.simulate(
+        jn.Params(), jn.init_state(seeds[0], n=n, box=box), t_end_h=1.0 / jn.PER_HOUR, config=cfg
+    )
     t_compile = time.perf_counter() - t0
     for s in seeds:
-        jn.simulate(
-            jn.Params(), jn.init_state(s, n=n, box=box), t_end=hours * jn.PER_HOUR, config=cfg
-        )
+        jn.simulate(jn.Params(), jn.init_state(s, n=n, box=box), t_end_h=hours, config=cfg)
     return t_compile
 
 
@@ -79,11 +79,11 @@ def main() -> None:
 
     def sequential():
         for s in states:
-            jn.simulate(p, s, t_end=t_end, config=cfg)
+            jn.simulate(p, s, t_end_h=t_end / jn.PER_HOUR, config=cfg)
 
     def vmapped(rows, devices=None):
         return lambda: jn.simulate_ensemble(
-            rows, batch, t_end=t_end, config=cfg, check=False, devices=devices
+            rows, batch, t_end_h=t_end / jn.PER_HOUR, config=cfg, throw=False, devices=devices
         )
 
     variants = {

@@ -68,7 +68,7 @@ def main(argv=None) -> None:
             resume = None
             while done_h < args.t_max and (not frames_s or max(frames_s) < s_max):
                 t_end = min(args.t_max, done_h + 16.0) * jn.PER_HOUR
-                traj = jn.simulate(p, state, t_end=t_end, config=cfg, resume=resume)
+                traj = jn.simulate(p, state, t_end_h=t_end / jn.PER_HOUR, config=cfg, resume=resume)
                 keep(traj.frames, None)
                 carry = traj.final
                 resume = (carry, len(frames_s))

@@ -32,7 +32,7 @@ from jaxnodule.internal import SimConfig, _build, _equilibrate, initial_carry, m
 
 
 def late_state(seed: int = 0):
-    tr = jn.simulate(jn.Params(), seed=seed, t_end=96.0, config=SimConfig(leap_tau=0.5))
+    tr = jn.simulate(jn.Params(), seed=seed, t_end_h=16.0, config=SimConfig(leap_tau=0.5))
     return tr.final.state
 
 
@@ -68,13 +68,17 @@ def run_exact(state, params, config, hours):
     c0 = initial_carry(state, params, config)
     # first chunk (compiles), then the timed part
     tr = jn.simulate(
-        params, t_end=float(state.t) + 1, config=config, chunk_frames=1, resume=(c0, frame0)
+        params,
+        t_end_h=(float(state.t) + 1) / jn.PER_HOUR,
+        config=config,
+        chunk_frames=1,
+        resume=(c0, frame0),
     )
     c1 = tr.final
     t0 = time.perf_counter()
     tr = jn.simulate(
         params,
-        t_end=float(state.t) + 1 + 6 * hours,
+        t_end_h=(float(state.t) + 1 + 6 * hours) / jn.PER_HOUR,
         config=config,
         chunk_frames=1,
         resume=(c1, frame0 + 1),

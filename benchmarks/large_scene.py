@@ -36,7 +36,7 @@ def main(argv=None) -> None:
     st = jn.init_state(args.seed, args.n, box, p)
     print(f"init {time.perf_counter() - t0:.1f} s", flush=True)
     t0 = time.perf_counter()
-    jn.simulate(p, st, t_end=3.0, config=cfg, chunk_frames=2)
+    jn.simulate(p, st, t_end_h=0.5, config=cfg, chunk_frames=2)
     print(f"first call {time.perf_counter() - t0:.1f} s", flush=True)
     t_start = time.perf_counter()
     last = [t_start]
@@ -52,7 +52,7 @@ def main(argv=None) -> None:
         )
         last[0] = now
 
-    jn.simulate(p, st, t_end=args.hours * jn.PER_HOUR, config=cfg, chunk_frames=2, on_chunk=report)
+    jn.simulate(p, st, t_end_h=args.hours, config=cfg, chunk_frames=2, on_chunk=report)
     print(f"{args.hours:g} h wall {time.perf_counter() - t_start:.1f} s", flush=True)
 
 

@@ -45,7 +45,7 @@ def main(argv=None):
         for seed in range(args.seeds):
             t0 = time.time()
             st = jn.init_state(seed, n=args.n, box=args.box, params=p)
-            tr = jn.simulate(p, st, t_end=args.hours * jn.PER_HOUR, config=cfg)
+            tr = jn.simulate(p, st, t_end_h=args.hours, config=cfg)
             walls.append(time.time() - t0)
             f = tr.frames
             s_end.append(float(f.S[-1]))

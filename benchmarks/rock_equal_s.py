@@ -54,12 +54,14 @@ def run_one(p, seed, args, cfg, thr):
     """Contract until S >= s_ref (checked every hour), then release and restore."""
     hour = jn.PER_HOUR
     per_h = int(round(hour / cfg.save_every))
-    tr = jn.simulate(p, seed=seed, n=args.n, t_end=hour, config=cfg)
+    tr = jn.simulate(p, seed=seed, n=args.n, t_end_h=hour / jn.PER_HOUR, config=cfg)
     carry, frames = tr.final, int(round(hour / cfg.save_every))
     t_h = 1
     while float(tr.frames.S[-1]) < args.s_ref and t_h < args.max_h:
         t_h += 1
-        tr = jn.simulate(p, t_end=t_h * hour, config=cfg, resume=(carry, frames + 1))
+        tr = jn.simulate(
+            p, t_end_h=(t_h * hour) / jn.PER_HOUR, config=cfg, resume=(carry, frames + 1)
+        )
         carry, frames = tr.final, frames + per_h
     if float(tr.frames.S[-1]) < args.s_ref:
         return None
@@ -67,7 +69,12 @@ def run_one(p, seed, args, cfg, thr):
     rows = [dict(phase="release", t_h=t_h, **first)]
     low = p._replace(F_star=args.f_low)
     for phase, params, hours in (("low", low, args.low_h), ("after", p, args.after_h)):
-        tr = jn.simulate(params, t_end=(t_h + hours) * hour, config=cfg, resume=(carry, frames + 1))
+        tr = jn.simulate(
+            params,
+            t_end_h=((t_h + hours) * hour) / jn.PER_HOUR,
+            config=cfg,
+            resume=(carry, frames + 1),
+        )
         for k in range(per_h * args.every_h - 1, hours * per_h, per_h * args.every_h):
             rows.append(
                 dict(

@@ -43,9 +43,9 @@ def main(argv=None) -> None:
                 p,
                 seed=seed,
                 n=args.n,
-                t_end=20 * jn.PER_HOUR,
+                t_end_h=20,
                 config=cfg,
-                schedule=[(8 * jn.PER_HOUR, low)],
+                schedule_h=[(8, low)],
             )
             for th in (8, 12, 20):
                 k = int(round(th * jn.PER_HOUR / cfg.save_every))

@@ -43,10 +43,10 @@ def run_size(n: int, hours: float, leap_tau: float, seed: int) -> dict:
     t_init = time.perf_counter() - t0
     t0 = time.perf_counter()
     # the warm-up: one frame, same chunk shape as the timed run, so the timed run reuses it
-    jn.simulate(p, state, t_end=cfg.save_every, config=cfg)
+    jn.simulate(p, state, t_end_h=cfg.save_every / jn.PER_HOUR, config=cfg)
     t_compile = time.perf_counter() - t0
     t0 = time.perf_counter()
-    traj = jn.simulate(p, state, t_end=hours * jn.PER_HOUR, config=cfg)
+    traj = jn.simulate(p, state, t_end_h=hours, config=cfg)
     wall = time.perf_counter() - t0
     c = traj.final.counters
     events = int(c.removals) + int(c.insertions)

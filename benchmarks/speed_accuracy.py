@@ -91,7 +91,7 @@ def main(argv=None):
         dtype = jnp.float32 if dt == "f32" else jnp.float64
         st = jn.init_state(10_000, args.n, args.box, p, dtype=dtype)
         t0 = time.perf_counter()
-        jn.simulate(p, st, t_end=1.0, config=cfg)  # compile (and a 1-frame run)
+        jn.simulate(p, st, t_end_h=1.0 / jn.PER_HOUR, config=cfg)  # compile (and a 1-frame run)
         compile_s[name] = time.perf_counter() - t0
         configs[name] = (cfg, dtype)
     res = {name: {"wall": [], "steps": [], "events": [], "obs": []} for name, _, _ in vs}
@@ -101,7 +101,7 @@ def main(argv=None):
             st = jn.init_state(seed, args.n, args.box, p, dtype=dtype)
             t0 = time.perf_counter()
             try:
-                tr = jn.simulate(p, st, t_end=t_end, config=cfg)
+                tr = jn.simulate(p, st, t_end_h=t_end / jn.PER_HOUR, config=cfg)
             except jn.SimulationError as exc:
                 res[name].setdefault("failed", []).append(f"seed {seed}: {exc}")
                 print(f"  {name} seed {seed} FAILED: {exc}", flush=True)

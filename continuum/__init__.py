@@ -17,6 +17,7 @@ from ._params import PARAM_NAMES as PARAM_NAMES
 from ._params import LinearStress as LinearStress
 from ._params import MaxwellParams as MaxwellParams
 from ._params import SaturatingStress as SaturatingStress
+from ._results import RESULTS as RESULTS
 from ._solve import DEFAULT_SOLVER as DEFAULT_SOLVER
 from ._solve import SOLVERS as SOLVERS
 from ._solve import ConcentrationReport as ConcentrationReport

@@ -36,6 +36,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
+from ._misc import is_concrete
 from ._params import MaxwellParams
 
 __all__ = ["Grid", "rhs", "rhs_explicit", "rhs_implicit", "face_velocity", "BCS"]
@@ -64,7 +65,7 @@ class Grid(eqx.Module):
     def __init__(self, n: int, length, bc: str = "periodic", theta: float = 1.5):
         if int(n) != n or n < MIN_CELLS:
             raise ValueError(f"Grid: n={n!r} cells is too small; use an integer n >= {MIN_CELLS}.")
-        if not isinstance(length, jax.core.Tracer):
+        if is_concrete(length):
             L = float(length)
             if not (L > 0 and math.isfinite(L)):
                 raise ValueError(f"Grid: length={length!r} must be a finite number > 0.")

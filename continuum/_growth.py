@@ -12,6 +12,7 @@ import numpy as np
 
 from ._discretise import Grid, rhs
 from ._dispersion import semi_discrete_dispersion_relation
+from ._misc import is_concrete
 from ._params import MaxwellParams
 from ._solve import make_solver
 
@@ -211,7 +212,7 @@ def measure_growth_rates(
     q = jnp.asarray(q)
     if not jnp.issubdtype(q.dtype, jnp.floating):
         q = q.astype(float)
-    if not isinstance(q, jax.core.Tracer):
+    if is_concrete(q):
         qn = np.asarray(q)
         if not (np.all(np.isfinite(qn)) and np.all(qn > 0)):
             raise ValueError(f"measure_growth_rates: q={qn!r} must be finite and > 0.")

@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._misc import is_concrete
+
 __all__ = ["MaxwellParams", "LinearStress", "SaturatingStress", "PARAM_NAMES"]
 
 
@@ -69,7 +71,7 @@ _RANGES = {
 
 def _check(name, value):
     """Validates a concrete value; traced values (inside jit/grad) are passed through."""
-    if isinstance(value, jax.core.Tracer):
+    if not is_concrete(value):
         return
     arr = np.asarray(value)
     if arr.shape != ():

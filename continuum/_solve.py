@@ -12,7 +12,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._discretise import Grid, face_velocity, rhs, rhs_explicit, rhs_implicit
+from ._misc import is_concrete
 from ._params import MaxwellParams
+from ._results import RESULTS
 
 __all__ = ["solve", "Solution", "ConcentrationReport", "make_solver", "SOLVERS", "DEFAULT_SOLVER"]
 
@@ -24,16 +26,8 @@ DEFAULT_SOLVER = "kvaerno5"
 
 _IMEX = (diffrax.KenCarp3, diffrax.KenCarp4, diffrax.KenCarp5, diffrax.Sil3)
 
-# Reason codes of ConcentrationReport.
-_COMPLETED, _CAP, _NONFINITE, _DTMIN, _MAXSTEPS, _FAILED = range(6)
-_REASONS = {
-    _COMPLETED: "completed: reached t_end",
-    _CAP: "density cap reached (aggregation/concentration)",
-    _NONFINITE: "non-finite state (numerical blow-up)",
-    _DTMIN: "step-size collapse (dt < dtmin)",
-    _MAXSTEPS: "max_steps reached",
-    _FAILED: "solver failure",
-}
+# Reason codes of ConcentrationReport (see :class:`continuum.RESULTS`).
+_COMPLETED, _CAP, _NONFINITE, _DTMIN, _MAXSTEPS, _FAILED = (int(r) for r in RESULTS)
 
 
 def make_solver(name: str | diffrax.AbstractSolver, rtol: float = 1e-6, atol: float = 1e-9):
@@ -113,7 +107,7 @@ class ConcentrationReport(eqx.Module):
 
     @property
     def reason(self) -> str:
-        return _REASONS[int(self.code)]
+        return RESULTS(int(self.code)).message
 
     def __str__(self) -> str:
         c = int(self.code)
@@ -167,15 +161,11 @@ class Solution(eqx.Module):
     result: Any
 
 
-def _is_concrete(x):
-    return not isinstance(x, jax.core.Tracer)
-
-
 def _validate_fields(rho0_field, sigma0_field):
     rho = jnp.asarray(rho0_field)
     if rho.ndim != 1:
         raise ValueError(f"solve: rho0_field must be 1D with shape (N,), got shape {rho.shape}.")
-    if _is_concrete(rho):
+    if is_concrete(rho):
         r = np.asarray(rho)
         if not np.all(np.isfinite(r)):
             raise ValueError("solve: rho0_field contains non-finite entries; all must be finite.")
@@ -192,7 +182,7 @@ def _validate_fields(rho0_field, sigma0_field):
                 f"solve: sigma0_field shape {sig.shape} does not match rho0_field shape "
                 f"{rho.shape}."
             )
-        if _is_concrete(sig) and not np.all(np.isfinite(np.asarray(sig))):
+        if is_concrete(sig) and not np.all(np.isfinite(np.asarray(sig))):
             raise ValueError("solve: sigma0_field contains non-finite entries.")
 
 
@@ -345,7 +335,7 @@ def solve(
         if sigma0_field is None
         else jnp.asarray(sigma0_field, dtype)
     )
-    if _is_concrete(t_end) and not (np.isfinite(float(t_end)) and float(t_end) > 0):
+    if is_concrete(t_end) and not (np.isfinite(float(t_end)) and float(t_end) > 0):
         raise ValueError(f"solve: t_end={t_end!r} must be a finite number > 0.")
     if int(max_steps) < 1:
         raise ValueError(f"solve: max_steps={max_steps!r} must be >= 1.")
@@ -358,7 +348,7 @@ def solve(
         ts_a = jnp.asarray(ts, dtype)
         if ts_a.ndim != 1 or ts_a.shape[0] < 1:
             raise ValueError(f"solve: ts must be a non-empty 1D array, got shape {ts_a.shape}.")
-        if _is_concrete(ts_a) and _is_concrete(t_end):
+        if is_concrete(ts_a) and is_concrete(t_end):
             t_np = np.asarray(ts_a)
             if np.any(np.diff(t_np) < 0) or t_np[0] < 0 or t_np[-1] > float(t_end) * (1 + 1e-12):
                 raise ValueError("solve: ts must be non-decreasing and lie in [0, t_end].")
@@ -374,7 +364,7 @@ def solve(
     if rho_cap is None:
         rho_cap_a = 20.0 * jnp.mean(rho)
     else:
-        if _is_concrete(rho_cap) and not float(rho_cap) > 0:
+        if is_concrete(rho_cap) and not float(rho_cap) > 0:
             raise ValueError(f"solve: rho_cap={rho_cap!r} must be > 0.")
         rho_cap_a = jnp.asarray(rho_cap, dtype)
     if adjoint is None:

@@ -77,6 +77,7 @@ from ._geometry import delaunay_pairs as delaunay_pairs
 from ._geometry import neighbor_list as neighbor_list
 from ._geometry import raise_on_overflow as raise_on_overflow
 from ._geometry import voronoi_candidates as voronoi_candidates
+from ._io import read_kymograph_image as read_kymograph_image
 from ._observables import ClusterStats as ClusterStats
 from ._observables import Kymograph as Kymograph
 from ._observables import RateResult as RateResult
@@ -92,12 +93,11 @@ from ._observables import line_density as line_density
 from ._observables import local_density as local_density
 from ._observables import otsu_threshold as otsu_threshold
 from ._observables import particle_kymograph as particle_kymograph
-from ._observables import read_kymograph_image as read_kymograph_image
 from ._observables import rim_stats as rim_stats
-from ._observables import save_kymograph as save_kymograph
 from ._observables import soft_contraction_rate as soft_contraction_rate
 from ._observables import soft_extent as soft_extent
 from ._observables import summarize as summarize
+from ._plot import save_kymograph as save_kymograph
 from ._scenes import KymographLine as KymographLine
 from ._scenes import Numerics as Numerics
 from ._scenes import Output as Output

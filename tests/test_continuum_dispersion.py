@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import continuum as cm
-from continuum.internal import Grid, rhs
+from continuum import Grid, rhs
 
 Q = np.logspace(-6, 3, 37)
 

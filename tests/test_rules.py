@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxnodule import Mechanisms, Params, simulate
+from jaxnodule import PER_HOUR, Mechanisms, Params, simulate
 from jaxnodule.internal import Particles, SimConfig, SimulationError, State, make_links
 
 Z = 4.0
@@ -76,7 +76,7 @@ def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A(leap_tau):
     cfg = SimConfig(
         box=box, mechanisms=QUIET._replace(removal=True), save_every=0.1, leap_tau=leap_tau
     )
-    traj = simulate(p, state, t_end=16.0, config=cfg)
+    traj = simulate(p, state, t_end_h=16.0 / PER_HOUR, config=cfg)
     alive = traj.frames.active[:, :n].mean(axis=1)  # survival S(t)
     t = traj.frames.t
     assert np.all(traj.frames.tension == 0)  # links stay unloaded
@@ -102,7 +102,7 @@ def test_removal_rate_under_constant_tension_is_bell_rule(leap_tau):
     state, box = pair_state(np.ones(f.size), ells=ells)
     mech = QUIET._replace(removal=True)
     cfg = SimConfig(box=box, mechanisms=mech, save_every=t_end, leap_tau=leap_tau)
-    traj = simulate(p, state, t_end=t_end, config=cfg)
+    traj = simulate(p, state, t_end_h=t_end / PER_HOUR, config=cfg)
     np.testing.assert_allclose(traj.frames.tension[0, : f.size], f, atol=1e-12)
     gone = ~traj.frames.active[-1, : f.size]
     for g, force in enumerate(groups):
@@ -120,7 +120,7 @@ def test_insertion_rate_follows_linear_distance_law(leap_tau):
     state, box = pair_state(d, linked=False, capacity=d.size + 8)
     mech = QUIET._replace(insertion=True)
     cfg = SimConfig(box=box, mechanisms=mech, save_every=t_end, leap_tau=leap_tau)
-    traj = simulate(p, state, t_end=t_end, config=cfg)
+    traj = simulate(p, state, t_end_h=t_end / PER_HOUR, config=cfg)
     fr = traj.frames
     act = fr.active[-1]
     # which pairs got linked (links are created with i < j)
@@ -146,7 +146,7 @@ def test_rest_length_relaxes_to_target_tension_exactly():
     ells = 1.0 - f0 / p.k
     state, box = pair_state(np.ones(f0.size), ells=ells)
     cfg = SimConfig(box=box, mechanisms=QUIET._replace(rest_length_adaptation=True), save_every=0.5)
-    traj = simulate(p, state, t_end=5.0, config=cfg)
+    traj = simulate(p, state, t_end_h=5.0 / PER_HOUR, config=cfg)
     t = traj.frames.t[:, None]
     lam = p.C * p.k / p.F_star
     # tensile links: exponential relaxation of the tension
@@ -162,7 +162,7 @@ def test_rest_length_relaxes_to_target_tension_exactly():
     np.testing.assert_allclose(traj.frames.tension[:, 4], f, rtol=1e-9, atol=1e-12)
     # the paper's rate at t = 0 for the tensile links: dℓ/dt = C d0 (F_t − F*)/F*
     h = 1e-4
-    short = simulate(p, state, t_end=h, config=cfg._replace(save_every=h))
+    short = simulate(p, state, t_end_h=h / PER_HOUR, config=cfg._replace(save_every=h))
     dl = -(short.frames.tension[1, :4] - short.frames.tension[0, :4]) / p.k / h
     np.testing.assert_allclose(dl, p.C * (f0[:4] - p.F_star) / p.F_star, rtol=1e-3)
 
@@ -172,7 +172,7 @@ def test_rest_length_noise_has_variance_D_t():
     p = Params(D=d_noise)
     state, box = pair_state(np.ones(n))
     cfg = SimConfig(box=box, mechanisms=QUIET._replace(noise=True), save_every=t_end, dt_cap=0.1)
-    traj = simulate(p, state, t_end=t_end, config=cfg)
+    traj = simulate(p, state, t_end_h=t_end / PER_HOUR, config=cfg)
     dl = -(traj.frames.tension[-1, :n] - traj.frames.tension[0, :n]) / p.k
     var = d_noise * t_end
     assert abs(dl.mean()) < Z * np.sqrt(var / n)
@@ -195,7 +195,7 @@ def test_anchor_drift_under_a_pulling_link():
         save_every=0.5,
         dt_cap=0.005,
     )
-    traj = simulate(p, state, t_end=5.0, config=cfg)
+    traj = simulate(p, state, t_end_h=5.0 / PER_HOUR, config=cfg)
     x = traj.frames.r[:, 1::2, 0] - traj.frames.r[:, 0::2, 0]
     t = traj.frames.t[:, None]
     rate = p.alpha * p.k0 * p.k / (p.k + p.k0)
@@ -214,7 +214,7 @@ def test_event_counts_agree_with_integrated_rates(leap_tau):
     p = Params(A=1 / 30)  # more removals per unit time in a short test
     state = init_state(1, n=64, box=8.0, params=p)
     cfg = SimConfig(box=8.0, save_every=4.0, leap_tau=leap_tau)
-    traj = simulate(p, state, t_end=12.0, config=cfg)
+    traj = simulate(p, state, t_end_h=2.0, config=cfg)
     c = traj.final.counters
     for count, lam in (
         (c.removals, c.removal_rate_integral),
@@ -232,11 +232,12 @@ def test_same_seed_same_trajectory_bit_for_bit(leap_tau):
     p = Params()
     cfg = SimConfig(box=8.0, save_every=2.0, leap_tau=leap_tau)
     runs = [
-        simulate(p, init_state(5, n=64, box=8.0, params=p), t_end=6.0, config=cfg) for _ in range(2)
+        simulate(p, init_state(5, n=64, box=8.0, params=p), t_end_h=1.0, config=cfg)
+        for _ in range(2)
     ]
     for name in runs[0].frames._fields:
         np.testing.assert_array_equal(getattr(runs[0].frames, name), getattr(runs[1].frames, name))
-    other = simulate(p, init_state(6, n=64, box=8.0, params=p), t_end=6.0, config=cfg)
+    other = simulate(p, init_state(6, n=64, box=8.0, params=p), t_end_h=1.0, config=cfg)
     assert not np.array_equal(other.frames.r, runs[0].frames.r)
 
 
@@ -245,9 +246,9 @@ def test_link_capacity_overflow_raises_a_clear_error():
     state, box = pair_state(np.ones(n), linked=False, capacity=3)
     cfg = SimConfig(box=box, mechanisms=QUIET._replace(insertion=True), save_every=5.0)
     with pytest.raises(SimulationError, match="link table is full.*capacity"):
-        simulate(Params(), state, t_end=5.0, config=cfg)
+        simulate(Params(), state, t_end_h=5.0 / PER_HOUR, config=cfg)
     # nothing was dropped: the run stopped with exactly the capacity used
-    traj = simulate(Params(), state, t_end=5.0, config=cfg, check=False)
+    traj = simulate(Params(), state, t_end_h=5.0 / PER_HOUR, config=cfg, throw=False)
     assert int(traj.final.status.error) & 1
     assert int(traj.final.counters.insertions) == 3
 
@@ -259,8 +260,8 @@ def test_leap_overflow_stops_before_the_window_and_keeps_a_valid_state():
         box=box, mechanisms=QUIET._replace(insertion=True), save_every=5.0, leap_tau=0.5
     )
     with pytest.raises(SimulationError, match="link table is full.*capacity"):
-        simulate(Params(), state, t_end=5.0, config=cfg)
-    traj = simulate(Params(), state, t_end=5.0, config=cfg, check=False)
+        simulate(Params(), state, t_end_h=5.0 / PER_HOUR, config=cfg)
+    traj = simulate(Params(), state, t_end_h=5.0 / PER_HOUR, config=cfg, throw=False)
     fin = traj.final
     assert int(fin.status.error) & 1
     # the overflowing window was not applied: no partial set of insertions survives
@@ -277,7 +278,7 @@ def test_leap_mode_matches_exact_mode_statistically_at_small_tau():
     res = {}
     for tau in (0.0, 0.05):
         cfg = SimConfig(box=8.0, save_every=6.0, leap_tau=tau)
-        tr = simulate_ensemble(p, states, t_end=12.0, config=cfg)
+        tr = simulate_ensemble(p, states, t_end_h=2.0, config=cfg)
         c = tr.final.counters
         res[tau] = (np.asarray(c.removals), np.asarray(c.insertions), tr.frames.n_links[:, -1])
     for a, b in zip(res[0.0], res[0.05], strict=True):

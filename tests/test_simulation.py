@@ -5,7 +5,15 @@ import numpy as np
 import pytest
 from test_rules import QUIET, pair_state
 
-from jaxnodule import Params, SimConfig, init_ensemble, init_state, simulate, simulate_ensemble
+from jaxnodule import (
+    PER_HOUR,
+    Params,
+    SimConfig,
+    init_ensemble,
+    init_state,
+    simulate,
+    simulate_ensemble,
+)
 
 
 @pytest.mark.slow
@@ -15,7 +23,7 @@ def test_sixteen_hours_at_default_parameters_keep_every_pair_apart():
     p = Params()
     box = 8.0
     state = init_state(2, n=64, box=box, params=p)
-    traj = simulate(p, state, t_end=96.0, config=SimConfig(box=box, save_every=4.0))
+    traj = simulate(p, state, t_end_h=16.0, config=SimConfig(box=box, save_every=4.0))
     f = traj.frames
     assert f.t[-1] == 96.0
     r = f.r
@@ -38,7 +46,7 @@ def test_links_beyond_d_max_persist_and_keep_their_tension():
     p = Params()
     state, box = pair_state(np.array([3.0, 1.0]), ells=np.array([2.9, 0.95]))
     cfg = SimConfig(box=box, mechanisms=QUIET._replace(insertion=True), save_every=5.0)
-    traj = simulate(p, state, t_end=10.0, config=cfg)
+    traj = simulate(p, state, t_end_h=10.0 / PER_HOUR, config=cfg)
     f = traj.frames
     assert np.all(f.active[:, :2])
     np.testing.assert_allclose(f.tension[-1, :2], [p.k * 0.1, p.k * 0.05], rtol=1e-12)
@@ -54,18 +62,20 @@ def test_ensemble_via_vmap_matches_individual_runs():
     box, seeds = 8.0, [11, 12, 13]
     cfg = SimConfig(box=box, save_every=2.0)
     states = init_ensemble(seeds, n=64, box=box, params=p)
-    batch = simulate_ensemble(p, states, t_end=4.0, config=cfg, devices="all")
+    batch = simulate_ensemble(p, states, t_end_h=4.0 / PER_HOUR, config=cfg, devices="all")
     assert batch.frames.r.shape[0] == 3
     assert len(batch.final.state.particles.r.sharding.device_set) == 2
     for b, s in enumerate(seeds):
-        single = simulate(p, init_state(s, n=64, box=box, params=p), t_end=4.0, config=cfg)
+        single = simulate(
+            p, init_state(s, n=64, box=box, params=p), t_end_h=4.0 / PER_HOUR, config=cfg
+        )
         np.testing.assert_array_equal(batch.frames.active[b], single.frames.active)
         np.testing.assert_array_equal(batch.frames.removals[b], single.frames.removals)
         np.testing.assert_allclose(batch.frames.r[b], single.frames.r, atol=1e-9)
     # parameters can be batched too: no recompilation, different physics
     pb = p._replace(F_star=jnp.array([1.0, 4.0]))
     two = simulate_ensemble(
-        pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end=4.0, config=cfg
+        pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end_h=4.0 / PER_HOUR, config=cfg
     )
     assert not np.allclose(two.frames.tension[0, -1], two.frames.tension[1, -1])
 

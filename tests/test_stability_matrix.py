@@ -197,7 +197,9 @@ def run_matrix(cases, *, dtype, n, box, leap_tau=0.0, batch=BATCH, t_end=T_END):
         states = jax.tree_util.tree_map(
             lambda *a: jnp.stack(a), *[broken if c.broken else state for c in padded]
         )
-        traj = jn.simulate_ensemble(params, states, t_end=t_end, config=cfg, check=False)
+        traj = jn.simulate_ensemble(
+            params, states, t_end_h=t_end / jn.PER_HOUR, config=cfg, throw=False
+        )
         for k, case in enumerate(chunk):
             out.append(_outcome(case, traj, k, cfg, jnp.dtype(dtype).name))
     return out
@@ -393,7 +395,7 @@ def test_float32_overflowing_bell_rates_stay_finite(f32_exact):
 )
 def test_invalid_parameters_are_rejected_naming_the_parameter(kw, name):
     with pytest.raises(ValueError, match=rf"parameter {name}="):
-        jn.simulate(P(**kw), n=16, t_end=1.0, config=jn.SimConfig(box=4.0))
+        jn.simulate(P(**kw), n=16, t_end_h=1.0 / jn.PER_HOUR, config=jn.SimConfig(box=4.0))
 
 
 def test_unpackable_density_is_rejected_naming_the_limit():
@@ -406,7 +408,9 @@ def test_simulate_ensemble_rejects_invalid_rows():
     rows = [P(alpha=-0.1)] + [BASE] * (BATCH - 1)
     states = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *([state] * BATCH))
     with pytest.raises(ValueError, match="alpha"):
-        jn.simulate_ensemble(jn.stack(rows), states, t_end=T_END, config=config(jnp.float64, BOX8))
+        jn.simulate_ensemble(
+            jn.stack(rows), states, t_end_h=T_END / jn.PER_HOUR, config=config(jnp.float64, BOX8)
+        )
 
 
 @pytest.mark.parametrize("devices", ["gpu0", [], [0, 1]])
@@ -415,7 +419,11 @@ def test_simulate_ensemble_rejects_bad_devices(devices):
     states = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *([state] * BATCH))
     with pytest.raises(ValueError, match="devices="):
         jn.simulate_ensemble(
-            BASE, states, t_end=T_END, config=config(jnp.float64, BOX8), devices=devices
+            BASE,
+            states,
+            t_end_h=T_END / jn.PER_HOUR,
+            config=config(jnp.float64, BOX8),
+            devices=devices,
         )
 
 

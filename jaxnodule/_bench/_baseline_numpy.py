@@ -1,8 +1,8 @@
 """Plain NumPy/SciPy reference implementation of the jaxnodule model: the speed baseline.
 
 This is the code a competent scientist would write in NumPy/SciPy in a day for the same
-model and rules as :mod:`jaxnodule._simulate`, and it is what the JAX benchmarks compare
-against (run in the same session, on the same machine):
+model and rules as the event loop of :mod:`jaxnodule` (``jaxnodule/_core/_loop.py``), and
+it is what the JAX benchmarks compare against (run in the same session, on the same machine):
 
 * energy (Hooke, bending, substrate, soft-core repulsion; fixed boundary band) and its
   hand-written analytic gradient, vectorised over links and repulsion pairs, scattered
@@ -36,11 +36,9 @@ Run:  python -m jaxnodule._bench._baseline_numpy --t-end 6        (1 h simulated
 from __future__ import annotations
 
 import argparse
-import ctypes
 import math
 import os
 import time
-from dataclasses import dataclass
 
 # One BLAS thread: scipy >= 1.15's L-BFGS-B calls BLAS on tiny vectors, and on a shared
 # machine OpenBLAS threads contending for the cores made each solve ~15x slower (measured:
@@ -49,466 +47,60 @@ from dataclasses import dataclass
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-from scipy.optimize import minimize  # noqa: E402
-from scipy.spatial import Delaunay, cKDTree  # noqa: E402
 
-#: JAX default equilibrium tolerance (``NewtonCG.tol``): max |force|, |torque|.
-TOL = 1e-8
-#: A solve that stops above this residual is restarted (see :func:`equilibrate`).
-STALL_TOL = 1e-6
-#: Extra radius of the repulsion pair list (d0), as ``SimConfig.skin``.
-SKIN = 0.2
-
-PARAM_NAMES = (
-    "A B C D k g k0 g0 F0 F_star alpha beta d_min d_max fixed_band k_rep d_core ell_min"
-).split()
-
-
-def limit_blas_threads(n_threads: int = 1) -> list[str]:
-    """Set the thread count of every OpenBLAS loaded in this process (Linux); best effort.
-
-    Returns:
-        the paths of the libraries that were set.
-    """
-    try:
-        with open("/proc/self/maps") as fh:
-            maps = fh.read()
-    except OSError:
-        return []
-    paths = sorted(
-        {
-            line.split()[-1]
-            for line in maps.splitlines()
-            if "openblas" in line.lower() and line.split()[-1].startswith("/")
-        }
-    )
-    done = []
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in (
-            "scipy_openblas_set_num_threads64_",
-            "scipy_openblas_set_num_threads",
-            "openblas_set_num_threads64_",
-            "openblas_set_num_threads",
-        ):
-            fn = getattr(lib, name, None)
-            if fn is not None:
-                fn(ctypes.c_int(n_threads))
-                done.append(path)
-                break
-    return done
-
-
-# --------------------------------------------------------------------------------------
-# parameters and state
-# --------------------------------------------------------------------------------------
-
-
-def as_param_dict(params=None) -> dict[str, float]:
-    """Parameters as plain floats; ``None`` gives the defaults of :class:`jaxnodule.Params`.
-
-    Accepts a ``jaxnodule.Params``, any object with those attributes, or a dict (missing
-    keys take the defaults).
-    """
-    from jaxnodule._params import Params  # plain NumPy module; no JAX arrays involved
-
-    base = Params()._asdict()
-    if params is None:
-        pass
-    elif isinstance(params, dict):
-        unknown = set(params) - set(base)
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {sorted(unknown)}")
-        base.update(params)
-    else:
-        base.update({k: getattr(params, k) for k in base})
-    return {k: float(np.asarray(v)) for k, v in base.items()}
-
-
-@dataclass
-class NPState:
-    """Model state in plain NumPy arrays; links are compact arrays (no free slots).
-
-    Links are stored with i < j; t_{i,l} = (cos(phi_i + th_i), sin(phi_i + th_i)).
-    """
-
-    r: np.ndarray  # (N, 2)
-    phi: np.ndarray  # (N,)
-    r0: np.ndarray  # (N, 2)
-    phi0: np.ndarray  # (N,)
-    fixed: np.ndarray  # (N,) bool
-    li: np.ndarray  # (M,) int
-    lj: np.ndarray  # (M,) int
-    ell: np.ndarray  # (M,)
-    thi: np.ndarray  # (M,)
-    thj: np.ndarray  # (M,)
-    t: float = 0.0
-
-    @property
-    def n(self) -> int:
-        return self.r.shape[0]
-
-    @property
-    def n_links(self) -> int:
-        return self.li.shape[0]
-
-    def copy(self) -> NPState:
-        return NPState(
-            *(np.array(getattr(self, f)) for f in "r phi r0 phi0 fixed li lj ell thi thj".split()),
-            t=self.t,
-        )
-
-
-def initial_state(seed: int = 0, n: int = 400, box: float = 20.0, params=None) -> NPState:
-    """The identical initial layer as :func:`jaxnodule.init_state`, as NumPy arrays.
-
-    This is the only place JAX is used (once, before any timing).
-    """
-    import jax
-
-    jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
-
-    from jaxnodule._init import init_state
-    from jaxnodule._params import Params
-
-    p = Params(**as_param_dict(params))
-    st = init_state(seed, n, box, p, dtype=jnp.float64)
-    pa, lk = st.particles, st.links
-    act = np.asarray(lk.active)
-    i = np.asarray(lk.i)[act].astype(np.int64)
-    j = np.asarray(lk.j)[act].astype(np.int64)
-    thi = np.asarray(lk.theta_i, np.float64)[act]
-    thj = np.asarray(lk.theta_j, np.float64)[act]
-    swap = i > j  # keep i < j (swapping the ends swaps their directions)
-    i[swap], j[swap] = j[swap], i[swap].copy()
-    thi[swap], thj[swap] = thj[swap], thi[swap].copy()
-    return NPState(
-        r=np.array(pa.r, np.float64),
-        phi=np.array(pa.phi, np.float64),
-        r0=np.array(pa.r0, np.float64),
-        phi0=np.array(pa.phi0, np.float64),
-        fixed=np.array(pa.fixed, bool),
-        li=i,
-        lj=j,
-        ell=np.array(lk.ell, np.float64)[act],
-        thi=thi,
-        thj=thj,
-        t=0.0,
-    )
-
-
-def initial_state_numpy(seed: int = 0, n: int = 400, box: float = 20.0, params=None) -> NPState:
-    """The same initial layer without JAX compilation: jaxnodule's NumPy RSA packing
-    (:func:`jaxnodule._init.random_packing`, identical positions) and links between
-    scipy Delaunay neighbours closer than d_max, stress-free (as ``make_links``).
-
-    Equal to :func:`initial_state` except for degenerate (co-circular) Delaunay edges,
-    which jaxnodule leaves out; a few seconds faster, for tests.
-    """
-    from jaxnodule._init import boundary_mask, random_packing
-
-    p = as_param_dict(params)
-    r = random_packing(n, box, p["d_min"], seed)
-    e = delaunay_edges(r)
-    dv = r[e[:, 1]] - r[e[:, 0]]
-    d = np.sqrt(np.einsum("ij,ij->i", dv, dv))
-    keep = d < p["d_max"]
-    e, dv, d = e[keep], dv[keep], d[keep]
-    ang = np.arctan2(dv[:, 1], dv[:, 0])
-    return NPState(
-        r=r,
-        phi=np.zeros(n),
-        r0=r.copy(),
-        phi0=np.zeros(n),
-        fixed=boundary_mask(r, box, p["fixed_band"]),
-        li=e[:, 0].astype(np.int64),
-        lj=e[:, 1].astype(np.int64),
-        ell=d,
-        thi=ang,
-        thj=ang + np.pi,
-        t=0.0,
-    )
-
-
-# --------------------------------------------------------------------------------------
-# energy and analytic gradient
-# --------------------------------------------------------------------------------------
-
-
-def energy_and_grad(x, st: NPState, p: dict, pairs=None):
-    """Energy (F0 d0) and its gradient (N, 3) at degrees of freedom x = [r | phi].
-
-    Terms (as :func:`jaxnodule.energy_fn` with all mechanisms on):
-      Hooke      sum_l k (d_l - ell_l)^2 / 2
-      bending    sum_l g [(1 - t_i.u_ij) + (1 - t_j.u_ji)]
-      substrate  sum_i k0 |r_i - r0_i|^2 / 2 + g0 (phi_i - phi0_i)^2 / 2
-      repulsion  sum_pairs k_rep max(d_core - d, 0)^2 / 2   (pairs: (P, 2) candidates)
-    """
-    n = x.shape[0]
-    r = x[:, :2]
-    phi = x[:, 2]
-    i, j = st.li, st.lj
-    dvec = r[j] - r[i]
-    d = np.sqrt(np.einsum("ij,ij->i", dvec, dvec))
-    d = np.maximum(d, 1e-15)
-    u = dvec / d[:, None]
-
-    # Hooke
-    ext = d - st.ell
-    e = 0.5 * p["k"] * np.dot(ext, ext)
-    fd = p["k"] * ext  # dE/dd along u
-
-    # bending: E = g sum (2 - (t_i - t_j).u)
-    ai = phi[i] + st.thi
-    aj = phi[j] + st.thj
-    ci, si = np.cos(ai), np.sin(ai)
-    cj, sj = np.cos(aj), np.sin(aj)
-    g = p["g"]
-    wx = ci - cj  # (t_i - t_j)
-    wy = si - sj
-    wu = wx * u[:, 0] + wy * u[:, 1]
-    e += g * np.sum(2.0 - wu)
-    # dE/du = -g w ; dE/d dvec = (I - u u^T) dE/du / d  (+ Hooke part fd u)
-    gx = fd * u[:, 0] - g * (wx - wu * u[:, 0]) / d
-    gy = fd * u[:, 1] - g * (wy - wu * u[:, 1]) / d
-    # dE/dphi_i = g (sin ai ux - cos ai uy) ; dE/dphi_j = -g (sin aj ux - cos aj uy)
-    gphi_i = g * (si * u[:, 0] - ci * u[:, 1])
-    gphi_j = -g * (sj * u[:, 0] - cj * u[:, 1])
-
-    grad = np.empty((n, 3))
-    grad[:, 0] = np.bincount(j, gx, n) - np.bincount(i, gx, n)
-    grad[:, 1] = np.bincount(j, gy, n) - np.bincount(i, gy, n)
-    grad[:, 2] = np.bincount(i, gphi_i, n) + np.bincount(j, gphi_j, n)
-
-    # substrate
-    dr = r - st.r0
-    dp = phi - st.phi0
-    e += 0.5 * p["k0"] * np.sum(dr * dr) + 0.5 * p["g0"] * np.dot(dp, dp)
-    grad[:, :2] += p["k0"] * dr
-    grad[:, 2] += p["g0"] * dp
-
-    # soft-core repulsion
-    if pairs is not None and len(pairs) and p["k_rep"] > 0:
-        a, b = pairs[:, 0], pairs[:, 1]
-        pv = r[b] - r[a]
-        pd = np.sqrt(np.einsum("ij,ij->i", pv, pv))
-        ov = p["d_core"] - pd
-        m = (ov > 0) & (pd > 1e-15)
-        if np.any(m):
-            a, b, pv, pd, ov = a[m], b[m], pv[m], pd[m], ov[m]
-            e += 0.5 * p["k_rep"] * np.dot(ov, ov)
-            coef = -p["k_rep"] * ov / pd  # dE/dd / d
-            fx, fy = coef * pv[:, 0], coef * pv[:, 1]
-            grad[:, 0] += np.bincount(b, fx, n) - np.bincount(a, fx, n)
-            grad[:, 1] += np.bincount(b, fy, n) - np.bincount(a, fy, n)
-    return e, grad
-
-
-def energy(x, st, p, pairs=None) -> float:
-    return energy_and_grad(x, st, p, pairs)[0]
-
-
-def energy_longdouble(x, st: NPState, p: dict, pairs=None) -> np.longdouble:
-    """The same energy evaluated in extended precision (x87 80-bit on x86-64).
-
-    Used only for the line search of :func:`equilibrate` (``precise_energy=True``): in
-    float64 the rounding of the O(N) energy, ~1e-14 F0 d0 at N = 400, exceeds the
-    O(|g|^2) decrease of an L-BFGS step once max |g| is below ~1e-7, so L-BFGS-B cannot
-    reach 1e-8. The gradient stays float64 (it has no such cancellation).
-    """
-    ld = np.longdouble
-    x = x.astype(ld)
-    r, phi = x[:, :2], x[:, 2]
-    i, j = st.li, st.lj
-    dv = r[j] - r[i]
-    d = np.sqrt(dv[:, 0] ** 2 + dv[:, 1] ** 2)
-    ext = d - st.ell.astype(ld)
-    e = 0.5 * p["k"] * np.dot(ext, ext)
-    ai = phi[i] + st.thi.astype(ld)
-    aj = phi[j] + st.thj.astype(ld)
-    wu = ((np.cos(ai) - np.cos(aj)) * dv[:, 0] + (np.sin(ai) - np.sin(aj)) * dv[:, 1]) / d
-    e += p["g"] * np.sum(2.0 - wu)
-    dr = r - st.r0.astype(ld)
-    dp = phi - st.phi0.astype(ld)
-    e += 0.5 * p["k0"] * np.sum(dr * dr) + 0.5 * p["g0"] * np.dot(dp, dp)
-    if pairs is not None and len(pairs) and p["k_rep"] > 0:
-        pv = r[pairs[:, 1]] - r[pairs[:, 0]]
-        ov = np.maximum(p["d_core"] - np.sqrt(pv[:, 0] ** 2 + pv[:, 1] ** 2), 0.0)
-        e += 0.5 * p["k_rep"] * np.dot(ov, ov)
-    return e
-
-
-def link_tension(st: NPState, p: dict) -> np.ndarray:
-    """(M,) Hooke force k (d - ell), positive tensile; F0."""
-    dvec = st.r[st.lj] - st.r[st.li]
-    return p["k"] * (np.sqrt(np.einsum("ij,ij->i", dvec, dvec)) - st.ell)
-
-
-def repulsion_pairs(r: np.ndarray, radius: float) -> np.ndarray:
-    """(P, 2) all pairs closer than ``radius`` (cKDTree)."""
-    return cKDTree(r).query_pairs(radius, output_type="ndarray")
-
-
-# --------------------------------------------------------------------------------------
-# equilibrium
-# --------------------------------------------------------------------------------------
-
-
-class Timer:
-    """Accumulates energy+gradient evaluation counts and time."""
-
-    def __init__(self):
-        self.n_eval = 0
-        self.t_eval = 0.0
-
-
-def equilibrate(
-    st: NPState,
-    p: dict,
-    tol: float = TOL,
-    timer: Timer | None = None,
-    max_restarts: int = 3,
-    stall_tol: float = STALL_TOL,
-    precise_energy: bool = False,
-):
-    """Minimise the energy over the free particles (in place); L-BFGS-B, warm start.
-
-    L-BFGS-B stops at max |gradient| <= tol, or when its line search can no longer reduce
-    the energy (``ftol=0``: no decrease at all). The latter happens at max |gradient| of
-    order 1e-8 to 1e-7 for N = 400, where the energy decrease of a step, O(|g|^2), falls
-    below the float64 rounding of an O(N) energy; that state is accepted as converged to
-    round-off. Only a stop above ``stall_tol`` (a genuine stall) is retried with a fresh
-    L-BFGS memory, at most ``max_restarts`` times. With ``precise_energy`` the energy
-    value handed to L-BFGS-B is :func:`energy_longdouble` minus its value at the start of
-    the solve (the gradient is the float64 one), which removes that floor.
-
-    Returns:
-        dict(residual, nit, nfev, success, restarts, refreshes): residual is the final
-        max |dE/dx| over free degrees of freedom (F0 or F0 d0).
-    """
-    timer = timer or Timer()
-    free = ~st.fixed
-    x_hold = np.column_stack([st.r, st.phi])
-    use_rep = p["k_rep"] > 0 and p["d_core"] > 0
-    nit = nfev = restarts = refreshes = 0
-    success = False
-    residual = np.inf
-    y = x_hold[free].ravel()
-    while True:
-        r_start = x_hold[:, :2].copy()
-        r_start[free] = y.reshape(-1, 3)[:, :2]
-        pairs = repulsion_pairs(r_start, p["d_core"] + SKIN) if use_rep else None
-
-        e_ref = np.longdouble(0.0)
-        if precise_energy:
-            x = x_hold.copy()
-            x[free] = y.reshape(-1, 3)
-            e_ref = energy_longdouble(x, st, p, pairs)
-
-        def fun(yv, pairs=pairs, e_ref=e_ref):
-            t0 = time.perf_counter()
-            x = x_hold.copy()
-            x[free] = yv.reshape(-1, 3)
-            e, gr = energy_and_grad(x, st, p, pairs)
-            if precise_energy:
-                e = float(energy_longdouble(x, st, p, pairs) - e_ref)
-            out = gr[free].ravel()
-            timer.t_eval += time.perf_counter() - t0
-            timer.n_eval += 1
-            return e, out
-
-        res = minimize(
-            fun,
-            y,
-            jac=True,
-            method="L-BFGS-B",
-            options=dict(gtol=tol, ftol=0.0, maxiter=20000, maxfun=40000),
-        )
-        nit += res.nit
-        nfev += res.nfev
-        y = res.x
-        residual = float(np.max(np.abs(res.jac))) if res.jac.size else 0.0
-        moved = 0.0
-        if use_rep:
-            moved = float(np.max(np.abs(y.reshape(-1, 3)[:, :2] - r_start[free]), initial=0.0))
-        if use_rep and moved > 0.5 * SKIN:
-            refreshes += 1  # pair list may be stale: refresh and continue
-            continue
-        if residual <= tol:
-            success = True
-            break
-        if residual <= stall_tol or restarts >= max_restarts:
-            break
-        restarts += 1
-    x = x_hold.copy()
-    x[free] = y.reshape(-1, 3)
-    st.r = np.ascontiguousarray(x[:, :2])
-    st.phi = np.ascontiguousarray(x[:, 2])
-    return dict(
-        residual=residual,
-        nit=nit,
-        nfev=nfev,
-        success=success,
-        restarts=restarts,
-        refreshes=refreshes,
-    )
-
-
-# --------------------------------------------------------------------------------------
-# rules
-# --------------------------------------------------------------------------------------
-
-
-def adapt_rest_lengths(ell, d, p: dict, dt):
-    """Exact frozen-geometry solution of eq. (link_adjust), as the JAX function."""
-    rate = p["C"]
-    lam = rate * p["k"] / p["F_star"]
-    ell_star = d - p["F_star"] / p["k"]
-    if rate > 0:
-        t_lin = np.maximum((ell - d) / rate, 0.0)
-    else:
-        t_lin = np.full_like(ell, np.inf)
-    lin = np.minimum(dt, t_lin)
-    ell_a = ell - rate * lin
-    rest = dt - lin
-    return ell_star + (ell_a - ell_star) * np.exp(-lam * rest)
-
-
-def drift_anchors(st: NPState, p: dict, dt):
-    """Anchors relax toward the cell (eq. alpha and its angular twin), exact in dt."""
-    fr = -math.expm1(-p["alpha"] * p["k0"] / p["F0"] * dt)
-    fphi = -math.expm1(-p["beta"] * p["g0"] / p["F0"] * dt)
-    st.r0 = st.r0 + fr * (st.r - st.r0)
-    st.phi0 = st.phi0 + fphi * (st.phi - st.phi0)
-
-
-def density_std(r, box: float, bin_size: float = 2.0, margin: float = 1.0) -> float:
-    """S: std of particle counts in bin_size squares over [margin, L - margin]^2."""
-    nb = max(int((box - 2 * margin) // bin_size), 1)
-    f = (r - margin) / bin_size
-    ij = np.floor(f).astype(np.int64)
-    inside = np.all((f >= 0) & (ij < nb), axis=1)
-    counts = np.bincount(ij[inside, 0] * nb + ij[inside, 1], minlength=nb * nb)
-    return float(np.std(counts[: nb * nb].astype(float)))
-
-
-def delaunay_edges(r) -> np.ndarray:
-    """(E, 2) unique Delaunay edges (i < j) of all positions."""
-    s = Delaunay(r).simplices
-    e = np.concatenate([s[:, [0, 1]], s[:, [1, 2]], s[:, [0, 2]]])
-    e.sort(axis=1)
-    return np.unique(e, axis=0)
-
-
-def _logsumexp(a):
-    if a.size == 0:
-        return -np.inf
-    m = np.max(a)
-    return m + math.log(np.sum(np.exp(a - m)))
+from ._np_mechanics import (
+    Timer,
+    _logsumexp,
+    adapt_rest_lengths,
+    density_std,
+    drift_anchors,
+    energy,
+    energy_and_grad,
+    energy_longdouble,
+    equilibrate,
+    link_tension,
+    repulsion_pairs,
+)
+from ._np_state import (
+    PARAM_NAMES,
+    SKIN,
+    STALL_TOL,
+    TOL,
+    NPState,
+    as_param_dict,
+    delaunay_edges,
+    initial_state,
+    initial_state_numpy,
+    limit_blas_threads,
+)
+
+# the baseline's whole API in one module, as before the split
+__all__ = [
+    "NPState",
+    "PARAM_NAMES",
+    "SKIN",
+    "STALL_TOL",
+    "TOL",
+    "Timer",
+    "_logsumexp",
+    "adapt_rest_lengths",
+    "as_param_dict",
+    "delaunay_edges",
+    "density_std",
+    "drift_anchors",
+    "energy",
+    "energy_and_grad",
+    "energy_longdouble",
+    "equilibrate",
+    "initial_state",
+    "initial_state_numpy",
+    "limit_blas_threads",
+    "link_tension",
+    "repulsion_pairs",
+    "run_baseline",
+    "format_table",
+    "main",
+]
 
 
 # --------------------------------------------------------------------------------------

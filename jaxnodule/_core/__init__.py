@@ -1,4 +1,4 @@
-"""TODO docstring."""
+"""The core layer: parameters, state, energy, equilibrium, the rule kernels and the event loop."""
 
 from ._api import Trajectory as Trajectory
 from ._api import _as_dtype as _as_dtype
@@ -8,6 +8,13 @@ from ._api import init_ensemble as init_ensemble
 from ._api import simulate as simulate
 from ._api import simulate_ensemble as simulate_ensemble
 from ._api import stack as stack
+from ._carry import Carry as Carry
+from ._carry import Counters as Counters
+from ._carry import Frames as Frames
+from ._carry import Status as Status
+from ._carry import check_status as check_status
+from ._config import SimConfig as SimConfig
+from ._config import n_frames_for as n_frames_for
 from ._density import density_counts as density_counts
 from ._density import density_std as density_std
 from ._energy import Mechanisms as Mechanisms
@@ -29,6 +36,9 @@ from ._init import PackingError as PackingError
 from ._init import boundary_mask as boundary_mask
 from ._init import init_state as init_state
 from ._init import random_packing as random_packing
+from ._leap import leap_events as leap_events
+from ._loop import initial_carry as initial_carry
+from ._loop import run_frames as run_frames
 from ._minimise import FIRE as FIRE
 from ._minimise import LBFGS as LBFGS
 from ._minimise import NewtonCG as NewtonCG
@@ -42,25 +52,25 @@ from ._params import parse_assignments as parse_assignments
 from ._params import replace_params as replace_params
 from ._params import validate_params as validate_params
 from ._precondition import diagonal_estimate as diagonal_estimate
-from ._simulate import _PAIR_MARGIN as _PAIR_MARGIN
-from ._simulate import Counters as Counters
-from ._simulate import Frames as Frames
-from ._simulate import SimConfig as SimConfig
-from ._simulate import SimulationError as SimulationError
-from ._simulate import Status as Status
-from ._simulate import _build as _build
-from ._simulate import _equilibrate as _equilibrate
-from ._simulate import _linked as _linked
-from ._simulate import adapt_rest_lengths as adapt_rest_lengths
-from ._simulate import check_status as check_status
-from ._simulate import drift_anchors as drift_anchors
-from ._simulate import initial_carry as initial_carry
-from ._simulate import make_grid as make_grid
-from ._simulate import n_frames_for as n_frames_for
-from ._simulate import repulsion_pairs as repulsion_pairs
-from ._simulate import run_frames as run_frames
+from ._rules import adapt_rest_lengths as adapt_rest_lengths
+from ._rules import bounded_exp as bounded_exp
+from ._rules import choose_event as choose_event
+from ._rules import drift_anchors as drift_anchors
+from ._rules import log_insertion_rates as log_insertion_rates
+from ._rules import log_removal_rates as log_removal_rates
+from ._rules import new_link as new_link
+from ._rules import rest_length_noise as rest_length_noise
+from ._rules import waiting_time as waiting_time
 from ._state import Links as Links
 from ._state import Particles as Particles
 from ._state import State as State
 from ._state import default_capacity as default_capacity
 from ._state import make_links as make_links
+from ._step_geometry import Candidates as Candidates
+from ._step_geometry import _build as _build
+from ._step_geometry import _linked as _linked
+from ._step_geometry import make_grid as make_grid
+from ._step_geometry import step_geometry as step_geometry
+from ._step_solve import _PAIR_MARGIN as _PAIR_MARGIN
+from ._step_solve import _equilibrate as _equilibrate
+from ._step_solve import repulsion_pairs as repulsion_pairs

@@ -13,20 +13,13 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
-from .._errors import GeometryWarning
+from .._errors import GeometryWarning, SimulationError
+from .._misc import renamed
+from ._carry import Carry, Frames, check_status, empty_frames
+from ._config import SimConfig, n_frames_for
 from ._init import init_state
-from ._params import Params, validate_params
-from ._simulate import (
-    Carry,
-    Frames,
-    SimConfig,
-    SimulationError,
-    _empty_frames,
-    check_status,
-    initial_carry,
-    n_frames_for,
-    run_frames,
-)
+from ._loop import initial_carry, run_frames
+from ._params import PER_HOUR, Params, validate_params
 from ._state import State
 
 _BATCH_AXIS = "ensemble"
@@ -111,13 +104,16 @@ def simulate(
     *,
     seed: int = 0,
     n: int = 400,
-    t_end: float = 96.0,
+    t_end_h: float | None = None,
     config: SimConfig = SimConfig(),
     chunk_frames: int = 16,
     on_chunk: Callable[[Frames, Carry], None] | None = None,
-    check: bool = True,
-    schedule=None,
+    throw: bool = True,
+    schedule_h=None,
     resume: tuple[Carry, int] | None = None,
+    t_end: float | None = None,
+    check: bool | None = None,
+    schedule=None,
 ) -> Trajectory:
     """Run the event-driven model from ``state`` (default: the paper's initial state).
 
@@ -126,20 +122,31 @@ def simulate(
         state: initial state; default ``init_state(seed, n, config.box, params)``.
         seed: seed of the default initial state and its PRNG key.
         n: number of particles of the default initial state.
-        t_end: end time, units of 1/B (default 96 = 16 h).
+        t_end_h: end time in **hours** (default 16 h, the paper's default run), the unit
+            of the CLI, the scene files and the run files' metadata.
         config: static settings (mechanisms, solver, Δt cap, leap τ, frame interval, ...).
         chunk_frames: frames per jitted chunk; the host regains control (progress,
             incremental output) after each chunk. Results do not depend on it.
         on_chunk: callback ``(frames_of_chunk, carry)`` after each chunk, e.g. to write
             output incrementally or update a progress bar.
-        check: raise :class:`SimulationError` if a flag stopped the run.
-        schedule: optional piecewise-constant parameter schedule ``[(t_from, Params),
-            ...]``: from time ``t_from`` (time units, a multiple of ``save_every``) on,
+        throw: raise :class:`SimulationError` if a flag stopped the run (the
+            :class:`jaxnodule.RESULTS` bits of ``final.status.error``); ``False`` returns
+            the frames up to the stop for the caller to inspect.
+        schedule_h: optional piecewise-constant parameter schedule ``[(t_from_h,
+            Params), ...]``: from ``t_from_h`` hours on (a multiple of the frame interval)
             the given parameters apply (e.g. F* lowered by an inhibitor). Parameters are
             array leaves, so a change does not recompile.
         resume: ``(carry, frames_done)`` from a saved run (see ``jaxnodule run
             --resume``): continue from frame ``frames_done``; the result equals an
             uninterrupted run bit for bit.
+        t_end: deprecated: the end time in model units of 1/B = 10 min (``t_end=96.0``
+            is 16 h). It differed from the CLI's hours; use ``t_end_h``.
+        check: deprecated name of ``throw``.
+        schedule: deprecated: ``schedule_h`` with times in model units of 1/B.
+
+    Frame times ``frames.t`` and ``SimConfig``'s ``save_every``, ``dt_cap`` and
+    ``leap_tau`` are in the model's own unit 1/B = 10 min (:data:`PER_HOUR` = 6 per
+    hour), as in the paper's equations.
 
     Returns:
         :class:`Trajectory` with frames at 0, save_every, …, ≤ t_end (host NumPy arrays;
@@ -147,8 +154,15 @@ def simulate(
     """
     validate_params(params)
     _validate_config(config, params)
-    if t_end < 0 or not np.isfinite(t_end):
-        raise ValueError(f"t_end={t_end} must be a finite time >= 0 (units of 1/B = 10 min)")
+    t_end = _end_time("simulate", t_end_h, t_end)
+    throw = renamed("simulate", "check", check, "throw", throw if check is None else None)
+    schedule = renamed(
+        "simulate",
+        "schedule",
+        schedule,
+        "schedule_h",
+        None if schedule_h is None else [(t * PER_HOUR, p) for t, p in schedule_h],
+    )
     if chunk_frames < 1:
         raise ValueError(f"chunk_frames={chunk_frames} must be >= 1")
     if state is None:
@@ -178,7 +192,7 @@ def simulate(
         done += n_valid
         if on_chunk is not None:
             on_chunk(frames, carry)
-    if check:
+    if throw:
         check_status(carry)
     n_unc = int(carry.counters.geometry_uncertain)
     if n_unc:
@@ -192,7 +206,7 @@ def simulate(
     if chunks:
         frames = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *chunks)
     else:
-        frames = jax.tree_util.tree_map(np.asarray, _empty_frames(0, carry))
+        frames = jax.tree_util.tree_map(np.asarray, empty_frames(0, carry))
     return Trajectory(frames=frames, final=carry)
 
 
@@ -200,10 +214,12 @@ def simulate_ensemble(
     params: Params,
     states: State,
     *,
-    t_end: float = 96.0,
+    t_end_h: float | None = None,
     config: SimConfig = SimConfig(),
-    check: bool = True,
+    throw: bool = True,
     devices=None,
+    t_end: float | None = None,
+    check: bool | None = None,
 ) -> Trajectory:
     """Run a batch of independent simulations in one ``vmap``-ed call.
 
@@ -211,9 +227,9 @@ def simulate_ensemble(
         params: :class:`Params` whose leaves have a leading batch axis B (use
             :func:`stack` to build it from a list, or broadcast scalars).
         states: :class:`State` with a leading batch axis B (e.g. :func:`init_ensemble`).
-        t_end: end time, units of 1/B.
+        t_end_h: end time in hours (default 16 h).
         config: static settings, shared by the batch.
-        check: raise if any member stopped on a flag.
+        throw: raise if any member stopped on a flag.
         devices: ``None`` (default) runs on the default device. A sequence of devices,
             or ``"all"`` for ``jax.devices()``, splits the batch over them with
             ``jax.shard_map``: each device runs its share as its own batched loop.
@@ -223,11 +239,14 @@ def simulate_ensemble(
 
     Returns:
         :class:`Trajectory` with frames of shape (B, F, ...).
+
+    ``t_end`` (model units of 1/B) and ``check`` are the deprecated names of ``t_end_h``
+    and ``throw``, as in :func:`simulate`.
     """
     b = states.particles.r.shape[0]
     dtype = states.particles.r.dtype
-    if t_end < 0 or not np.isfinite(t_end):
-        raise ValueError(f"t_end={t_end} must be a finite time >= 0 (units of 1/B = 10 min)")
+    t_end = _end_time("simulate_ensemble", t_end_h, t_end)
+    throw = renamed("simulate_ensemble", "check", check, "throw", throw if check is None else None)
     try:
         params = jax.tree_util.tree_map(
             lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (b,)), params
@@ -260,7 +279,7 @@ def simulate_ensemble(
     carry, frames = run(carry, params, jnp.asarray(0, jnp.int32), jnp.asarray(total, jnp.int32))
     if mesh is not None:
         carry, frames = jax.tree_util.tree_map(lambda a: a[:b], (carry, frames))
-    if check:
+    if throw:
         for k in range(b):
             try:
                 check_status(jax.tree_util.tree_map(lambda a, k=k: a[k], carry))
@@ -306,6 +325,17 @@ def init_ensemble(seeds, n: int = 400, box: float = 20.0, params: Params = Param
 def stack(params_list: list[Params]) -> Params:
     """Stack parameter sets along a leading batch axis for :func:`simulate_ensemble`."""
     return jax.tree_util.tree_map(lambda *a: jnp.stack([jnp.asarray(v) for v in a]), *params_list)
+
+
+def _end_time(where: str, t_end_h, t_end) -> float:
+    """End time in model units from ``t_end_h`` (hours) or the deprecated ``t_end``."""
+    hours = renamed(where, "t_end", t_end, "t_end_h", t_end_h, lambda t: t / PER_HOUR)
+    hours = 16.0 if hours is None else hours
+    if not (np.isfinite(hours) and hours >= 0):
+        raise ValueError(f"{where}: t_end_h={hours} must be a finite number of hours >= 0")
+    # t_end passed through unconverted (not t_end / 6 * 6), so old calls keep their exact
+    # frame count
+    return float(t_end) if t_end is not None else float(hours) * PER_HOUR
 
 
 def _validate_config(config: SimConfig, params: Params) -> None:

@@ -8,18 +8,14 @@ Units: positions in µm (``x_um``), times in hours (``t_h``). Particle kymograph
 cells per d0² (d0 = 10 µm, so 1 cell/d0² = 1 cell per 100 µm², the default layer
 density); continuum kymographs carry ρ in the continuum's own units.
 
-Raw kymograph images (:func:`save_kymograph` with ``axes=False``) hold one pixel per bin
-per frame, earliest frame on top, as 8- or 16-bit grayscale PNG or TIFF; the pixel size,
-frame interval and offsets are embedded as JSON (TIFF ImageDescription tag or a PNG text
-chunk, key ``jaxnodule_kymograph``) so :func:`jaxnodule._rate.read_kymograph_image` reads
-them back without being told.
+Kymograph images are read and written by :mod:`jaxnodule._io._image` (raw grayscale
+PNG / TIFF with the pixel size and frame interval embedded), and figures are drawn by
+:mod:`jaxnodule._plot._kymograph`; this module is array code only (JAX and NumPy).
 """
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 from typing import Any, NamedTuple
 
 import jax
@@ -28,11 +24,6 @@ import numpy as np
 from jax.scipy.special import erf
 
 from .._core import D0_UM, PER_HOUR
-
-#: Key of the embedded metadata (PNG text chunk; JSON object in the TIFF description).
-META_KEY = "jaxnodule_kymograph"
-#: Suffixes written as raw grayscale images.
-RAW_SUFFIXES = (".png", ".tif", ".tiff")
 
 
 class Kymograph(NamedTuple):
@@ -314,149 +305,3 @@ def continuum_kymograph(
         line=f"continuum domain, {x.shape[0]} cells, {lu:g} µm per unit length",
         units="rho (cells per continuum length unit)",
     )
-
-
-def _uniform_step(name: str, v: np.ndarray) -> float | None:
-    if v.size < 2:
-        return None
-    d = np.diff(v)
-    step = float((v[-1] - v[0]) / (v.size - 1))
-    if not step > 0 or np.max(np.abs(d - step)) > 1e-6 * abs(step):
-        raise ValueError(
-            f"save_kymograph: {name} is not uniformly spaced and increasing; a raw image has "
-            "one pixel per bin and frame, so resample it or save a figure with axes=True."
-        )
-    return step
-
-
-def kymograph_metadata(kymo: Kymograph, *, dark: bool = False) -> dict:
-    """JSON-able metadata written into raw kymograph images (see module docstring)."""
-    t = np.asarray(kymo.t_h, dtype=float)
-    x = np.asarray(kymo.x_um, dtype=float)
-    dt = _uniform_step("t_h", t)
-    dx = _uniform_step("x_um", x)
-    return {
-        "version": 1,
-        "pixel_size_um": dx,
-        "frame_interval_min": None if dt is None else dt * 60.0,
-        "t0_h": float(t[0]) if t.size else 0.0,
-        "x0_um": float(x[0]) if x.size else 0.0,
-        "dark": bool(dark),
-        "kind": str(kymo.kind),
-        "line": str(kymo.line),
-        "units": str(kymo.units),
-        "time_axis": "rows (row 0 = earliest)",
-    }
-
-
-def save_kymograph(
-    kymo: Kymograph,
-    path,
-    *,
-    cmap: str = "gray",
-    invert: bool = False,
-    axes: bool = False,
-    bit_depth: int = 16,
-) -> Path:
-    """Writes a kymograph as a raw grayscale image or as a figure with axes.
-
-    Raw (``axes=False``, ``.png`` / ``.tif`` / ``.tiff``): one pixel per bin per frame,
-    earliest frame in the top row, grayscale with ``bit_depth`` 16 (default) or 8 bits,
-    linearly scaled from min(data) → 0 to max(data) → full scale (``invert=True``: the
-    reverse, a dark aggregate on a bright background as in bright-field images). Pixel
-    size, frame interval, offsets and polarity are embedded as JSON (TIFF description,
-    PNG text chunk ``jaxnodule_kymograph``), so ``read_kymograph_image(path)`` restores
-    ``t_h`` and ``x_um`` and the data up to the linear scaling, normalised to [0, 1].
-
-    Figure (``axes=True``, any matplotlib format): time (h) down, position (µm) across,
-    colour bar in ``kymo.units``; ``cmap`` is a matplotlib colormap name (reversed if
-    ``invert``). Figures carry no metadata and are not meant to be measured.
-
-    Args:
-        kymo: (T, X) kymograph; for raw images ``t_h`` and ``x_um`` must be uniformly
-            spaced.
-        path: output file.
-        cmap: colormap of figures; raw images are always grayscale (``cmap="gray"``).
-        invert: dark aggregate on bright background.
-        axes: write a figure with axes instead of a raw image.
-        bit_depth: 8 or 16, raw images only.
-
-    Returns:
-        The path written.
-
-    Raises:
-        ValueError: non-finite or non-2D data, unsupported suffix or bit depth, a colormap
-            other than gray for a raw image, non-uniform spacing.
-    """
-    path = Path(path)
-    data = np.asarray(kymo.data, dtype=float)
-    if data.ndim != 2 or data.size == 0:
-        raise ValueError(
-            f"save_kymograph: data must be a non-empty (T, X) array, got {data.shape}."
-        )
-    if not np.all(np.isfinite(data)):
-        raise ValueError("save_kymograph: data contains NaN/inf; replace them before saving.")
-    if axes:
-        return _save_figure(kymo, data, path, cmap, invert)
-    if path.suffix.lower() not in RAW_SUFFIXES:
-        raise ValueError(
-            f"save_kymograph: raw images are written as .png, .tif or .tiff, not "
-            f"{path.suffix!r}; pass axes=True for a figure in another format."
-        )
-    if cmap != "gray":
-        raise ValueError(
-            f"save_kymograph: cmap={cmap!r} applies to figures only; raw kymograph images are "
-            "grayscale so that they can be measured. Pass axes=True or cmap='gray'."
-        )
-    if bit_depth not in (8, 16):
-        raise ValueError(f"save_kymograph: bit_depth={bit_depth!r} must be 8 or 16.")
-    from PIL import Image, PngImagePlugin
-
-    meta = kymograph_metadata(kymo, dark=invert)
-    lo, hi = float(data.min()), float(data.max())
-    norm = (data - lo) / (hi - lo) if hi > lo else np.zeros_like(data)
-    if invert:
-        norm = 1.0 - norm
-    full = 2**bit_depth - 1
-    pix = np.rint(norm * full).astype(np.uint16 if bit_depth == 16 else np.uint8)
-    img = Image.fromarray(pix)
-    text = json.dumps(meta)
-    if path.suffix.lower() == ".png":
-        info = PngImagePlugin.PngInfo()
-        info.add_text(META_KEY, text)
-        img.save(path, pnginfo=info)
-    else:
-        img.save(path, tiffinfo={270: json.dumps({META_KEY: meta})})
-    return path
-
-
-def _save_figure(kymo, data, path, cmap, invert):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    t = np.asarray(kymo.t_h, dtype=float)
-    x = np.asarray(kymo.x_um, dtype=float)
-    dx = (x[-1] - x[0]) / (x.size - 1) if x.size > 1 else 1.0
-    dt = (t[-1] - t[0]) / (t.size - 1) if t.size > 1 else 1.0
-    fig = Figure(figsize=(5.0, 4.0), dpi=120)
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot()
-    import matplotlib
-
-    cm = matplotlib.colormaps[cmap]
-    im = ax.imshow(
-        data,
-        aspect="auto",
-        origin="upper",
-        cmap=cm.reversed() if invert else cm,
-        extent=(x[0] - dx / 2, x[-1] + dx / 2, t[-1] + dt / 2, t[0] - dt / 2),
-        interpolation="nearest",
-    )
-    ax.set_xlabel("position along line (µm)")
-    ax.set_ylabel("time (h)")
-    if kymo.line:
-        ax.set_title(str(kymo.line), fontsize=6)
-    fig.colorbar(im, ax=ax, label=str(kymo.units) or "value")
-    fig.tight_layout()
-    fig.savefig(path)
-    return path

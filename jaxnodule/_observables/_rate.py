@@ -28,15 +28,13 @@ Algorithm of :func:`contraction_rate`:
 ``jax.numpy`` (sigmoid soft threshold, closed-form least squares) for use inside losses.
 
 Errors about the input are :class:`KymographError` (a ``ValueError``) naming the parameter
-at fault and the fix.
+at fault and the fix. Kymograph images are read by
+:func:`jaxnodule._io.read_kymograph_image`.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import warnings
-from pathlib import Path
 from typing import NamedTuple
 
 import jax
@@ -44,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import KymographError
-from ._kymograph import META_KEY, Kymograph
+from ._kymograph import Kymograph
 
 
 class RateResult(NamedTuple):
@@ -78,215 +76,6 @@ class RateResult(NamedTuple):
     t_h: np.ndarray
     threshold: float
     n_frames: int
-
-
-# --------------------------------------------------------------------------------------
-# Reading images
-# --------------------------------------------------------------------------------------
-
-_FIX_FORMAT = (
-    "export the kymograph as a single 8- or 16-bit grayscale PNG or TIFF (time down the "
-    "rows, position across the columns), e.g. with Fiji's Save As > Tiff"
-)
-
-
-def _positive(name: str, value, what: str, cli: str) -> float:
-    label = f"{name}={value!r} (CLI {cli})"
-    if isinstance(value, bool):
-        raise KymographError(f"{label} must be a number > 0: the {what}.")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise KymographError(f"{label} is not a number; pass the {what} (> 0).") from None
-    if not (math.isfinite(v) and v > 0):
-        raise KymographError(f"{label} must be a finite number > 0: the {what}.")
-    return v
-
-
-def _embedded_metadata(img) -> dict:
-    raw = None
-    info = getattr(img, "info", {}) or {}
-    if META_KEY in info:
-        raw = info[META_KEY]
-    else:
-        tags = getattr(img, "tag_v2", None)
-        desc = tags.get(270) if tags is not None else None
-        if isinstance(desc, bytes):
-            desc = desc.decode("utf-8", "replace")
-        if isinstance(desc, str) and META_KEY in desc:
-            try:
-                raw = json.loads(desc).get(META_KEY)
-            except (ValueError, AttributeError):
-                raw = None
-    if isinstance(raw, str):
-        try:
-            raw = json.loads(raw)
-        except ValueError:
-            raw = None
-    return raw if isinstance(raw, dict) else {}
-
-
-def _to_gray(img) -> np.ndarray:
-    mode = img.mode
-    if mode in ("L", "I", "F", "1") or mode.startswith("I;16"):
-        return np.asarray(img, dtype=np.float64)
-    if mode == "LA":
-        return np.asarray(img.getchannel("L"), dtype=np.float64)
-    if mode != "RGB":
-        img = img.convert("RGB")
-    rgb = np.asarray(img, dtype=np.float64)
-    if rgb.ndim == 3 and rgb.shape[2] >= 3:
-        if not (
-            np.array_equal(rgb[..., 0], rgb[..., 1]) and np.array_equal(rgb[..., 0], rgb[..., 2])
-        ):
-            warnings.warn(
-                f"read_kymograph_image: a colour ({mode}) image was converted to gray by "
-                "luminance 0.299 R + 0.587 G + 0.114 B. If it uses a false-colour map, "
-                "luminance is not monotonic in intensity: export the grayscale kymograph.",
-                UserWarning,
-                stacklevel=3,
-            )
-        return rgb[..., 0] * 0.299 + rgb[..., 1] * 0.587 + rgb[..., 2] * 0.114
-    return rgb
-
-
-def read_kymograph_image(
-    path,
-    *,
-    pixel_size_um=None,
-    frame_interval_min=None,
-    dark: bool | None = None,
-) -> Kymograph:
-    """Reads a kymograph image: time down the rows (row 0 = first frame), position across.
-
-    8/16/32-bit grayscale PNG or TIFF (anything Pillow opens). Colour images are accepted
-    and converted to gray by luminance (0.299 R + 0.587 G + 0.114 B) with a
-    ``UserWarning``, since a false-colour map would make luminance non-monotonic; an
-    alpha channel is ignored. Multi-page TIFF stacks are refused (a kymograph is one
-    image).
-
-    Args:
-        path: image file.
-        pixel_size_um: pixel size along x, µm (CLI ``--pixel-size``). Default: the value
-            embedded by :func:`jaxnodule.save_kymograph`; otherwise required.
-        frame_interval_min: time between rows, minutes (CLI ``--frame-interval``).
-            Default: the embedded value; otherwise required.
-        dark: ``True`` if the aggregate is darker than the background (bright-field /
-            phase contrast); the image is inverted. ``None``: the embedded polarity,
-            else bright (fluorescence).
-
-    Returns:
-        :class:`Kymograph` with ``data`` (T, X) float64 in [0, 1] (min → 0, max → 1,
-        aggregate bright), ``t_h`` = t0 + i · frame_interval (t0 = 0 unless embedded) and
-        ``x_um`` = x0 + j · pixel_size (x0 = 0 unless embedded).
-
-    Raises:
-        KymographError: missing or unreadable file, multi-page stack, empty or constant
-            image, non-finite pixels, missing / non-positive / NaN pixel size or frame
-            interval, fewer than 3 frames (rows) or 3 pixels (columns).
-    """
-    try:
-        p = Path(path)
-        exists = p.exists()
-    except (TypeError, ValueError, OSError):
-        raise KymographError(f"path={path!r} is not a usable file path.") from None
-    if not exists:
-        raise KymographError(f"path: image file {str(p)!r} does not exist; check the IMAGE path.")
-    if not p.is_file():
-        raise KymographError(f"path: {str(p)!r} is not a file; pass the kymograph image file.")
-    from PIL import Image
-
-    try:
-        with Image.open(p) as img:
-            n_pages = int(getattr(img, "n_frames", 1) or 1)
-            if n_pages > 1:
-                raise KymographError(
-                    f"path: {str(p)!r} holds {n_pages} images (a stack or animation); a "
-                    "kymograph is one 2D image (time down, position across). Make the "
-                    "kymograph first (e.g. Fiji's Reslice / KymographBuilder) and save that."
-                )
-            img.load()
-            meta = _embedded_metadata(img)
-            gray = _to_gray(img)
-    except KymographError:
-        raise
-    except Exception as exc:  # Pillow raises many types on corrupt data
-        raise KymographError(
-            f"path: {str(p)!r} is not an image Pillow can read ({type(exc).__name__}: "
-            f"{exc}); {_FIX_FORMAT}."
-        ) from None
-    if gray.ndim != 2:
-        raise KymographError(
-            f"path: {str(p)!r} is not a 2D image (shape {gray.shape}); {_FIX_FORMAT}."
-        )
-    if gray.size == 0:
-        raise KymographError(f"path: {str(p)!r} is an empty image (shape {gray.shape}).")
-
-    def _pick(name, value, key, what, cli):
-        if value is None:
-            value = meta.get(key)
-            if value is None:
-                raise KymographError(
-                    f"{name} is required: {str(p)!r} carries no {what}; pass {name}= (CLI {cli})."
-                )
-        return _positive(name, value, what, cli)
-
-    px = _pick("pixel_size_um", pixel_size_um, "pixel_size_um", "pixel size in µm", "--pixel-size")
-    fi = _pick(
-        "frame_interval_min",
-        frame_interval_min,
-        "frame_interval_min",
-        "frame interval in minutes",
-        "--frame-interval",
-    )
-    if dark is None:
-        dark = bool(meta.get("dark", False))
-    t0 = meta.get("t0_h", 0.0)
-    x0 = meta.get("x0_um", 0.0)
-    t0 = float(t0) if isinstance(t0, (int, float)) and math.isfinite(t0) else 0.0
-    x0 = float(x0) if isinstance(x0, (int, float)) and math.isfinite(x0) else 0.0
-    T, X = gray.shape
-    _check_size(T, X, f"image {str(p)!r}")
-    data = _normalise(gray, f"image {str(p)!r}", dark)
-    kymo = Kymograph(
-        data=data,
-        t_h=t0 + np.arange(T) * (fi / 60.0),
-        x_um=x0 + np.arange(X) * px,
-        kind="image",
-        line=str(meta.get("line", p.name)),
-        units="normalised intensity (aggregate bright)",
-    )
-    return kymo
-
-
-def _check_size(T: int, X: int, what: str) -> None:
-    if T < 3:
-        raise KymographError(
-            f"{what} has {T} frame(s) (rows); at least 3 frames are needed for a rate and "
-            "its error. Time must run down the rows: transpose the image if time runs across."
-        )
-    if X < 3:
-        raise KymographError(
-            f"{what} has {X} pixel(s) along x (columns); at least 3 are needed to locate "
-            "edges. Position must run across the columns."
-        )
-
-
-def _normalise(gray: np.ndarray, what: str, dark: bool) -> np.ndarray:
-    bad = ~np.isfinite(gray)
-    if bad.any():
-        raise KymographError(
-            f"{what} has {int(bad.sum())} non-finite pixel(s) (NaN/inf); replace them "
-            "(e.g. by interpolation) before measuring."
-        )
-    lo, hi = float(gray.min()), float(gray.max())
-    if not hi > lo:
-        raise KymographError(
-            f"{what} has no contrast: every pixel equals {lo:g}. Check the exposure, the "
-            "crop and the export (a blank or saturated image cannot be segmented)."
-        )
-    data = (gray - lo) / (hi - lo)
-    return 1.0 - data if dark else data
 
 
 # --------------------------------------------------------------------------------------
@@ -368,6 +157,19 @@ def _edges(row: np.ndarray, x: np.ndarray, thr: float, a: int, b: int):
         f = (v0 - thr) / (v0 - v1) if v1 != v0 else 0.5
         right = x[b - 1] + min(max(f, 0.0), 1.0) * (x[b] - x[b - 1])
     return float(left), float(right), touch
+
+
+def _check_size(T: int, X: int, what: str) -> None:
+    if T < 3:
+        raise KymographError(
+            f"{what} has {T} frame(s) (rows); at least 3 frames are needed for a rate and "
+            "its error. Time must run down the rows: transpose the image if time runs across."
+        )
+    if X < 3:
+        raise KymographError(
+            f"{what} has {X} pixel(s) along x (columns); at least 3 are needed to locate "
+            "edges. Position must run across the columns."
+        )
 
 
 def _validate_kymograph(kymo):

@@ -245,12 +245,9 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
         figs.append(("nodule_spread.png", fig))
     kymos = []
     for li, line in enumerate(scene.output.kymograph_lines):
-        from .._observables import (
-            KymographError,
-            contraction_rate,
-            particle_kymograph,
-            save_kymograph,
-        )
+        from .._errors import KymographError
+        from .._observables import contraction_rate, particle_kymograph
+        from ._kymograph import save_kymograph
 
         for label, rfs in groups.items():
             rf = rfs[0]

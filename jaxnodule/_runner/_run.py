@@ -74,14 +74,14 @@ def run_one(
     from .._core import Frames, carry_treedef, init_state, simulate
     from .._io import write_run
     from .._plot import save_final_png
-    from .._scenes import scene_to_toml, schedule_segments, sim_config, t_end_units
+    from .._scenes import scene_to_toml, schedule_segments, sim_config
     from .._version import __version__
 
     dtype = jnp.float32 if sub.numerics.dtype == "float32" else jnp.float64
     config = sim_config(sub)._replace(leap_tau=sub.numerics.leap_tau)
-    t_end = t_end_units(sub)
+
     state = init_state(seed, sub.n, sub.box, sub.params, dtype=dtype)
-    schedule = [(t0 * PER_HOUR, p) for t0, _, p in schedule_segments(sub)[1:]]
+    schedule_h = [(t0, p) for t0, _, p in schedule_segments(sub)[1:]]
     fixed = np.asarray(state.particles.fixed)
     meta = {
         "version": __version__,
@@ -142,13 +142,13 @@ def run_one(
     traj = simulate(
         sub.params,
         state,
-        t_end=t_end,
+        t_end_h=sub.output.t_end_h,
         config=config,
         chunk_frames=chunk_frames,
         on_chunk=on_chunk,
-        schedule=schedule,
+        schedule_h=schedule_h,
         resume=resume,
-        check=False,
+        throw=False,
     )
     frames = write(traj.final, complete=int(traj.final.status.error) == 0)
     if not quiet:

@@ -64,10 +64,10 @@ def main(argv=None) -> int:
     for tau in [0.0, *taus]:
         cfg = SimConfig(box=args.box, leap_tau=tau)
         t0 = time.perf_counter()
-        simulate(p, state, t_end=1.0, config=cfg)  # compiles init + the chunk loop
+        simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg)  # compiles init + the chunk loop
         compile_s = time.perf_counter() - t0
         t0 = time.perf_counter()
-        tr = simulate(p, state, t_end=t_end, config=cfg)
+        tr = simulate(p, state, t_end_h=t_end / PER_HOUR, config=cfg)
         wall = time.perf_counter() - t0
         c = tr.final.counters
         ev = int(c.removals) + int(c.insertions)

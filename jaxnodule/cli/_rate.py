@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
             ``jaxnodule`` dispatcher prints it as ``jaxnodule rate: error: ...``.
     """
     args = build_parser().parse_args(argv)
-    from .._observables import contraction_rate, read_kymograph_image
+    from .._io import read_kymograph_image
+    from .._observables import contraction_rate
 
     kymo = read_kymograph_image(
         args.image,

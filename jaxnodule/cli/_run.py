@@ -24,7 +24,14 @@ def build_parser() -> argparse.ArgumentParser:
         "(Fig. model_dev), a frame every 10 min.",
     )
     ap.add_argument("scene", nargs="?", default="default", help="scene name or TOML file")
-    ap.add_argument("--t-end", type=float, default=None, help="end time in hours")
+    ap.add_argument(
+        "--t-end-h",
+        "--t-end",
+        dest="t_end",
+        type=float,
+        default=None,
+        help="end time in hours (--t-end is the same option)",
+    )
     ap.add_argument("--seed", type=int, default=None, help="random seed (one run)")
     ap.add_argument(
         "--seeds", default=None, help="comma-separated seeds, overriding the scene's list"
@@ -50,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--leap-tau",
         type=float,
         default=None,
-        help="leap window in time units (0 = exact event-by-event mode; see "
+        help="leap window in model time units of 1/B = 10 min, as SimConfig.leap_tau and "
+        "the scene files' [numerics] leap_tau (0 = exact event-by-event mode; see "
         "docs/speed_accuracy.md)",
     )
     ap.add_argument(

@@ -1,0 +1,295 @@
+"""The event loop: Gillespie events, deterministic drift, mechanical equilibrium.
+
+One jitted ``lax.while_loop`` runs the whole rule set with no Python per event:
+
+1. Rates, in log space: removal of link l at log A + F^t_l/F0 (eqs. link_removal, fl);
+   insertion between unlinked Voronoi neighbours closer than d_max at
+   log B + log(1 − d/d_max) (eq. link_insert). ``exp`` is never taken of a rate, so huge
+   tensions cannot overflow.
+2. Waiting time τ = E/R with E ~ Exp(1) and log R = logsumexp(log rates); the event is
+   chosen by Gumbel-max on the log rates (exact categorical sampling).
+3. The step is Δt = min(τ, Δt_cap, time to the next frame). If it is cut short, no event
+   happens (exact for frozen rates by memorylessness) and the rates are refreshed.
+4. Over Δt, with the geometry frozen, rest lengths follow eq. (link_adjust) with noise
+   (eq. noise) and anchors drift (eq. alpha and its angular twin). Both are integrated
+   exactly for frozen geometry (see :func:`adapt_rest_lengths`, :func:`drift_anchors`),
+   which equals the paper's Euler update to first order in Δt and stays stable for any
+   C or α.
+5. The event is applied, and mechanical equilibrium is solved again (warm start).
+
+Choices where the paper is silent (documented in ``docs/model.md``):
+
+* Links are removed only by the Bell rule. A link that stops being a Voronoi edge or
+  stretches past d_max persists: links are cytoskeletal connections, and d_max limits only
+  where *new* links can form. Strands of links spanning holes are part of the patterns.
+* Rest lengths never drop below ``ell_min``; volume exclusion is a soft core of diameter
+  ``d_core`` between any two particles (``Mechanisms.repulsion``).
+
+Nothing is dropped silently: a full link table, a geometry capacity problem, a failed
+equilibrium or a non-finite value stops the loop and sets a flag in :class:`Status`; the
+host raises :class:`SimulationError` naming the cause and the fix.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._carry import (
+    ERR_EQUILIBRIUM,
+    ERR_GEOMETRY,
+    ERR_LINK_CAPACITY,
+    ERR_NONFINITE,
+    Carry,
+    Counters,
+    Status,
+    empty_frames,
+    save_frame,
+)
+from ._config import SimConfig
+from ._energy import link_tension, pack
+from ._leap import leap_events
+from ._params import Params
+from ._rules import (
+    adapt_rest_lengths,
+    bounded_exp,
+    choose_event,
+    drift_anchors,
+    log_insertion_rates,
+    log_removal_rates,
+    new_link,
+    rest_length_noise,
+    waiting_time,
+)
+from ._state import Links, State
+from ._step_geometry import _build, make_grid, step_geometry
+from ._step_solve import _equilibrate
+
+
+def _link_lengths(r, links: Links):
+    dvec = r[links.j] - r[links.i]
+    return jnp.sqrt(jnp.sum(dvec**2, axis=-1))
+
+
+def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
+    """Equilibrate the initial state and set up counters (jittable)."""
+    grid = make_grid(config)
+    nbrs = _build(state.particles.r, config, grid) if grid else None
+    particles, info, pair_bad = _equilibrate(state, params, config, nbrs)
+    state = state._replace(particles=particles)
+    x = pack(particles.r, particles.phi)
+    zero = jnp.zeros((), jnp.int32)
+    err = (
+        jnp.where(info.converged, 0, ERR_EQUILIBRIUM) | jnp.where(pair_bad, ERR_GEOMETRY, 0)
+    ).astype(jnp.int32)
+    return Carry(
+        state=state,
+        nbrs=nbrs,
+        tension=link_tension(x, state.links, params.k),
+        residual=info.residual,
+        counters=Counters(
+            zero,
+            zero,
+            zero,
+            zero + 1,
+            info.evaluations.astype(jnp.int32),
+            zero,
+            jnp.zeros((), x.dtype),
+            jnp.zeros((), x.dtype),
+            jnp.zeros((), x.dtype),
+        ),
+        status=Status(err, state.t, info.residual),
+    )
+
+
+def run_frames(
+    carry: Carry, params: Params, config: SimConfig, n_frames: int, frame0, n_valid=None
+):
+    """Advance until ``n_frames`` more frames are saved, the first being frame ``frame0``.
+
+    Frame f is at t = f · save_every, computed from the integer index so that the frame
+    times, and hence the trajectory, do not depend on how a run is split into chunks
+    (bit-for-bit resumable).
+
+    Args:
+        carry: loop state (from :func:`initial_carry` or a previous call).
+        params: physical parameters (leaves; no recompilation when they change).
+        config: static settings.
+        n_frames: static number of frames to produce.
+        frame0: integer index of the first frame to save (its time ≥ carry.state.t).
+        n_valid: dynamic number of frames to produce (≤ n_frames; default n_frames), so
+            that a shorter last chunk reuses the same compiled loop.
+
+    Returns:
+        (carry, frames). If the run stopped early (``carry.status.error != 0``), frames
+        after the stop are left zero; check :func:`check_status`.
+    """
+    mech = config.mechanisms
+    grid = make_grid(config)
+    frames = empty_frames(n_frames, carry)
+    save_every = config.save_every
+    n_valid = n_frames if n_valid is None else n_valid
+
+    def cond(c):
+        carry, frames, k = c
+        return (k < n_valid) & (carry.status.error == 0)
+
+    def body(c):
+        carry, frames, k = c
+        st = carry.state
+        r = st.particles.r
+        t_frame = (frame0 + k).astype(r.dtype) * save_every
+        # a frame due now (t == t_frame) is saved before any further step
+        key, k_tau, k_evt, k_noise = jax.random.split(st.key, 4)
+
+        need_geom = mech.insertion or mech.repulsion
+        if need_geom:
+            nbrs, cand, geom_bad, uncertain = step_geometry(st, carry.nbrs, params, config, grid)
+        else:
+            nbrs, cand, geom_bad, uncertain = None, None, jnp.array(False), jnp.array(False)
+        logs = []
+        zero_rate = jnp.zeros((), r.dtype)
+        r_rem, r_ins = zero_rate, zero_rate
+        if mech.removal:
+            logs.append(log_removal_rates(carry.tension, st.links.active, params))
+            r_rem = bounded_exp(jax.nn.logsumexp(logs[-1]))
+        if mech.insertion:
+            dij = jnp.sqrt(jnp.sum((r[cand.ij[:, 1]] - r[cand.ij[:, 0]]) ** 2, axis=-1))
+            logs.append(log_insertion_rates(dij, cand.ok, params))
+            r_ins = bounded_exp(jax.nn.logsumexp(logs[-1]))
+        leap = config.leap_tau > 0
+        dt_limit = t_frame - st.t
+        if config.dt_cap is not None:
+            dt_limit = jnp.minimum(dt_limit, config.dt_cap)
+        if leap:
+            dt_limit = jnp.minimum(dt_limit, config.leap_tau)
+            tau = dt_limit
+        elif logs:
+            tau = waiting_time(jnp.concatenate(logs), k_tau)
+        else:
+            tau = jnp.asarray(jnp.inf, r.dtype)
+        # Under vmap the body also runs for members that already stopped (their result is
+        # discarded by the batched loop). Such a member takes a zero step with no event and
+        # its equilibrium solve holds every particle (exits at once), instead of re-running
+        # the failing step to max_iter and holding up the whole batch.
+        alive = carry.status.error == 0
+        event = (tau < dt_limit) & alive
+        dt = jnp.where(event, tau, jnp.where(alive, dt_limit, 0.0))
+        hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by cap or leap
+
+        # compensators: expected events of the step (exact mode: R Δt; leap mode: the
+        # sum of the per-slot event probabilities 1 − exp(−R Δt))
+        if leap:
+            log_dt = jnp.log(dt)
+            comp = [jnp.sum(-jnp.expm1(-bounded_exp(lg + log_dt))) for lg in logs]
+            comp_rem = comp.pop(0) if mech.removal else zero_rate
+            comp_ins = comp.pop(0) if mech.insertion else zero_rate
+        else:
+            comp_rem, comp_ins = r_rem * dt, r_ins * dt
+
+        # --- deterministic parts over dt, geometry frozen ---
+        links = st.links
+        particles = st.particles
+        if mech.rest_length_adaptation or mech.noise:
+            ell = links.ell
+            if mech.rest_length_adaptation:
+                ell = adapt_rest_lengths(ell, _link_lengths(r, links), params, dt)
+            if mech.noise:
+                ell = rest_length_noise(ell, params, dt, k_noise)
+            ell = jnp.maximum(ell, params.ell_min)
+            links = links._replace(ell=jnp.where(links.active, ell, links.ell))
+        if mech.anchor_drift and mech.substrate:
+            particles = drift_anchors(particles, params, dt)
+
+        # --- the event ---
+        removals, insertions = carry.counters.removals, carry.counters.insertions
+        overflow = jnp.array(False)
+        # exact mode: survival −R_total Δt here, plus log R of the chosen event below
+        log_path = carry.counters.log_path - (0.0 if leap else (r_rem + r_ins) * dt)
+        if logs and leap:
+            links, n_rem, n_ins, overflow, log_window = leap_events(
+                links, particles, logs, cand, dt, k_evt, mech
+            )
+            log_path = log_path + log_window
+            removals = removals + n_rem
+            insertions = insertions + n_ins
+            event = (n_rem + n_ins) > 0
+        elif logs:
+            all_log = jnp.concatenate(logs)
+            choice = choose_event(all_log, k_evt)
+            log_path = log_path + jnp.where(event, all_log[choice], 0.0)
+            m_slots = links.i.shape[0]
+            n_rem = m_slots if mech.removal else 0
+            is_rem = event & (choice < n_rem)
+            is_ins = event & (choice >= n_rem)
+            if mech.removal:
+                slot = jnp.minimum(choice, m_slots - 1)
+                links = links._replace(
+                    active=links.active.at[slot].set(links.active[slot] & ~is_rem)
+                )
+                removals = removals + is_rem.astype(jnp.int32)
+            if mech.insertion:
+                flat = jnp.clip(choice - n_rem, 0, cand.ij.shape[0] - 1)
+                a, b = cand.ij[flat, 0], cand.ij[flat, 1]
+                free_slot = jnp.argmin(links.active)
+                has_free = ~links.active[free_slot]
+                overflow = is_ins & ~has_free
+                do = is_ins & has_free
+                new = (*new_link(particles, a, b), jnp.array(True))
+
+                def put(arr, v):
+                    return arr.at[free_slot].set(jnp.where(do, v, arr[free_slot]))
+
+                links = Links(*(put(arr, v) for arr, v in zip(links, new, strict=True)))
+                insertions = insertions + do.astype(jnp.int32)
+
+        st = st._replace(particles=particles, links=links, key=key)
+        st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
+        particles, info, pair_bad = _equilibrate(st, params, config, nbrs, active=alive)
+        st = st._replace(particles=particles)
+        x = pack(particles.r, particles.phi)
+        tension = link_tension(x, st.links, params.k)
+
+        finite = (
+            jnp.all(jnp.isfinite(x))
+            & jnp.all(jnp.isfinite(tension))
+            & jnp.all(jnp.isfinite(st.links.ell))
+        )
+        err = (
+            jnp.where(overflow, ERR_LINK_CAPACITY, 0)
+            | jnp.where(geom_bad | pair_bad, ERR_GEOMETRY, 0)
+            | jnp.where(info.converged, 0, ERR_EQUILIBRIUM)
+            | jnp.where(finite, 0, ERR_NONFINITE)
+        ).astype(jnp.int32)
+        c = carry.counters
+        counters = Counters(
+            removals=removals,
+            insertions=insertions,
+            refreshes=c.refreshes + (~event).astype(jnp.int32),
+            solves=c.solves + 1,
+            solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
+            geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
+            removal_rate_integral=c.removal_rate_integral + comp_rem,
+            insertion_rate_integral=c.insertion_rate_integral + comp_ins,
+            log_path=log_path,
+        )
+        st = st._replace(overflow=st.overflow | overflow)
+        ok = err == 0
+        new_carry = Carry(st, nbrs, tension, info.residual, counters, carry.status)
+        # on failure keep the last good state, so that the report and any saved output
+        # describe a valid configuration
+        new_carry = jax.tree_util.tree_map(
+            lambda a, b: jnp.where(ok, a, b), new_carry, carry
+        )._replace(status=Status(err, st.t, info.residual))
+        save = hits_frame & ok
+        frames = save_frame(frames, k, new_carry, config, save)
+        return new_carry, frames, k + save.astype(k.dtype)
+
+    k0 = jnp.zeros((), jnp.int32)
+    # a frame due exactly at the current time is saved without stepping
+    t_first = jnp.asarray(frame0).astype(carry.state.t.dtype) * save_every
+    due = jnp.abs(t_first - carry.state.t) <= 1e-12 * jnp.maximum(1.0, jnp.abs(t_first))
+    frames = save_frame(frames, 0, carry, config, due)
+    k0 = k0 + due.astype(jnp.int32)
+    carry, frames, _ = jax.lax.while_loop(cond, body, (carry, frames, k0))
+    return carry, frames
