@@ -46,6 +46,7 @@ from ._core import stack as stack
 from ._core import substrate_energy as substrate_energy
 from ._core import unpack as unpack
 from ._core import validate_params as validate_params
+from ._errors import RESULTS as RESULTS
 from ._errors import FitError as FitError
 from ._errors import GeometryError as GeometryError
 from ._errors import GeometryWarning as GeometryWarning

@@ -45,6 +45,16 @@ from ._core import pack as pack
 from ._core import random_packing as random_packing
 from ._core import repulsion_pairs as repulsion_pairs
 from ._core import run_frames as run_frames
+from ._errors import RESULTS as RESULTS
+from ._errors import FitError as FitError
+from ._errors import GeometryError as GeometryError
+from ._errors import GeometryWarning as GeometryWarning
+from ._errors import JaxnoduleError as JaxnoduleError
+from ._errors import KymographError as KymographError
+from ._errors import PackingError as PackingError
+from ._errors import SceneError as SceneError
+from ._errors import SimulationError as SimulationError
+from ._errors import geometry_result as geometry_result
 from ._fit import MODEL_NAMES as MODEL_NAMES
 from ._fit import ContinuumSetup as ContinuumSetup
 from ._fit import PatchSetup as PatchSetup
@@ -89,6 +99,7 @@ from ._io import read_kymograph_image as read_kymograph_image
 from ._io import read_run as read_run
 from ._io import write_kymograph_image as write_kymograph_image
 from ._io import write_run as write_run
+from ._misc import is_concrete as is_concrete
 from ._observables import Kymograph as Kymograph
 from ._observables import _components as _components
 from ._observables import _disc_box_area as _disc_box_area
