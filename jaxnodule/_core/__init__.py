@@ -43,8 +43,8 @@ from ._minimise import FIRE as FIRE
 from ._minimise import LBFGS as LBFGS
 from ._minimise import NewtonCG as NewtonCG
 from ._minimise import SolverInfo as SolverInfo
-from ._params import _RANGES as _RANGES
 from ._params import D0_UM as D0_UM
+from ._params import PARAM_RANGES as PARAM_RANGES
 from ._params import PER_HOUR as PER_HOUR
 from ._params import TIME_UNIT_MIN as TIME_UNIT_MIN
 from ._params import Params as Params

@@ -90,7 +90,7 @@ class Params(NamedTuple):
 
 
 # name -> (lower bound, lower inclusive?, description for the error message)
-_RANGES: dict[str, tuple[float, bool, str]] = {
+PARAM_RANGES: dict[str, tuple[float, bool, str]] = {
     "A": (0.0, False, "removal rate per time unit (1/A = unloaded link lifetime)"),
     "B": (0.0, False, "insertion rate per time unit"),
     "C": (0.0, True, "rest-length feedback rate per time unit"),
@@ -127,7 +127,7 @@ def validate_params(params: Params) -> Params:
     """
     if not isinstance(params, Params):
         raise TypeError(f"expected jaxnodule.Params, got {type(params).__name__}")
-    for name, (lo, inclusive, what) in _RANGES.items():
+    for name, (lo, inclusive, what) in PARAM_RANGES.items():
         value = np.asarray(getattr(params, name), dtype=float)
         shown = value.item() if value.ndim == 0 else value.tolist()
         if not np.all(np.isfinite(value)):

@@ -20,8 +20,21 @@ File layout (unknown tables and keys are rejected)::
 
 from __future__ import annotations
 
-import math
-from typing import Any, NamedTuple
+from typing import NamedTuple
+
+from .._errors import SceneError
+from ._toml import (
+    as_float,
+    as_int,
+    check_keys,
+    float_in,
+    get_float,
+    get_int,
+    get_str,
+    scene_name,
+    split_tables,
+    toml_string,
+)
 
 __all__ = [
     "ContinuumScene",
@@ -80,48 +93,15 @@ class ContinuumScene(NamedTuple):
         return p.astype(jnp.float64 if self.dtype == "float64" else jnp.float32)
 
 
-def _error(msg: str) -> Exception:
-    from ._scene import SceneError
-
-    return SceneError(msg)
-
-
-def _check_keys(data: dict, where: str, known) -> None:
-    for k in data:
-        if k not in known:
-            raise _error(f"{where} unknown key {k!r}; valid keys are {', '.join(known)}")
-
-
-def _num(where: str, key: str, v: Any, lo=None, hi=None, strict_lo=False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise _error(f"{where} {key} = {v!r}: must be a number, e.g. {key} = 1.0")
-    x = float(v)
-    if not math.isfinite(x):
-        raise _error(f"{where} {key} = {v!r}: must be finite")
-    if lo is not None and (x <= lo if strict_lo else x < lo):
-        raise _error(f"{where} {key} = {v!r}: must be {'>' if strict_lo else '>='} {lo}")
-    if hi is not None and x > hi:
-        raise _error(f"{where} {key} = {v!r}: must be <= {hi}")
-    return x
-
-
-def _int(where: str, key: str, v: Any, lo: int, hi: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, int):
-        raise _error(f"{where} {key} = {v!r}: must be an integer, e.g. {key} = {lo}")
-    if not lo <= v <= hi:
-        raise _error(f"{where} {key} = {v!r}: must be in [{lo}, {hi}]")
-    return v
-
-
 def _parse_params(pt: dict) -> dict:
-    _check_keys(pt, "[parameters]", _PARAMS)
-    params = {k: _num("[parameters]", k, v) for k, v in pt.items()}
+    check_keys(pt, "[parameters]", _PARAMS)
+    params = {k: as_float(v, f"[parameters] {k}") for k, v in pt.items()}
     try:  # the constructor's own checks (names the parameter and its range)
         import continuum
 
         continuum.MaxwellParams(**params)
     except ValueError as e:
-        raise _error(f"[parameters] {e}") from None
+        raise SceneError(f"[parameters] {e}") from None
     return params
 
 
@@ -136,71 +116,53 @@ def continuum_scene_from_dict(data: dict, default_name: str) -> ContinuumScene:
     Raises:
         SceneError: naming the table, key, value and fix.
     """
-    for key, value in data.items():
-        if key not in _TABLES:
-            raise _error(
-                f"unknown table [{key}] in a continuum scene; continuum scenes hold only "
-                f"{', '.join(f'[{t}]' for t in _TABLES)}"
-            )
-        if not isinstance(value, dict):
-            raise _error(f"[{key}] must be a table, got {type(value).__name__}")
-    sc = data.get("scene", {})
-    _check_keys(sc, "[scene]", ("model", "name", "description"))
-    name = sc.get("name", default_name)
-    from ._scene import _NAME_RE
+    tables = split_tables(data, _TABLES, "continuum scenes")
+    sc = tables["scene"]
+    check_keys(sc, "[scene]", ("model", "name", "description"))
+    name = scene_name(sc, "[scene]", default_name)
+    desc = get_str(sc, "[scene]", "description", "")
 
-    if not isinstance(name, str) or not _NAME_RE.match(name):
-        raise _error(
-            f"[scene] name = {name!r}: must be 1-100 characters of letters, digits, '_', "
-            "'.' or '-', starting with a letter or digit"
-        )
-    desc = sc.get("description", "")
-    if not isinstance(desc, str):
-        raise _error(f"[scene] description = {desc!r}: must be a string")
+    params = _parse_params(tables["parameters"])
 
-    params = _parse_params(data.get("parameters", {}))
-
-    nt = data.get("numerics", {})
-    _check_keys(
-        nt, "[numerics]", ("points_per_wavelength", "bc", "solver", "rtol", "atol", "dtype")
-    )
-    ppw = _int("[numerics]", "points_per_wavelength", nt.get("points_per_wavelength", 64), 8, 4096)
+    nt = tables["numerics"]
+    check_keys(nt, "[numerics]", ("points_per_wavelength", "bc", "solver", "rtol", "atol", "dtype"))
+    ppw = get_int(nt, "[numerics]", "points_per_wavelength", 64, lo=8, hi=4096)
     bc = nt.get("bc", "periodic")
     if bc not in ("periodic", "noflux"):
-        raise _error(f"[numerics] bc = {bc!r}: use 'periodic' or 'noflux'")
+        raise SceneError(f"[numerics] bc = {bc!r}: use 'periodic' or 'noflux'")
     if bc == "noflux" and (ppw % 2 or ppw < 16):
-        raise _error(
+        raise SceneError(
             f"[numerics] points_per_wavelength = {ppw}: bc = 'noflux' needs an even value >= 16"
         )
     solver = nt.get("solver", "kvaerno5")
     if solver not in _SOLVERS:
-        raise _error(f"[numerics] solver = {solver!r}: use one of {', '.join(_SOLVERS)}")
+        raise SceneError(f"[numerics] solver = {solver!r}: use one of {', '.join(_SOLVERS)}")
     dtype = nt.get("dtype", "float64")
     if dtype not in ("float64", "float32"):
-        raise _error(f"[numerics] dtype = {dtype!r}: use 'float64' or 'float32'")
-    rtol = _num("[numerics]", "rtol", nt.get("rtol", 1e-11), lo=0.0, hi=0.1, strict_lo=True)
-    atol = _num("[numerics]", "atol", nt.get("atol", 1e-13), lo=0.0, hi=0.1, strict_lo=True)
+        raise SceneError(f"[numerics] dtype = {dtype!r}: use 'float64' or 'float32'")
+    rtol = get_float(nt, "[numerics]", "rtol", 1e-11, lo=0.0, lo_incl=False, hi=0.1)
+    atol = get_float(nt, "[numerics]", "atol", 1e-13, lo=0.0, lo_incl=False, hi=0.1)
 
     if dtype == "float32" and rtol < FLOAT32_MIN_RTOL:
-        raise _error(
+        raise SceneError(
             f"[numerics] rtol = {rtol!r}: float32 needs rtol >= {FLOAT32_MIN_RTOL:g} (measured: "
             "at rtol 1e-5 the float32 solve exhausts its step budget); raise rtol or use "
             "dtype = 'float64'"
         )
 
-    ot = data.get("output", {})
-    _check_keys(ot, "[output]", ("q", "q_curve", "tolerance"))
+    ot = tables["output"]
+    check_keys(ot, "[output]", ("q", "q_curve", "tolerance"))
     q_raw = ot.get("q", [0.01, 0.1, 1.0, 10.0, 100.0])
     if not isinstance(q_raw, list) or not q_raw:
-        raise _error(f"[output] q = {q_raw!r}: give a non-empty list, e.g. q = [0.1, 1.0]")
-    q = tuple(_num("[output]", "q", v, lo=0.0, strict_lo=True) for v in q_raw)
+        raise SceneError(f"[output] q = {q_raw!r}: give a non-empty list, e.g. q = [0.1, 1.0]")
+    q = tuple(float_in(v, "[output] q", lo=0.0, lo_incl=False, units="1/d0") for v in q_raw)
     qc = ot.get("q_curve", [1e-3, 1e3, 400])
     if not isinstance(qc, list) or len(qc) != 3:
-        raise _error(f"[output] q_curve = {qc!r}: give [q_min, q_max, points]")
-    qmin = _num("[output]", "q_curve[0]", qc[0], lo=0.0, strict_lo=True)
-    qmax = _num("[output]", "q_curve[1]", qc[1], lo=qmin, strict_lo=True)
-    npts = _int("[output]", "q_curve[2]", qc[2], 2, 100_000)
-    tol = _num("[output]", "tolerance", ot.get("tolerance", 1e-5), lo=0.0, hi=1.0, strict_lo=True)
+        raise SceneError(f"[output] q_curve = {qc!r}: give [q_min, q_max, points]")
+    qmin = float_in(qc[0], "[output] q_curve[0]", lo=0.0, lo_incl=False, units="1/d0")
+    qmax = float_in(qc[1], "[output] q_curve[1]", lo=qmin, lo_incl=False, units="1/d0")
+    npts = as_int(qc[2], "[output] q_curve[2]", lo=2, hi=100_000)
+    tol = get_float(ot, "[output]", "tolerance", 1e-5, lo=0.0, lo_incl=False, hi=1.0)
     return ContinuumScene(
         name=name,
         description=desc,
@@ -219,7 +181,6 @@ def continuum_scene_from_dict(data: dict, default_name: str) -> ContinuumScene:
 
 def continuum_scene_to_toml(scene: ContinuumScene) -> str:
     """TOML text that :func:`jaxnodule.loads_scene` turns back into ``scene``."""
-    from ._scene import _toml_string
 
     def f(x):
         return repr(float(x))
@@ -227,8 +188,8 @@ def continuum_scene_to_toml(scene: ContinuumScene) -> str:
     lines = [
         "[scene]",
         'model = "continuum"',
-        f"name = {_toml_string(scene.name)}",
-        f"description = {_toml_string(scene.description)}",
+        f"name = {toml_string(scene.name)}",
+        f"description = {toml_string(scene.description)}",
         "",
         "[parameters]",
         *(f"{k} = {f(v)}" for k, v in scene.params),
