@@ -1,28 +1,33 @@
-"""TODO docstring."""
+"""The fit layer: particle-model parameters (F*, α, C) fitted to measured data.
 
-from ._fit import MODEL_NAMES as MODEL_NAMES
-from ._fit import ContinuumSetup as ContinuumSetup
-from ._fit import FitError as FitError
-from ._fit import FitResult as FitResult
-from ._fit import Identifiability as Identifiability
-from ._fit import RateData as RateData
-from ._fit import _cond_table as _cond_table
-from ._fit import _continuum_fns as _continuum_fns
-from ._fit import _laplace as _laplace
-from ._fit import _table_arrays as _table_arrays
-from ._fit import concat_rate_data as concat_rate_data
-from ._fit import continuum_rate as continuum_rate
-from ._fit import continuum_rates as continuum_rates
-from ._fit import fit as fit
-from ._fit import fit_kymograph as fit_kymograph
-from ._fit import identifiability as identifiability
-from ._fit import kymograph_identifiability as kymograph_identifiability
-from ._fit import model_kymograph as model_kymograph
-from ._fit import parse_rates_csv as parse_rates_csv
-from ._fit import rate_data as rate_data
-from ._fit import rates_from_images as rates_from_images
-from ._fit import read_rates_csv as read_rates_csv
-from ._fit import simulate_condition as simulate_condition
+Data (:mod:`._data`: contraction rates per condition, CSV and image readers), the
+continuum forward model (:mod:`._model`), results and their Laplace uncertainties
+(:mod:`._result`), the optax optimiser (:mod:`._optimise`), kymograph fits
+(:mod:`._kymograph`), the particle route's gradient estimator and fit
+(:mod:`._particle_grad`, :mod:`._particle_fit`) and the :func:`fit` dispatcher with
+:func:`identifiability` (:mod:`._api`).
+"""
+
+from .._errors import FitError as FitError
+from ._api import _continuum_fns as _continuum_fns
+from ._api import fit as fit
+from ._api import identifiability as identifiability
+from ._data import MODEL_NAMES as MODEL_NAMES
+from ._data import RateData as RateData
+from ._data import concat_rate_data as concat_rate_data
+from ._data import parse_rates_csv as parse_rates_csv
+from ._data import rate_data as rate_data
+from ._data import rates_from_images as rates_from_images
+from ._data import read_rates_csv as read_rates_csv
+from ._kymograph import fit_kymograph as fit_kymograph
+from ._kymograph import kymograph_identifiability as kymograph_identifiability
+from ._kymograph import model_kymograph as model_kymograph
+from ._model import ContinuumSetup as ContinuumSetup
+from ._model import _cond_table as _cond_table
+from ._model import _table_arrays as _table_arrays
+from ._model import continuum_rate as continuum_rate
+from ._model import continuum_rates as continuum_rates
+from ._model import simulate_condition as simulate_condition
 from ._particle_fit import _halton as _halton
 from ._particle_fit import fit_particle as fit_particle
 from ._particle_fit import particle_rates as particle_rates
@@ -34,3 +39,6 @@ from ._particle_grad import patch_width as patch_width
 from ._particle_grad import rate_and_gradient as rate_and_gradient
 from ._particle_grad import rates_and_gradients as rates_and_gradients
 from ._particle_grad import window_weights as window_weights
+from ._result import FitResult as FitResult
+from ._result import Identifiability as Identifiability
+from ._result import _laplace as _laplace

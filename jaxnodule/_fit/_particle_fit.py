@@ -25,11 +25,11 @@ from typing import NamedTuple
 import numpy as np
 
 from .._core import Params
+from .._errors import FitError
+from ._data import _FACTOR
 from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
 
 __all__ = ["ParticleFitResult", "fit_particle", "particle_rates"]
-
-_FACTOR = "_factor"
 
 
 class ParticleFitResult(NamedTuple):
@@ -116,8 +116,6 @@ class ParticleFitResult(NamedTuple):
 
 def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
     """Per-condition parameters, base and setup; and which fitted names it overrides."""
-    from ._fit import FitError
-
     th = dict(theta)
     base = fixed
     absolute = set()
@@ -252,8 +250,6 @@ def fit_particle(
     """
     import jax.numpy as jnp
     import optax
-
-    from ._fit import FitError
 
     t0 = time.perf_counter()
     names = (fit,) if isinstance(fit, str) else tuple(fit)

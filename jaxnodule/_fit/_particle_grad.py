@@ -48,12 +48,12 @@ from .._core import (
     Mechanisms,
     Params,
     SimConfig,
-    SimulationError,
     check_status,
     init_state,
     initial_carry,
     run_frames,
 )
+from .._errors import SimulationError
 
 __all__ = [
     "FITTABLE",

@@ -1,0 +1,431 @@
+"""The continuum forward model of the fit layer: contraction rates of a model aggregate.
+
+Route (a), ``route="continuum"``: the particle parameters are mapped to the 1D
+self-tensioned Maxwell fluid of :mod:`continuum` through the bridge of
+``docs/continuum.md`` (units d0 = 10 µm, F0, 1/B = 10 min; 1 h = 6 time units):
+
+    Ẽ = k d0,      C̃ = C k d0 / F*,      α̃ = F0 ρ0 / (α d0),      σ*(ρ0) = F* ρ0.
+
+The forward model (:func:`continuum_rate`) starts from a defined aggregate -- a band of
+width ``width_um`` and density ρ0 = 1 cell/d0 with smooth (tanh) edges on an almost empty
+layer, tension-free (σ = 0, as the particle model's force-free initial state) -- solves
+the continuum model with diffrax and measures the contraction rate of the band (µm/h)
+with :func:`jaxnodule.soft_contraction_rate`: minus the least-squares slope of the
+soft-thresholded extent (threshold ρ0/2) over a time window [t0_h, t1_h]. Everything is
+``jax.numpy``, so rates are differentiable with ``jax.grad`` through diffrax
+(``RecursiveCheckpointAdjoint``).
+
+Why a saturating stress law: with the paper's σ* = F*ρ an isolated band does not shrink
+at a steady speed -- wide bands (W ≫ ℓ = sqrt(αF*/C) d0) form edge peaks that sharpen
+towards the grid scale and narrow ones collapse to a point (the aggregation described in
+``docs/continuum.md``), so the rate varies in time and with the grid. With
+σ* = F*(1 + ρ0/ρ_sat) ρ / (1 + ρ/ρ_sat) (normalised so that σ*(ρ0) = F*ρ0 as in the
+bridge; ρ_sat = ρ0 by default) the band's interior is nearly neutral, the edge pile-up
+stays bounded and, after the tension build-up, the extent shrinks at a nearly steady
+rate. The measurements behind these choices, the identifiability analysis and the
+recovery benchmark are in ``docs/fitting.md``.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._core import D0_UM, PER_HOUR, Params
+from .._errors import FitError
+from ._data import _FACTOR, MODEL_NAMES, SETUP_COLUMNS
+
+__all__ = [
+    "ContinuumSetup",
+    "continuum_rate",
+    "continuum_rates",
+    "simulate_condition",
+]
+
+
+class ContinuumSetup(NamedTuple):
+    """Static configuration of the continuum forward model (hashable: one compile each).
+
+    Geometry and initial state: a band of width ``width_um`` (µm; per-condition override
+    ``width_um``) with density ``rho_band`` cells/d0 and tanh edges of half-width
+    ``edge_um`` on a background ``rho_background`` × rho_band, centred in a no-flux domain
+    of length ``domain_um`` on ``n_cells`` cells (the same grid for every condition, so
+    conditions differ only physically; a band must leave ``min_margin_um`` free on each
+    side); stress σ = 0 (tension-free links, as in the particle model's initial state).
+
+    Model: bridge Ẽ = k d0, C̃ = C k d0/F*, α̃ = F0 ρ0/(α d0) with ρ0 = ``rho_band``
+    (F0 = 1, d0 = 1 in model units); stress law σ* = F*(1 + ρ0/ρ_sat) ρ/(1 + ρ/ρ_sat)
+    (``rho_sat`` in cells/d0; ``None``: the paper's σ* = F*ρ, which collapses bands
+    instead of shrinking them steadily).
+
+    Observable: :func:`jaxnodule.soft_contraction_rate` of the kymograph ρ(x, t) at
+    ``n_frames`` equispaced times in [``t0_h``, ``t1_h``] (hours; overrides ``t0_h``,
+    ``t1_h``), linearly interpolated ``upsample``-fold along x, soft threshold
+    ``threshold`` × rho_band with sharpness ``sharpness`` / rho_band.
+
+    Solver: ``solver`` "tsit5" (default) with ``dt="auto"``: constant steps at
+    ``cfl`` / λ_max, λ_max = 4Ẽ/(α̃ dx²) + C̃ the fastest (stress-diffusion) rate of the
+    grid (tsit5 is stable up to λ dt ≈ 3.4; at cfl = 1 the rate's step-count jitter is
+    ~3e-8 relative, the level of the minmod limiter's own non-smoothness),
+    capped at ``dt_max`` time units and rounded so that an integer number of steps ends
+    at t1. The step count is piecewise constant in the parameters: between its changes
+    (jumps of ~3e-8 relative in the rate) the rate is smooth and the adjoint gradient is
+    its exact derivative (with a fixed float ``dt`` central differences agree to ~1e-5).
+    ``dt=None``: adaptive PID steps with
+    ``rtol``/``atol`` (needed for "kvaerno5", whose chord iterations fail at constant
+    steps); then diffrax stops gradients through the step sizes, so gradients differ
+    from finite differences by ~0.2-1 % and the loss carries ~1e-5 step-selection noise,
+    which stalls line searches (measured in docs/fitting.md). A float ``dt``: that
+    constant step (time units).
+    """
+
+    n_cells: int = 128
+    width_um: float = 100.0
+    domain_um: float = 200.0
+    min_margin_um: float = 20.0
+    edge_um: float = 10.0
+    rho_band: float = 1.0
+    rho_background: float = 1e-3
+    rho_sat: float | None = 1.0
+    t0_h: float = 0.0
+    t1_h: float = 4.0
+    n_frames: int = 25
+    threshold: float = 0.5
+    sharpness: float = 8.0
+    upsample: int = 4
+    solver: str = "tsit5"
+    dt: float | str | None = "auto"
+    cfl: float = 1.0
+    dt_max: float = 0.25
+    rtol: float = 1e-6
+    atol: float = 1e-9
+    max_steps: int = 200_000
+
+    def validate(self) -> ContinuumSetup:
+        """Checks the values; returns self."""
+        checks = [
+            ("n_cells", self.n_cells >= 16, ">= 16"),
+            ("width_um", self.width_um > 0, "> 0"),
+            ("domain_um", self.domain_um > 0, "> 0"),
+            ("min_margin_um", self.min_margin_um >= 0, ">= 0"),
+            (
+                "width_um",
+                self.width_um <= self.domain_um - 2 * self.min_margin_um,
+                "<= domain_um - 2 min_margin_um",
+            ),
+            ("edge_um", self.edge_um > 0, "> 0"),
+            ("rho_band", self.rho_band > 0, "> 0"),
+            ("rho_background", 0 <= self.rho_background < 1, "in [0, 1)"),
+            ("rho_sat", self.rho_sat is None or self.rho_sat > 0, "None or > 0"),
+            ("t0_h", self.t0_h >= 0, ">= 0"),
+            ("t1_h", self.t1_h > self.t0_h, "> t0_h"),
+            ("n_frames", self.n_frames >= 3, ">= 3"),
+            ("threshold", 0 < self.threshold < 1, "in (0, 1)"),
+            ("sharpness", self.sharpness > 0, "> 0"),
+            ("upsample", self.upsample >= 1, ">= 1"),
+            ("solver", self.solver in ("tsit5", "kvaerno5"), "'tsit5' or 'kvaerno5'"),
+            (
+                "dt",
+                self.dt is None
+                or (self.dt == "auto" and self.solver == "tsit5")
+                or (not isinstance(self.dt, str) and self.dt > 0),
+                "'auto' (tsit5 only), None (adaptive) or a step > 0",
+            ),
+            ("cfl", 0 < self.cfl <= 3.0, "in (0, 3] (tsit5 is unstable above ~3.4)"),
+            ("dt_max", self.dt_max > 0, "> 0"),
+        ]
+        for name, ok, want in checks:
+            if not ok:
+                raise FitError(f"ContinuumSetup: {name}={getattr(self, name)!r} must be {want}.")
+        return self
+
+
+_DEFAULT_SETUP = ContinuumSetup()
+
+
+def _defaults() -> dict[str, float]:
+    p = Params()
+    return {n: float(getattr(p, n)) for n in Params._fields}
+
+
+def _cond_table(overrides_list, setup: ContinuumSetup):
+    """Per-condition arrays for the vectorised continuum model."""
+    m = len(overrides_list)
+    absm = np.zeros((m, 4), bool)
+    absv = np.ones((m, 4))
+    fac = np.ones((m, 4))
+    width = np.full(m, float(setup.width_um))
+    t0 = np.full(m, float(setup.t0_h))
+    t1 = np.full(m, float(setup.t1_h))
+    allowed = set(MODEL_NAMES) | {n + _FACTOR for n in MODEL_NAMES} | set(SETUP_COLUMNS)
+    for i, ov in enumerate(overrides_list):
+        for name, v in ov.items():
+            if name not in allowed:
+                raise FitError(
+                    f"condition {i + 1}: override {name!r} does not enter the continuum model "
+                    f"(route 'continuum' uses {', '.join(MODEL_NAMES)} through the bridge, their "
+                    f"'_factor' versions and {', '.join(SETUP_COLUMNS)}); remove the column or "
+                    "use another route."
+                )
+            if name == "width_um":
+                width[i] = v
+            elif name == "t0_h":
+                t0[i] = v
+            elif name == "t1_h":
+                t1[i] = v
+            elif name.endswith(_FACTOR):
+                fac[i, MODEL_NAMES.index(name[: -len(_FACTOR)])] = v
+            else:
+                j = MODEL_NAMES.index(name)
+                absm[i, j] = True
+                absv[i, j] = v
+        if width[i] > setup.domain_um - 2 * setup.min_margin_um:
+            raise FitError(
+                f"condition {i + 1}: width_um={float(width[i])!r} does not fit in the model domain "
+                f"({setup.domain_um:g} µm with {setup.min_margin_um:g} µm free on each side); "
+                "raise ContinuumSetup.domain_um (and n_cells in proportion)."
+            )
+        if not t1[i] > t0[i]:
+            raise FitError(
+                f"condition {i + 1}: time window t0_h={float(t0[i])!r}, t1_h={float(t1[i])!r} "
+                "is empty; "
+                "t1_h must be larger than t0_h."
+            )
+    return absm, absv, fac, width, t0, t1
+
+
+def _table_arrays(table):
+    return tuple(jnp.asarray(a) for a in table)
+
+
+def _maxwell(values, setup: ContinuumSetup):
+    import continuum
+
+    F_star, alpha, C, k = values[0], values[1], values[2], values[3]
+    rho0 = setup.rho_band
+    if setup.rho_sat is None:
+        law, f_eff = continuum.LinearStress(), F_star
+    else:
+        law = continuum.SaturatingStress(float(setup.rho_sat))
+        f_eff = F_star * (1.0 + rho0 / setup.rho_sat)
+    return continuum.MaxwellParams(
+        E=k * 1.0,  # Ẽ = k d0 (d0 = 1)
+        C=C * k / F_star,  # C̃ = C k d0 / F*
+        alpha=rho0 / alpha,  # α̃ = F0 ρ0 / (α d0) (F0 = 1)
+        rho0=rho0,
+        F_star=f_eff,
+        stress_law=law,
+    )
+
+
+def _solve_one(values, width_um, t1_h, ts_units, setup: ContinuumSetup, adjoint):
+    """Solves one condition; returns (Solution, x (N,), L)."""
+    import diffrax
+
+    import continuum
+
+    W = width_um / D0_UM
+    L = setup.domain_um / D0_UM
+    n = setup.n_cells
+    x = (jnp.arange(n, dtype=jnp.result_type(float)) + 0.5) * L / n
+    w = setup.edge_um / D0_UM
+    xl, xr = 0.5 * (L - W), 0.5 * (L + W)
+    bump = 0.5 * (jnp.tanh((x - xl) / w) - jnp.tanh((x - xr) / w))
+    rb = setup.rho_band
+    rho_init = rb * (setup.rho_background + (1.0 - setup.rho_background) * bump)
+    params = _maxwell(values, setup)
+    t_end = t1_h * PER_HOUR
+    kw = {}
+    if setup.dt == "auto":
+        dx = L / n
+        lam = jax.lax.stop_gradient(4.0 * params.E / (params.alpha * dx**2) + params.C)
+        n_steps = jnp.ceil(t_end / jnp.minimum(setup.cfl / lam, setup.dt_max))
+        kw = {"stepsize_controller": diffrax.ConstantStepSize(), "dt0": t_end / n_steps}
+    elif setup.dt is not None:
+        kw = {"stepsize_controller": diffrax.ConstantStepSize(), "dt0": float(setup.dt)}
+    sol = continuum.solve(
+        params,
+        rho_init,
+        jnp.zeros_like(rho_init),
+        t_end=t_end,
+        length=L,
+        bc="noflux",
+        ts=ts_units,
+        solver=setup.solver,
+        rtol=setup.rtol,
+        atol=setup.atol,
+        rho_cap=1e3 * rb,
+        max_steps=setup.max_steps,
+        adjoint=adjoint,
+        **kw,
+    )
+    return sol, x, L
+
+
+def _frame_times_units(t0_h, t1_h, setup):
+    s = jnp.linspace(0.0, 1.0, setup.n_frames)
+    return (t0_h + (t1_h - t0_h) * s) * PER_HOUR
+
+
+def _rate_one(values, width_um, t0_h, t1_h, setup: ContinuumSetup, adjoint):
+    from .._observables import soft_contraction_rate
+
+    ts = _frame_times_units(t0_h, t1_h, setup)
+    sol, x, _ = _solve_one(values, width_um, t1_h, ts, setup, adjoint)
+    up = setup.upsample
+    xf = jnp.linspace(x[0], x[-1], (setup.n_cells - 1) * up + 1)
+    rho = sol.rho
+    if up > 1:
+        rho = jax.vmap(lambda r: jnp.interp(xf, x, r))(rho)
+    rb = setup.rho_band
+    rate = soft_contraction_rate(
+        rho,
+        ts / PER_HOUR,
+        xf * D0_UM,
+        threshold=setup.threshold * rb,
+        sharpness=setup.sharpness / rb,
+    )
+    return rate, sol.report.code
+
+
+def _adjoint(kind: str):
+    import diffrax
+
+    if kind == "reverse":
+        return diffrax.RecursiveCheckpointAdjoint()
+    if kind == "forward":
+        return diffrax.ForwardMode()
+    raise ValueError(kind)
+
+
+@functools.lru_cache(maxsize=32)
+def _rates_fn(setup: ContinuumSetup, kind: str):
+    """Jitted (C, 4) values + per-condition setup arrays -> ((C,) rates, (C,) codes)."""
+    adj = _adjoint(kind)
+
+    def rates(values, width, t0, t1):
+        return jax.lax.map(lambda a: _rate_one(*a, setup, adj), (values, width, t0, t1))
+
+    return jax.jit(rates)
+
+
+def _values_per_condition(logv4, table):
+    absm, absv, fac = table[:3]
+    base = jnp.exp(logv4)
+    return jnp.where(jnp.asarray(absm), jnp.asarray(absv), jnp.asarray(fac) * base[None, :])
+
+
+def _resolve_theta(theta: Mapping[str, Any] | None) -> dict[str, Any]:
+    d = _defaults()
+    out = {n: d[n] for n in MODEL_NAMES}
+    if theta is not None:
+        for k, v in theta.items():
+            if k not in MODEL_NAMES:
+                raise FitError(
+                    f"theta: {k!r} does not enter the continuum model; use "
+                    f"{', '.join(MODEL_NAMES)}."
+                )
+            out[k] = v
+    return out
+
+
+def continuum_rates(theta=None, overrides=None, setup: ContinuumSetup | None = None, *, check=True):
+    """Continuum contraction rates (µm/h) of several conditions at once (vectorised).
+
+    Args:
+        theta: dict with any of ``F_star``, ``alpha``, ``C``, ``k`` (particle-model units
+            F0, 1/B, d0; missing ones take the ``Params`` defaults). Values may be JAX
+            tracers (for ``jax.grad``).
+        overrides: sequence of per-condition dicts (see :class:`RateData`); default one
+            condition without overrides.
+        setup: :class:`ContinuumSetup`.
+        check: raise ``FitError`` if a solve stopped early (concrete values only).
+
+    Returns:
+        (M,) rates, µm/h.
+    """
+    setup = (setup or _DEFAULT_SETUP).validate()
+    ovs = [{}] if overrides is None else [dict(o) for o in overrides]
+    table = _cond_table(ovs, setup)
+    th = _resolve_theta(theta)
+    logv = jnp.log(
+        jnp.stack([jnp.asarray(th[n], dtype=jnp.result_type(float)) for n in MODEL_NAMES])
+    )
+    vals = _values_per_condition(logv, table)
+    rates, codes = _rates_fn(setup, "reverse")(
+        vals, jnp.asarray(table[3]), jnp.asarray(table[4]), jnp.asarray(table[5])
+    )
+    if check and not isinstance(codes, jax.core.Tracer):
+        _check_codes(np.asarray(codes), ovs)
+    return rates
+
+
+def _check_codes(codes: np.ndarray, ovs) -> None:
+    bad = np.nonzero(codes != 0)[0]
+    if bad.size:
+        from continuum._solve import _REASONS
+
+        i = int(bad[0])
+        raise FitError(
+            f"continuum solve of condition {i + 1} (overrides {ovs[i]}) stopped early: "
+            f"{_REASONS[int(codes[i])]}. The parameters are probably far outside the model's "
+            "range (e.g. a huge alpha makes the stress equation very stiff); raise "
+            "ContinuumSetup.max_steps, use solver='kvaerno5', or start closer."
+        )
+
+
+def continuum_rate(theta=None, condition_overrides=None, setup: ContinuumSetup | None = None):
+    """Contraction rate (µm/h, positive = shrinking) of the continuum model's aggregate.
+
+    ``theta`` maps (F*, α, C) (+ optionally k) to :class:`continuum.MaxwellParams` through
+    the bridge (see :class:`ContinuumSetup` and the module docstring); the band is solved
+    with diffrax and its soft-threshold extent fitted by least squares over the window.
+    Differentiable: ``jax.grad(lambda th: continuum_rate(th))`` goes through diffrax
+    (``RecursiveCheckpointAdjoint``).
+
+    Args:
+        theta: dict with ``F_star``, ``alpha``, ``C`` (and optionally ``k``); missing
+            entries take the ``Params`` defaults (F* = 2, α = 0.1, C = 1/6, k = 10).
+        condition_overrides: dict of overrides for this condition (``F_star_factor``,
+            ``k``, ``width_um``, ``t0_h``, ...; see :class:`RateData`).
+        setup: :class:`ContinuumSetup` (default ``ContinuumSetup()``).
+
+    Returns:
+        Scalar rate, µm/h.
+    """
+    ovs = [dict(condition_overrides or {})]
+    return continuum_rates(theta, ovs, setup)[0]
+
+
+def simulate_condition(theta=None, condition_overrides=None, setup=None, *, times_h=None):
+    """Runs the forward model of one condition and returns the continuum solution.
+
+    Args:
+        theta, condition_overrides, setup: as in :func:`continuum_rate`.
+        times_h: save times in hours (default the rate window's frames).
+
+    Returns:
+        ``continuum.Solution`` (``rho`` (T, N) in cells/d0, ``x`` in d0, ``ts`` in units of
+        1/B); pass it to :func:`jaxnodule.continuum_kymograph` for a Kymograph.
+    """
+    setup = (setup or _DEFAULT_SETUP).validate()
+    table = _cond_table([dict(condition_overrides or {})], setup)
+    th = _resolve_theta(theta)
+    logv = jnp.log(
+        jnp.stack([jnp.asarray(th[n], dtype=jnp.result_type(float)) for n in MODEL_NAMES])
+    )
+    vals = _values_per_condition(logv, table)[0]
+    t0, t1 = float(table[4][0]), float(table[5][0])
+    if times_h is None:
+        ts = _frame_times_units(t0, t1, setup)
+        t_end = t1
+    else:
+        ts = jnp.asarray(times_h, dtype=jnp.result_type(float)) * PER_HOUR
+        t_end = float(np.max(np.asarray(times_h)))
+    sol, _, _ = _solve_one(vals, float(table[3][0]), t_end, ts, setup, _adjoint("reverse"))
+    return sol
