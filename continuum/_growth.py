@@ -105,7 +105,7 @@ def _one_q(q, params, *, n, bc, theta, amplitude, n_times, e_folds, solver, rtol
         # perturbation; a tighter rtol cannot be met and would collapse the step size.
         rtol = max(rtol, 100 * float(jnp.finfo(dtype).eps) / float(amplitude))
 
-    solver_obj = _default_solver() if solver is None else make_solver(solver, rtol, atol)
+    solver_obj = _default_solver() if solver is None else make_solver(solver, rtol, atol, dtype)
     if isinstance(solver_obj, (diffrax.KenCarp3, diffrax.KenCarp4, diffrax.KenCarp5)):
         raise ValueError("measure_growth_rates: use a non-IMEX solver (tsit5 or kvaerno5).")
     term = diffrax.ODETerm(f)

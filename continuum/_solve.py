@@ -30,7 +30,9 @@ _IMEX = (diffrax.KenCarp3, diffrax.KenCarp4, diffrax.KenCarp5, diffrax.Sil3)
 _COMPLETED, _CAP, _NONFINITE, _DTMIN, _MAXSTEPS, _FAILED = (int(r) for r in RESULTS)
 
 
-def make_solver(name: str | diffrax.AbstractSolver, rtol: float = 1e-6, atol: float = 1e-9):
+def make_solver(
+    name: str | diffrax.AbstractSolver, rtol: float = 1e-6, atol: float = 1e-9, dtype=None
+):
     """Returns a diffrax solver for ``"tsit5"`` / ``"kvaerno5"`` / ``"kencarp4"`` or passes
     an instance through.
 
@@ -40,6 +42,13 @@ def make_solver(name: str | diffrax.AbstractSolver, rtol: float = 1e-6, atol: fl
     non-convergence, every step is rejected and the step size collapses (measured: 300
     steps to reach t = 1e-5 instead of 20 steps to t = 5). The measured errors in
     ``docs/continuum.md`` include the effect of the looser chord tolerance.
+
+    With ``dtype`` given, the chord tolerances are also kept at >= 100 machine epsilons of
+    it: in float32 an absolute chord tolerance of 1e-6 on O(1-20) mode amplitudes is below
+    the resolution of the numbers themselves (eps 1.2e-7 per unit), the chord iteration
+    cannot converge, and the step size collapses (measured: the float32 dispersion check at
+    q = 0.05, rtol 1e-4, ran out of 20,000 and of 100,000 steps; with the floor it takes
+    the same rates as tsit5 to 5e-4). float64 is unaffected (the floor is 2e-14).
     """
     if isinstance(name, diffrax.AbstractSolver):
         return name
@@ -50,7 +59,10 @@ def make_solver(name: str | diffrax.AbstractSolver, rtol: float = 1e-6, atol: fl
         )
     if name == "tsit5":
         return diffrax.Tsit5()
-    root = diffrax.VeryChord(rtol=min(1e-3, 1e3 * rtol), atol=min(1e-6, 1e3 * atol))
+    floor = 0.0 if dtype is None else 100 * float(jnp.finfo(dtype).eps)
+    root = diffrax.VeryChord(
+        rtol=max(min(1e-3, 1e3 * rtol), floor), atol=max(min(1e-6, 1e3 * atol), floor)
+    )
     return table[name](root_finder=root)
 
 
@@ -352,7 +364,7 @@ def solve(
             t_np = np.asarray(ts_a)
             if np.any(np.diff(t_np) < 0) or t_np[0] < 0 or t_np[-1] > float(t_end) * (1 + 1e-12):
                 raise ValueError("solve: ts must be non-decreasing and lie in [0, t_end].")
-    solver_obj = make_solver(solver, rtol, atol)
+    solver_obj = make_solver(solver, rtol, atol, dtype)
     if stepsize_controller is None:
         dtm = 1e-10 * t_end_a if dtmin is None else dtmin
         # Stepping exactly to the save times keeps saved states off the dense
