@@ -48,7 +48,6 @@ from ._params import PARAM_RANGES as PARAM_RANGES
 from ._params import PER_HOUR as PER_HOUR
 from ._params import TIME_UNIT_MIN as TIME_UNIT_MIN
 from ._params import Params as Params
-from ._params import parse_assignments as parse_assignments
 from ._params import replace_params as replace_params
 from ._params import validate_params as validate_params
 from ._precondition import diagonal_estimate as diagonal_estimate

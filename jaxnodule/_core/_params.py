@@ -16,7 +16,6 @@ documented on each field and in ``docs/parameters.md``.
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
@@ -156,29 +155,3 @@ def replace_params(params: Params, **overrides: float) -> Params:
             f"unknown parameter(s) {unknown}; valid names are: {', '.join(Params._fields)}"
         )
     return params._replace(**overrides)
-
-
-def parse_assignments(assignments: list[str] | tuple[str, ...]) -> dict[str, float]:
-    """Parse ``NAME=VALUE`` strings (the CLI's ``--set``) into a dict of floats.
-
-    Raises:
-        ValueError: for a malformed assignment, an unknown name or a non-numeric value.
-    """
-    out: dict[str, float] = {}
-    for item in assignments:
-        if "=" not in item:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        name, _, text = item.partition("=")
-        name = name.strip()
-        if name not in Params._fields:
-            raise ValueError(
-                f"unknown parameter {name!r} in --set; valid names are: {', '.join(Params._fields)}"
-            )
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f"--set {name}: value {text!r} is not a number") from None
-        if not math.isfinite(value):
-            raise ValueError(f"--set {name}: value {text!r} must be finite")
-        out[name] = value
-    return out

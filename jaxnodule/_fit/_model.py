@@ -38,6 +38,7 @@ import numpy as np
 
 from .._core import D0_UM, PER_HOUR, Params
 from .._errors import FitError
+from .._misc import is_concrete, renamed
 from ._data import _FACTOR, MODEL_NAMES, SETUP_COLUMNS
 
 __all__ = [
@@ -334,7 +335,14 @@ def _resolve_theta(theta: Mapping[str, Any] | None) -> dict[str, Any]:
     return out
 
 
-def continuum_rates(theta=None, overrides=None, setup: ContinuumSetup | None = None, *, check=True):
+def continuum_rates(
+    theta=None,
+    overrides=None,
+    setup: ContinuumSetup | None = None,
+    *,
+    throw: bool = True,
+    check: bool | None = None,
+):
     """Continuum contraction rates (µm/h) of several conditions at once (vectorised).
 
     Args:
@@ -344,11 +352,14 @@ def continuum_rates(theta=None, overrides=None, setup: ContinuumSetup | None = N
         overrides: sequence of per-condition dicts (see :class:`RateData`); default one
             condition without overrides.
         setup: :class:`ContinuumSetup`.
-        check: raise ``FitError`` if a solve stopped early (concrete values only).
+        throw: raise ``FitError`` if a solve stopped early (concrete values only; the
+            code of each condition is a :class:`continuum.RESULTS`).
+        check: deprecated name of ``throw``.
 
     Returns:
         (M,) rates, µm/h.
     """
+    throw = renamed("continuum_rates", "check", check, "throw", throw if check is None else None)
     setup = (setup or _DEFAULT_SETUP).validate()
     ovs = [{}] if overrides is None else [dict(o) for o in overrides]
     table = _cond_table(ovs, setup)
@@ -360,7 +371,7 @@ def continuum_rates(theta=None, overrides=None, setup: ContinuumSetup | None = N
     rates, codes = _rates_fn(setup, "reverse")(
         vals, jnp.asarray(table[3]), jnp.asarray(table[4]), jnp.asarray(table[5])
     )
-    if check and not isinstance(codes, jax.core.Tracer):
+    if throw and is_concrete(codes):
         _check_codes(np.asarray(codes), ovs)
     return rates
 
@@ -368,13 +379,13 @@ def continuum_rates(theta=None, overrides=None, setup: ContinuumSetup | None = N
 def _check_codes(codes: np.ndarray, ovs) -> None:
     bad = np.nonzero(codes != 0)[0]
     if bad.size:
-        from continuum._solve import _REASONS
+        from continuum import RESULTS
 
         i = int(bad[0])
         raise FitError(
             f"continuum solve of condition {i + 1} (overrides {ovs[i]}) stopped early: "
-            f"{_REASONS[int(codes[i])]}. The parameters are probably far outside the model's "
-            "range (e.g. a huge alpha makes the stress equation very stiff); raise "
+            f"{RESULTS(int(codes[i])).message}. The parameters are probably far outside the "
+            "model's range (e.g. a huge alpha makes the stress equation very stiff); raise "
             "ContinuumSetup.max_steps, use solver='kvaerno5', or start closer."
         )
 

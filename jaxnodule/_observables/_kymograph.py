@@ -24,6 +24,7 @@ import numpy as np
 from jax.scipy.special import erf
 
 from .._core import D0_UM, PER_HOUR
+from .._misc import is_concrete
 
 
 class Kymograph(NamedTuple):
@@ -61,10 +62,6 @@ class Kymograph(NamedTuple):
         """Frame interval, hours (spacing of ``t_h``; needs T >= 2)."""
         t = np.asarray(self.t_h, dtype=float)
         return float((t[-1] - t[0]) / (t.size - 1))
-
-
-def _is_concrete(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
 
 
 def _positive_static(name: str, value) -> float:
@@ -135,10 +132,10 @@ def line_density(
         raise ValueError(
             f"origin and direction must have shape (2,), got {origin.shape} and {direction.shape}."
         )
-    if _is_concrete(direction) and not float(jnp.linalg.norm(direction)) > 0:
+    if is_concrete(direction) and not float(jnp.linalg.norm(direction)) > 0:
         raise ValueError("direction must be a non-zero vector (d0), e.g. (1, 0).")
     band_width = jnp.asarray(band_width, dtype)
-    if _is_concrete(band_width) and not (bool(jnp.isfinite(band_width)) and float(band_width) > 0):
+    if is_concrete(band_width) and not (bool(jnp.isfinite(band_width)) and float(band_width) > 0):
         raise ValueError(f"band_width={float(band_width)!r} must be a finite number > 0 (d0).")
     u = direction / jnp.linalg.norm(direction)
     nrm = jnp.stack([-u[1], u[0]])
@@ -155,7 +152,7 @@ def line_density(
         counts = jnp.zeros((rr.shape[0], n_bins), dtype).at[f, k].add(1.0, mode="drop")
     else:
         sigma = jnp.asarray(smoothing, dtype)
-        if _is_concrete(sigma) and not (bool(jnp.isfinite(sigma)) and float(sigma) > 0):
+        if is_concrete(sigma) and not (bool(jnp.isfinite(sigma)) and float(sigma) > 0):
             raise ValueError(
                 f"smoothing={float(sigma)!r} must be None (hard bins) or a Gaussian sigma > 0 (d0)."
             )
@@ -225,7 +222,7 @@ def particle_kymograph(
     t = jnp.atleast_1d(jnp.asarray(t))
     if t.shape != (r.shape[0],):
         raise ValueError(f"t has shape {t.shape} but positions hold {r.shape[0]} frames.")
-    if _is_concrete(t):
+    if is_concrete(t):
         tn = np.asarray(t, dtype=float)
         if not np.all(np.isfinite(tn)) or np.any(np.diff(tn) < 0):
             raise ValueError(
@@ -244,9 +241,9 @@ def particle_kymograph(
     n_bins = data.shape[1]
     bw = float(length) / n_bins
     x_um = (jnp.arange(n_bins, dtype=data.dtype) + 0.5) * bw * D0_UM
-    o = np.asarray(origin, dtype=float) if _is_concrete(jnp.asarray(origin)) else None
-    dv = np.asarray(direction, dtype=float) if _is_concrete(jnp.asarray(direction)) else None
-    bwd = float(band_width) if _is_concrete(jnp.asarray(band_width)) else None
+    o = np.asarray(origin, dtype=float) if is_concrete(jnp.asarray(origin)) else None
+    dv = np.asarray(direction, dtype=float) if is_concrete(jnp.asarray(direction)) else None
+    bwd = float(band_width) if is_concrete(jnp.asarray(band_width)) else None
     if o is not None and dv is not None and bwd is not None:
         dv = dv / np.linalg.norm(dv)
         desc = (

@@ -7,6 +7,8 @@ import sys
 
 from continuum import PARAM_NAMES
 
+from ._args import parse_assignments
+
 __all__ = ["main", "build_parser"]
 
 _Q_ANALYTIC = (1e-3, 1e3, 400)
@@ -33,22 +35,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _parse_sets(ap, items):
-    out = {}
-    for item in items:
-        if "=" not in item:
-            ap.error(f"--set {item!r}: expected NAME=VALUE, e.g. --set E=5")
-        name, _, value = item.partition("=")
-        name = name.strip()
-        if name not in PARAM_NAMES:
-            ap.error(
-                f"--set {item!r}: unknown parameter {name!r}; valid names are "
-                f"{', '.join(PARAM_NAMES)}"
-            )
-        try:
-            out[name] = float(value)
-        except ValueError:
-            ap.error(f"--set {item!r}: value {value!r} of {name} is not a number")
-    return out
+    try:
+        return parse_assignments(items, names=PARAM_NAMES)
+    except ValueError as err:
+        ap.error(str(err))
 
 
 def main(argv: list[str] | None = None) -> int:

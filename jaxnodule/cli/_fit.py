@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 
 from .._fit import FitError
+from ._args import parse_assignments
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 
@@ -101,26 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def parse_assignments(items: list[str], option: str) -> dict[str, float]:
-    """``["F_star=2,alpha=0.1", "C=0.2"]`` -> dict; FitError on malformed entries."""
-    out: dict[str, float] = {}
-    for item in items:
-        for part in item.split(","):
-            part = part.strip()
-            if not part:
-                continue
-            if "=" not in part:
-                raise FitError(f"{option} expects NAME=VALUE[,NAME=VALUE], got {part!r}.")
-            name, _, text = part.partition("=")
-            name = name.strip()
-            try:
-                value = float(text)
-            except ValueError:
-                raise FitError(f"{option} {name}: {text!r} is not a number.") from None
-            if not (math.isfinite(value) and value > 0):
-                raise FitError(f"{option} {name}={text}: the value must be a finite number > 0.")
-            out[name] = value
-    return out
+# fitted values are positive (fitted in log space); names are checked by fit() itself
+_FIT_VALUES = {"positive": True, "commas": True, "error": FitError}
 
 
 def load_inputs(paths, *, pixel_size_um=None, frame_interval_min=None, dark=None):
@@ -179,8 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     jax.config.update("jax_enable_x64", True)
     from .._fit import fit
 
-    init = parse_assignments(args.init, "--init")
-    fixed = parse_assignments(args.fix, "--fix")
+    init = parse_assignments(args.init, option="--init", **_FIT_VALUES)
+    fixed = parse_assignments(args.fix, option="--fix", **_FIT_VALUES)
     setup = _setup(args) if args.route == "continuum" else None
     data = load_inputs(
         args.inputs,

@@ -12,8 +12,9 @@ import os
 import signal
 import sys
 
-from .._core import Params, parse_assignments
+from .._core import Params
 from .._runner import on_sigterm, run_one, run_scan
+from ._args import parse_assignments
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -115,7 +116,7 @@ def _scene_from_args(args):
         num = num._replace(dtype="float32", tol=max(num.tol, 1e-3))
     if args.leap_tau is not None:
         num = num._replace(leap_tau=args.leap_tau)
-    overrides = parse_assignments(args.set)
+    overrides = parse_assignments(args.set, names=Params._fields)
     params = scene.params._replace(**overrides) if overrides else scene.params
     return validate_scene(scene._replace(output=out, numerics=num, params=params, **size))
 
