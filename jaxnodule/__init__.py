@@ -58,6 +58,8 @@ from ._errors import SimulationError as SimulationError
 from ._fit import ContinuumSetup as ContinuumSetup
 from ._fit import FitResult as FitResult
 from ._fit import Identifiability as Identifiability
+from ._fit import ParticleFitResult as ParticleFitResult
+from ._fit import PatchSetup as PatchSetup
 from ._fit import RateData as RateData
 from ._fit import continuum_rate as continuum_rate
 from ._fit import continuum_rates as continuum_rates

@@ -28,6 +28,7 @@ from ._model import _table_arrays as _table_arrays
 from ._model import continuum_rate as continuum_rate
 from ._model import continuum_rates as continuum_rates
 from ._model import simulate_condition as simulate_condition
+from ._particle_fit import ParticleFitResult as ParticleFitResult
 from ._particle_fit import _halton as _halton
 from ._particle_fit import fit_particle as fit_particle
 from ._particle_fit import particle_rates as particle_rates
