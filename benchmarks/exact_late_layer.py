@@ -5,7 +5,7 @@ and from that state exact mode (one event, then equilibrium) runs for ``--hours`
 with each variant, one after the other in the same process:
 
 * ``NewtonCG(precondition=False)`` (plain CG) against the default ``NewtonCG()``
-  (Jacobi scaling from :func:`jaxnodule._precondition.diagonal_estimate`);
+  (Jacobi scaling from :func:`jaxnodule.diagonal_estimate`);
 * one equilibrium solve after a noise step (all rest lengths perturbed by sqrt(D Δt) ξ,
   Δt = 0.012, the mean waiting time there), timed alone: median of ``--repeats``, the
   variants timed in turn so that machine noise hits both alike.

@@ -1,4 +1,4 @@
-"""Parameter recovery and identifiability of the continuum fitting route (jaxnodule._fit).
+"""Parameter recovery and identifiability of the continuum fitting route (jaxnodule.fit).
 
 Truth: the particle-model defaults F* = 2 F0, α = 0.1, C = 1/6 per unit (k = 10 fixed).
 Start: a factor 3 away in every parameter (F* = 6, α = 0.0333, C = 0.5). Forward model:

@@ -1,6 +1,6 @@
 """Bias and variance of the particle-route gradient estimator against the ensemble size.
 
-The estimator (``jaxnodule/_particle_grad.py``) of ∂E[rate]/∂log θ, θ = (F*, α, C), is
+The estimator (``jaxnodule/_fit/_particle_grad.py``) of ∂E[rate]/∂log θ, θ = (F*, α, C), is
 pathwise (events fixed, forward mode through the jitted loop) plus a score-function term
 with a leave-one-out baseline. Reference: ensemble central differences in log θ
 (step ``--h``) with common random numbers over ``--ref-seeds`` seeds.

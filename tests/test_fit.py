@@ -1,4 +1,4 @@
-"""Fitting F*, α, C to contraction rates through the continuum model (jaxnodule._fit).
+"""Fitting F*, α, C to contraction rates through the continuum model (jaxnodule.fit).
 
 Cost: every diffrax program compiles once per process (about 20 s each for the gradient
 and the Hessian on a 2-core machine); the fits share one tiny setup (32 cells, 13

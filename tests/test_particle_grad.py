@@ -1,4 +1,4 @@
-"""The particle-route gradient estimator (jaxnodule/_particle_grad.py).
+"""The particle-route gradient estimator (jaxnodule/_fit/_particle_grad.py).
 
 Checks, on a tiny free patch (N = 36 cells, 6 × 6 d0, 1.5 h, leap τ = 0.5):
 

@@ -43,7 +43,7 @@ class Counters(NamedTuple):
             (exact mode: Σ log R_chosen − ∫ R_total dt; leap mode: Σ over windows and
             slots of log p or log(1 − p), p = 1 − exp(−R τ)). Its derivative with respect
             to the parameters is the score of the score-function gradient estimator
-            (:mod:`jaxnodule._particle_grad`); its value is not used by the loop.
+            (:func:`jaxnodule.internal.rates_and_gradients`); its value is not used by the loop.
     """
 
     removals: jax.Array

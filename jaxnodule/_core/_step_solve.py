@@ -23,7 +23,7 @@ def repulsion_pairs(r, idx, cutoff, capacity: int):
         capacity: static number of pair slots P.
 
     Returns:
-        (:class:`~jaxnodule._energy.Pairs` of shape (P,), overflow flag).
+        (:class:`~jaxnodule.Pairs` of shape (P,), overflow flag).
     """
     n, kk = idx.shape
     i = jnp.repeat(jnp.arange(n, dtype=jnp.int32), kk)

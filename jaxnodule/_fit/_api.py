@@ -114,9 +114,9 @@ def fit(
         route: ``"continuum"`` (the 1D Maxwell fluid through the bridge) or
             ``"particle"`` (the particle model on a contracting patch, with the pathwise +
             score-function gradient estimator; returns a
-            :class:`~jaxnodule._particle_fit.ParticleFitResult`, see
-            :func:`~jaxnodule._particle_fit.fit_particle`; ``setup`` is then a
-            :class:`~jaxnodule._particle_grad.PatchSetup`, ``seed`` the first seed of the
+            :class:`~jaxnodule.ParticleFitResult`, see
+            :func:`~jaxnodule.internal.fit_particle`; ``setup`` is then a
+            :class:`~jaxnodule.PatchSetup`, ``seed`` the first seed of the
             ensemble, and the optimiser Adam).
         model: optional ``callable(theta_dict, overrides) -> rate`` (µm/h), differentiable
             with JAX; replaces the route's model. ``theta_dict`` maps the fitted and fixed
@@ -136,7 +136,7 @@ def fit(
         seed: unused by the deterministic continuum route (kept so a stochastic model can
             take it).
         n_starts: particle route only: Levenberg–Marquardt multi-start (see
-            :func:`~jaxnodule._particle_fit.fit_particle`).
+            :func:`~jaxnodule.internal.fit_particle`).
 
     Returns:
         :class:`FitResult`.

@@ -1,9 +1,9 @@
 """Route (b) of :func:`jaxnodule.fit`: fitting F*, α and C through the particle model.
 
 Each condition's model rate is the ensemble mean contraction rate of a free patch of cells
-(:class:`jaxnodule._particle_grad.PatchSetup`) over a fixed set of seeds (common random
+(:class:`jaxnodule.PatchSetup`) over a fixed set of seeds (common random
 numbers across conditions), and its gradient is the pathwise +
-score-function estimator of :func:`jaxnodule._particle_grad.rates_and_gradients`
+score-function estimator of :func:`jaxnodule.rates_and_gradients`
 (conditions that differ only in their rate window share one simulation per seed). The
 loss χ²/2 = ½ Σ_c ((R̄_c − y_c)/σ_c)² is minimised over log θ. Default: one fixed seed
 set, so that the sample-average objective is deterministic, minimised by

@@ -5,7 +5,7 @@ parameters, the numerics, a schedule of piecewise-constant parameter changes (e.
 that lowers F* between day 3 and day 7), the output and the seeds. These NamedTuples hold
 a validated scene; :mod:`._validate` builds them from a file's tables.
 
-Units follow :mod:`jaxnodule._params`: length d0 = 10 µm, force F0, model time 1/B = 10 min.
+Units follow :class:`jaxnodule.Params`: length d0 = 10 µm, force F0, model time 1/B = 10 min.
 Times a user compares with experiments are in wall-clock units: the schedule and the output
 use hours (``*_h``) and minutes (``frame_interval_min``); numerics that mirror
 :class:`jaxnodule.SimConfig` (``dt_cap``, ``leap_tau``) use model time units (1/B).
@@ -97,7 +97,7 @@ class KymographLine(NamedTuple):
         band_width: full width of the band across the line whose particles count, d0.
         bin_width: bin width along the line, d0.
 
-    The fields are the keyword arguments of :func:`jaxnodule._kymograph.line_density`
+    The fields are the keyword arguments of :func:`jaxnodule.line_density`
     and ``particle_kymograph``: ``particle_kymograph(frames, **line._asdict())``.
     """
 
