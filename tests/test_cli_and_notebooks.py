@@ -1,7 +1,6 @@
 """End-to-end: the CLI writes a self-describing output; notebooks execute at small size."""
 
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -63,12 +62,13 @@ def test_cli_rejects_unknown_parameter(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(p.name for p in (ROOT / "notebooks").glob("*.ipynb")))
-def test_notebook_executes(name):
+def test_notebook_executes(name, monkeypatch):
     import nbformat
     from nbclient import NotebookClient
 
     nb = nbformat.read(ROOT / "notebooks" / name, as_version=4)
-    os.environ["JAXNODULE_SMALL"] = "1"
+    # the kernel inherits the environment; monkeypatch restores it for the other tests
+    monkeypatch.setenv("JAXNODULE_SMALL", "1")
     NotebookClient(
         nb,
         timeout=600,
