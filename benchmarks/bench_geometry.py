@@ -18,8 +18,8 @@ jax.config.update("jax_enable_x64", True)
 
 from jaxnodule.internal import (  # noqa: E402
     cell_grid,
+    certified_delaunay_pairs,
     delaunay_mask,
-    delaunay_pairs,
     neighbor_list,
 )
 
@@ -66,7 +66,8 @@ def main() -> None:
     rng = np.random.default_rng(0)
     dmax = 2.0
     ps = args.per_sector
-    f_pairs = jax.jit(delaunay_pairs, static_argnames=("per_sector", "capacity"))
+    # the certified kernel, whose per-call cost the event loop pays (docs/speed_accuracy.md)
+    f_pairs = jax.jit(certified_delaunay_pairs, static_argnames=("per_sector", "capacity"))
     f_nl = jax.jit(neighbor_list, static_argnames=("per_sector",))
     f_mask = jax.jit(delaunay_mask)
     print(

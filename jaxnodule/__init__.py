@@ -75,6 +75,7 @@ from ._geometry import DelaunayPairs as DelaunayPairs
 from ._geometry import NeighborList as NeighborList
 from ._geometry import VoronoiCandidates as VoronoiCandidates
 from ._geometry import cell_grid as cell_grid
+from ._geometry import certified_delaunay_pairs as certified_delaunay_pairs
 from ._geometry import delaunay_mask as delaunay_mask
 from ._geometry import delaunay_pairs as delaunay_pairs
 from ._geometry import neighbor_list as neighbor_list

@@ -68,6 +68,7 @@ class RESULTS(enum.IntFlag):
     out_of_grid = 64
     insufficient_witnesses = 128
     degenerate = 256
+    fallback_capacity = 512
 
     @property
     def messages(self) -> list[str]:
@@ -122,6 +123,8 @@ _MESSAGES = {
     "unseen space): raise `per_sector` and/or CellGrid.cell_size, or use the exact "
     "jaxnodule.delaunay_pairs",
     RESULTS.degenerate: "near co-circular (degenerate) pairs left undecided",
+    RESULTS.fallback_capacity: "exact completion capacity exceeded (some pairs may be "
+    "missing): raise `fallback_rows`, `global_rows` and/or `fallback_pairs`",
 }
 
 
@@ -130,7 +133,8 @@ def geometry_result(result, *, degenerate: bool = False) -> RESULTS:
 
     Args:
         result: anything with some of the fields ``pair_overflow``, ``cell_overflow``,
-            ``out_of_grid``, ``insufficient_witnesses``, ``degenerate`` (concrete,
+            ``out_of_grid``, ``insufficient_witnesses``, ``fallback_overflow``,
+            ``degenerate`` (concrete,
             unbatched or batched: a flag set in any member counts).
         degenerate: count ``degenerate`` as a problem (it is informational by default).
     """
@@ -141,6 +145,7 @@ def geometry_result(result, *, degenerate: bool = False) -> RESULTS:
         "cell_overflow": RESULTS.cell_overflow,
         "out_of_grid": RESULTS.out_of_grid,
         "insufficient_witnesses": RESULTS.insufficient_witnesses,
+        "fallback_overflow": RESULTS.fallback_capacity,
     }
     if degenerate:
         fields["degenerate"] = RESULTS.degenerate

@@ -89,6 +89,7 @@ from ._geometry import DelaunayMask as DelaunayMask
 from ._geometry import _known_region as _known_region
 from ._geometry import _stale_coverage as _stale_coverage
 from ._geometry import cell_grid as cell_grid
+from ._geometry import certified_delaunay_pairs as certified_delaunay_pairs
 from ._geometry import delaunay_mask as delaunay_mask
 from ._geometry import delaunay_pairs as delaunay_pairs
 from ._geometry import neighbor_list as neighbor_list

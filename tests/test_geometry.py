@@ -23,6 +23,8 @@ N = 300
 # Shared jitted entry points (one compile per shape/grid across the module).
 nl_fn = jax.jit(neighbor_list, static_argnames=("per_sector", "sectors"))
 mask_fn = jax.jit(lambda x, nb: delaunay_mask(x, nb, DMAX))
+#: The default (exact) pair list with the O(N^2) candidates (traced positions).
+exact_fn = jax.jit(lambda x: delaunay_pairs(x, DMAX))
 
 
 def nl_mask(x, grid):
@@ -150,6 +152,17 @@ def test_lattice_near_degenerate(noise):
     if noise == 0.0:
         # Exact squares: the diagonals are not Voronoi neighbours (4 cells meet in a point).
         assert bool(res.degenerate) and len(certain) == 2 * 12 * 11
+    # The exact default settles what the certified test left ambiguous; only exactly
+    # co-circular points stay undecided: both diagonals of each of the 11 x 11 squares,
+    # counted and flagged ``degenerate`` without overflowing the pair fallback (2N).
+    pairs = exact_fn(jnp.asarray(p))
+    got = as_set(pairs)
+    assert got <= ref and not bool(pairs.overflow)
+    if noise > 0.0:
+        assert got == ref and not bool(pairs.degenerate)
+    else:
+        assert bool(pairs.degenerate) and int(pairs.ambiguous_count) == 2 * 11 * 11
+        assert got == certain and len(ref - got) == 11 * 11  # scipy picks one diagonal
 
 
 def test_cell_overflow_flag(batch):

@@ -1,4 +1,5 @@
-"""Exact Voronoi pairs from :func:`voronoi_candidates` (certified mask + exact fallback).
+"""Exact Voronoi pairs from :func:`voronoi_candidates` (certified mask + exact fallback),
+and the public :func:`delaunay_pairs`, exact by default, built on it.
 
 Reference: scipy's Delaunay triangulation (tests/_layers.py ``scipy_pairs``), pairs closer
 than ``d_max``. The "hard" layers mimic simulation states at high force: dense clusters at
@@ -13,9 +14,17 @@ import zlib
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from _layers import scipy_pairs
 
-from jaxnodule.internal import cell_grid, delaunay_mask, neighbor_list, voronoi_candidates
+from jaxnodule.internal import (
+    cell_grid,
+    delaunay_mask,
+    delaunay_pairs,
+    neighbor_list,
+    raise_on_overflow,
+    voronoi_candidates,
+)
 
 D_MAX = 2.0
 
@@ -242,3 +251,102 @@ def test_rows_the_block_cannot_settle_go_to_all_n():
             check_exact(vc, idx, r)
         else:
             assert bool(vc.unresolved)
+
+
+# ----------------------------------------------------------------------------------------
+# Public delaunay_pairs: exact by default, the certified kernel flagged when incomplete
+# ----------------------------------------------------------------------------------------
+
+#: 13 uniform (Poisson) layers, N = 128 to 384 at 0.5 to 8 particles per d0^2: plain random
+#: points, on which the certified kernel alone misses pairs in most layers (a sector holds
+#: more neighbours than its 3 witnesses) and flags them.
+UNIFORM_BRUTE = {128: (0.5, 1.0, 2.0, 4.0, 8.0), 384: (0.5, 1.0, 2.0, 3.0, 4.0)}
+UNIFORM_GRID = (300, 14.0, 3)  # N, box, layers: the cell-grid path, density ~1.5
+UNIFORM_GRID_CELLS = cell_grid((0.0, 0.0), (UNIFORM_GRID[1],) * 2, 1.5 * D_MAX, 40)
+
+
+def _uniform(n, box, seed):
+    r = np.random.default_rng(seed).uniform(0.0, box, (n, 2))
+    assert jnp.asarray(r).dtype == jnp.float64
+    return r
+
+
+def _pair_set(res, b):
+    i, j, m = (np.asarray(x)[b] for x in (res.i, res.j, res.mask))
+    return set(zip(i[m].tolist(), j[m].tolist(), strict=True))
+
+
+def _batched(**kw):
+    """``delaunay_pairs`` under jit + vmap: traced positions, so ``grid="auto"`` uses the
+    O(N^2) candidates; ``kw`` as for :func:`delaunay_pairs`."""
+    return jax.jit(jax.vmap(lambda x: delaunay_pairs(x, D_MAX, **kw)))
+
+
+def _uniform_results(**kw):
+    """(layers, result) per group of :data:`UNIFORM_BRUTE` and :data:`UNIFORM_GRID`."""
+    out = []
+    for n, densities in UNIFORM_BRUTE.items():
+        layers = [_uniform(n, np.sqrt(n / d), 1000 * n + k) for k, d in enumerate(densities)]
+        out.append((layers, _batched(**kw)(jnp.asarray(np.stack(layers)))))
+    n, box, count = UNIFORM_GRID
+    layers = [_uniform(n, box, 7 + k) for k in range(count)]
+    out.append((layers, _batched(grid=UNIFORM_GRID_CELLS, **kw)(jnp.asarray(np.stack(layers)))))
+    return out
+
+
+def test_default_delaunay_pairs_equal_scipy_on_uniform_points():
+    """The default (exact) ``delaunay_pairs`` is scipy's Delaunay edges below d_max on 13
+    plain uniform layers, each pair once, sorted, no flag set. Catches the default falling
+    back to the certified kernel (pairs missing in most of these layers, see the next
+    test), the exact path dropping its extra pairs, or reporting one twice."""
+    seen = 0
+    for layers, res in _uniform_results():
+        assert not np.any(np.asarray(res.overflow))
+        assert not np.any(np.asarray(res.degenerate))
+        for b, r in enumerate(layers):
+            ref = truth(r)
+            assert _pair_set(res, b) == ref, f"N={len(r)}, layer {b}"
+            assert int(res.count[b]) == len(ref)
+            m, i, j = (np.asarray(x)[b] for x in (res.mask, res.i, res.j))
+            assert np.array_equal(m, np.arange(m.size) < len(ref))  # first `count` entries
+            key = i[m] * (len(r) + 1) + j[m]
+            assert np.all(np.diff(key) > 0)  # sorted by (i, j), no repeats
+            seen += 1
+    assert seen == 13
+
+
+def test_certified_kernel_flags_whenever_its_list_is_incomplete():
+    """``exact=False`` (the certified kernel) never reports a wrong pair, misses pairs on
+    most uniform layers, and sets ``insufficient_witnesses`` or ``degenerate`` on every
+    layer where it misses one. Catches the flag losing a cause (e.g. the rows left
+    ``incomplete``) and ``exact=False`` quietly running the exact path."""
+    incomplete = 0
+    for layers, res in _uniform_results(exact=False):
+        assert not np.any(np.asarray(res.fallback_overflow))
+        for b, r in enumerate(layers):
+            got, ref = _pair_set(res, b), truth(r)
+            assert got <= ref, "the certified kernel reported a wrong pair"
+            if got != ref:
+                incomplete += 1
+                assert bool(res.insufficient_witnesses[b]) or bool(res.degenerate[b])
+                assert bool(res.overflow[b]) or bool(res.degenerate[b])
+    assert incomplete >= 8, incomplete  # measured: 10 of 13
+
+
+def test_exact_capacity_exceeded_is_flagged_never_silent():
+    """With no room for the exact completion (all three capacities 0) the exact path
+    reports only true pairs, and wherever it misses one ``fallback_overflow`` (part of
+    ``overflow``) is set and :func:`raise_on_overflow` names the capacities. Catches the
+    capacity flag not reaching :class:`DelaunayPairs`."""
+    layers = [_uniform(128, np.sqrt(128 / d), 5 + k) for k, d in enumerate((1.0, 2.0, 4.0))]
+    res = _batched(fallback_rows=0, global_rows=0, fallback_pairs=0)(jnp.asarray(np.stack(layers)))
+    missed = 0
+    for b, r in enumerate(layers):
+        got, ref = _pair_set(res, b), truth(r)
+        assert got <= ref
+        if got != ref:
+            missed += 1
+            assert bool(res.fallback_overflow[b]) and bool(res.overflow[b])
+    assert missed >= 2
+    with pytest.raises(RuntimeError, match="fallback_rows"):
+        raise_on_overflow(res)

@@ -124,7 +124,7 @@ def solve_equilibrium(
         x0: (N, 3) starting point (warm start); fixed rows are held at these values.
         free: (N,) bool, rows that may move.
         args: tuple of pytrees the energy depends on (differentiable).
-        solver: a minimiser from :mod:`jaxnodule` (``NewtonCG``, ``FIRE``, ``LBFGS``) (default :class:`NewtonCG`).
+        solver: a minimiser, :class:`NewtonCG` (default), :class:`FIRE` or :class:`LBFGS`.
         tangent: CG settings of the implicit-differentiation solve.
         diag: optional ``diag(x, *args) -> (N, 3)``, a positive estimate of the Hessian
             diagonal (e.g. :func:`jaxnodule.diagonal_estimate`), used by a preconditioned

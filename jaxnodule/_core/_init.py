@@ -145,7 +145,7 @@ def init_state(
         ValueError: if a parameter is invalid or the capacity is too small for the
             initial links.
     """
-    from .._geometry import delaunay_pairs, raise_on_overflow
+    from .._geometry import certified_delaunay_pairs, raise_on_overflow
 
     validate_params(params)
     dtype = dtype or jnp.zeros(()).dtype
@@ -154,7 +154,9 @@ def init_state(
     r_np = random_packing(n, box, d_min, seed)
     fixed = boundary_mask(r_np, box, float(params.fixed_band))
     # exact O(N^2) candidate search for moderate N (one-off); cell grid beyond
-    pairs = delaunay_pairs(jnp.asarray(r_np), d_max, grid=None if n <= 2000 else "auto")
+    # the certified kernel: the initial links of every seeded run stay as they were, and an
+    # incomplete list raises (raise_on_overflow) instead of going unnoticed
+    pairs = certified_delaunay_pairs(jnp.asarray(r_np), d_max, grid=None if n <= 2000 else "auto")
     raise_on_overflow(pairs)
     m = np.asarray(pairs.mask)
     i = np.asarray(pairs.i)[m]
