@@ -1,0 +1,173 @@
+"""Each rule kernel of ``_core/_rules.py`` against the paper's equation, written out here.
+
+The expected values are independent: NumPy formulas typed from the paper's model section
+(eqs. link_removal, fl, link_insert, link_adjust, noise, alpha), or a brute-force
+integration of the paper's ODE, or sampling statistics with stated tolerances. None uses the
+code's own intermediate quantities. Mutants each test catches are named in its docstring.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxnodule import Params
+from jaxnodule.internal import (
+    Particles,
+    adapt_rest_lengths,
+    choose_event,
+    drift_anchors,
+    log_insertion_rates,
+    log_removal_rates,
+    new_link,
+    rest_length_noise,
+    waiting_time,
+)
+
+jax.config.update("jax_enable_x64", True)
+
+P = Params(A=0.01, B=1.3, C=0.4, D=0.02, k=8.0, F0=1.5, F_star=1.7, d_max=2.1, alpha=0.3)
+
+
+def test_bell_removal_rate_is_a_exp_f_over_f0():
+    """Eq. (link_removal): R = A exp(F/F0) for a stretched link, A for a compressed one.
+
+    Catches: F/F0 → F (F0 dropped), compressed links using their negative tension, free
+    slots with a nonzero rate.
+    """
+    f = np.array([-3.0, 0.0, 0.7, 4.0, 40.0])
+    active = np.array([True, True, True, True, False])
+    got = np.asarray(log_removal_rates(jnp.asarray(f), jnp.asarray(active), P))
+    want = np.log(P.A * np.exp(np.maximum(f, 0.0) / P.F0))
+    np.testing.assert_allclose(got[:4], want[:4], rtol=1e-14)
+    assert got[4] == -np.inf
+    # log space: a tension that would overflow exp() stays finite
+    huge = log_removal_rates(jnp.asarray([1e6]), jnp.asarray([True]), P)
+    assert np.isfinite(huge[0]) and huge[0] == pytest.approx(math.log(P.A) + 1e6 / P.F0)
+
+
+def test_insertion_rate_is_b_one_minus_d_over_dmax():
+    """Eq. (link_insert): R = B (1 − d/d_max) below d_max, 0 at and beyond it.
+
+    Catches: a missing (1 − d/d_max) factor, d/d_max squared, pairs at d ≥ d_max allowed,
+    non-candidates allowed.
+    """
+    d = np.array([0.0, 0.5, 1.0, 2.0, 2.1, 3.0, 1.0])
+    ok = np.array([True] * 6 + [False])
+    got = np.exp(np.asarray(log_insertion_rates(jnp.asarray(d), jnp.asarray(ok), P)))
+    want = np.where(ok & (d < P.d_max), P.B * (1.0 - d / P.d_max), 0.0)
+    np.testing.assert_allclose(got, want, rtol=1e-14, atol=0)
+
+
+def _euler_rest_length(ell, d, p, dt, steps=200_000):
+    """The paper's eq. (link_adjust), dℓ/dt = C d0 (F − F*)/F* with F = k max(d − ℓ, 0),
+    integrated with many tiny explicit Euler steps (d frozen)."""
+    h = dt / steps
+    ell = np.array(ell, float)
+    for _ in range(steps):
+        force = p.k * np.maximum(d - ell, 0.0)
+        ell = ell + h * p.C * (force - p.F_star) / p.F_star
+    return ell
+
+
+def test_rest_length_adaptation_solves_the_paper_ode():
+    """Eq. (link_adjust) for frozen d, from stretched, slack and compressed starts.
+
+    The kernel's closed form must agree with a brute-force integration of the ODE to the
+    Euler error (O(h) = 1e-6 relative here). Catches: rate λ = C k/F* wrong (e.g. C alone),
+    the fixed point ℓ* = d − F*/k wrong, the compressed phase (F = 0, dℓ/dt = −C) skipped.
+    """
+    d = np.array([1.0, 1.0, 1.0, 0.8])
+    ell = np.array([0.5, 0.95, 1.3, 1.2])  # stretched, nearly slack, compressed, compressed
+    dt = 3.0
+    got = np.asarray(adapt_rest_lengths(jnp.asarray(ell), jnp.asarray(d), P, dt))
+    want = _euler_rest_length(ell, d, P, dt)
+    np.testing.assert_allclose(got, want, rtol=2e-5, atol=2e-6)
+    # long times: every link reaches tension F*
+    late = np.asarray(adapt_rest_lengths(jnp.asarray(ell), jnp.asarray(d), P, 1e3))
+    np.testing.assert_allclose(P.k * (d - late), P.F_star, rtol=1e-10)
+
+
+def test_anchor_drift_solves_the_paper_ode():
+    """Eq. (alpha): dr⁰/dt = α d0/F0 · k0 (r − r⁰) and its angular twin with β, g0.
+
+    Catches: α k0/F0 replaced by α, β taken for the positions, drift away from the cell.
+    """
+    n = 3
+    rng = np.random.default_rng(0)
+    r, r0 = rng.normal(size=(n, 2)), rng.normal(size=(n, 2))
+    phi, phi0 = rng.normal(size=n), rng.normal(size=n)
+    p = P._replace(beta=0.05, k0=2.0, g0=0.7)
+    part = Particles(
+        r=jnp.asarray(r),
+        phi=jnp.asarray(phi),
+        r0=jnp.asarray(r0),
+        phi0=jnp.asarray(phi0),
+        fixed=jnp.zeros(n, bool),
+    )
+    dt = 2.0
+    out = drift_anchors(part, p, dt)
+    rate_r = p.alpha * p.k0 / p.F0
+    rate_phi = p.beta * p.g0 / p.F0
+    np.testing.assert_allclose(out.r0, r - (r - r0) * np.exp(-rate_r * dt), rtol=1e-13)
+    np.testing.assert_allclose(out.phi0, phi - (phi - phi0) * np.exp(-rate_phi * dt), rtol=1e-13)
+
+
+def test_rest_length_noise_has_variance_d_dt():
+    """Eq. (noise): ℓ ← ℓ + √(D Δt) ξ. 200,000 draws: the sample variance is within
+    5 s.e. of D Δt (s.e. = D Δt √(2/(n−1)) for a Gaussian), the mean within 5 s.e. of 0.
+
+    Catches: √D Δt (variance D Δt²), D without Δt, a non-unit ξ.
+    """
+    n, dt = 200_000, 0.37
+    ell = jnp.zeros(n)
+    x = np.asarray(rest_length_noise(ell, P, dt, jax.random.PRNGKey(1)))
+    var = P.D * dt
+    assert abs(x.var(ddof=1) - var) < 5 * var * math.sqrt(2 / (n - 1))
+    assert abs(x.mean()) < 5 * math.sqrt(var / n)
+
+
+def test_gillespie_choice_and_waiting_time_statistics():
+    """The next event is i with probability R_i/R, after an Exp(R) waiting time.
+
+    20,000 independent draws: Pearson χ² of the choice counts against R_i/R with 3 degrees
+    of freedom (4 categories; the threshold 16.27 is the 0.999 quantile), and the mean
+    waiting time within 5 s.e. of 1/R (Exp: s.e. = 1/(R √n)). A masked event (−inf) is
+    never chosen. Catches: argmax without Gumbel noise (always the largest), a Gumbel
+    scale error (probabilities ∝ R_i^c), τ = E·R instead of E/R.
+    """
+    rates = np.array([0.5, 1.0, 2.5, 0.0, 4.0])
+    logr = jnp.log(jnp.asarray(rates))
+    keys = jax.random.split(jax.random.PRNGKey(7), 20_000)
+    picks = np.asarray(jax.vmap(lambda k: choose_event(logr, k))(keys))
+    taus = np.asarray(jax.vmap(lambda k: waiting_time(logr, k))(keys))
+    assert not np.any(picks == 3)
+    total = rates.sum()
+    counts = np.bincount(picks, minlength=5)[[0, 1, 2, 4]]
+    expected = len(keys) * rates[[0, 1, 2, 4]] / total
+    chi2 = float(np.sum((counts - expected) ** 2 / expected))
+    assert chi2 < 16.27, (counts, expected, chi2)
+    assert abs(taus.mean() - 1 / total) < 5 / (total * math.sqrt(len(keys)))
+    # no possible event: no waiting time
+    assert waiting_time(jnp.full(3, -jnp.inf), keys[0]) == jnp.inf
+
+
+def test_new_link_is_stress_free_and_torque_free():
+    """An inserted link takes the current distance as rest length, and its anchoring angles
+    the link direction relative to each cell's orientation (so F = 0 and M = 0 at birth).
+
+    Catches: the angle at j measured from j→i without the π, angles not relative to φ.
+    """
+    r = jnp.asarray([[0.0, 0.0], [1.0, 1.0]])
+    phi = jnp.asarray([0.3, -0.2])
+    part = Particles(r=r, phi=phi, r0=r, phi0=phi, fixed=jnp.zeros(2, bool))
+    i, j, ell, th_i, th_j = new_link(part, jnp.asarray(0), jnp.asarray(1))
+    assert (int(i), int(j)) == (0, 1)
+    np.testing.assert_allclose(ell, math.sqrt(2.0), rtol=1e-15)
+    np.testing.assert_allclose(th_i, math.pi / 4 - 0.3, rtol=1e-14)
+    # from j the link points along −(1, 1): angle π/4 + π
+    np.testing.assert_allclose(th_j, math.pi / 4 + math.pi + 0.2, rtol=1e-14)
