@@ -102,6 +102,7 @@ nav:
       - Parameters: parameters.md
       - Continuum model: continuum.md
       - Fitting: fitting.md
+      - "Bridge: particle to continuum": bridge.md
       - Scenes: scenes.md
       - Speed and accuracy: speed_accuracy.md
       - Stability: stability.md

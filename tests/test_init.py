@@ -64,3 +64,33 @@ def test_bad_parameters_and_capacity_are_rejected_with_names():
         init_state(0, n=50, box=10.0, params=Params(alpha=float("nan")))
     with pytest.raises(ValueError, match="capacity=10 link slots is too small"):
         init_state(0, n=50, box=10.0, capacity=10)
+
+
+def test_dense_packing_the_certified_kernel_cannot_settle_gets_complete_links():
+    """At 1.5 cells per d0² (seed 4) the certified kernel's witnesses leave rows uncertain;
+    init_state then settles the layer with the exact completion, and its links are exactly
+    scipy's Delaunay edges shorter than d_max. Catches: the fallback removed (init_state
+    raises GeometryError), or an incomplete list accepted."""
+    import jax.numpy as jnp
+    from scipy.spatial import Delaunay
+
+    import jaxnodule as jn
+
+    p = jn.Params(d_min=0.653)
+    n, box = 400, 16.33
+    r = jn.random_packing(n, box, p.d_min, 4)
+    assert bool(jn.certified_delaunay_pairs(jnp.asarray(r), p.d_max).insufficient_witnesses)
+    st = jn.init_state(4, n, box, p)
+    act = np.asarray(st.links.active)
+    got = {
+        (min(a, b), max(a, b))
+        for a, b in zip(np.asarray(st.links.i)[act], np.asarray(st.links.j)[act], strict=True)
+    }
+    tri = Delaunay(r).simplices
+    want = set()
+    for s in tri:
+        for a, b in ((s[0], s[1]), (s[1], s[2]), (s[0], s[2])):
+            a, b = sorted((int(a), int(b)))
+            if np.linalg.norm(r[a] - r[b]) < p.d_max:
+                want.add((a, b))
+    assert got == want

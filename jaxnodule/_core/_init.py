@@ -145,7 +145,7 @@ def init_state(
         ValueError: if a parameter is invalid or the capacity is too small for the
             initial links.
     """
-    from .._geometry import certified_delaunay_pairs, raise_on_overflow
+    from .._geometry import certified_delaunay_pairs, delaunay_pairs, raise_on_overflow
 
     validate_params(params)
     dtype = dtype or jnp.zeros(()).dtype
@@ -153,10 +153,14 @@ def init_state(
     d_max = float(params.d_max)
     r_np = random_packing(n, box, d_min, seed)
     fixed = boundary_mask(r_np, box, float(params.fixed_band))
-    # exact O(N^2) candidate search for moderate N (one-off); cell grid beyond
-    # the certified kernel: the initial links of every seeded run stay as they were, and an
-    # incomplete list raises (raise_on_overflow) instead of going unnoticed
-    pairs = certified_delaunay_pairs(jnp.asarray(r_np), d_max, grid=None if n <= 2000 else "auto")
+    # exact O(N^2) candidate search for moderate N (one-off); cell grid beyond. The
+    # certified kernel first, so the initial links of every seeded run stay as they were;
+    # where its witnesses cannot certify a row (dense or uneven packings) the exact
+    # completion settles the layer instead of the run stopping.
+    grid = None if n <= 2000 else "auto"
+    pairs = certified_delaunay_pairs(jnp.asarray(r_np), d_max, grid=grid)
+    if bool(pairs.insufficient_witnesses):
+        pairs = delaunay_pairs(jnp.asarray(r_np), d_max, grid=grid)
     raise_on_overflow(pairs)
     m = np.asarray(pairs.mask)
     i = np.asarray(pairs.i)[m]

@@ -1,0 +1,24 @@
+"""Bridge layer: the particle model's continuum limit, measured by virtual experiments.
+
+* :mod:`._virial`: window-averaged virial (Irving–Kirkwood) stress, every force from
+  ``jax.grad`` of the model's energy.
+* :mod:`._affine`: closed forms (triangular lattice, affine bound) for the elastic
+  constants.
+* :mod:`._modulus`: :func:`elastic_modulus`, the uniaxial step-strain experiment that
+  measures the layer's Ẽ(ρ) = λ + 2μ; :func:`layer_modulus` on the paper's random layer.
+
+Imports only :mod:`jaxnodule._core` and :mod:`jaxnodule._errors` (and NumPy).
+"""
+
+from ._affine import AffineEstimate as AffineEstimate
+from ._affine import Moduli as Moduli
+from ._affine import affine_moduli as affine_moduli
+from ._affine import triangular_lattice_moduli as triangular_lattice_moduli
+from ._modulus import MODULUS_MECHANISMS as MODULUS_MECHANISMS
+from ._modulus import ModulusResult as ModulusResult
+from ._modulus import default_window as default_window
+from ._modulus import elastic_modulus as elastic_modulus
+from ._modulus import layer_modulus as layer_modulus
+from ._virial import WindowStress as WindowStress
+from ._virial import segment_fraction as segment_fraction
+from ._virial import window_stress as window_stress
