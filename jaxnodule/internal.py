@@ -8,7 +8,6 @@ the same name, so that a test's ``from jaxnodule.internal import _known_region``
 what it is: a look inside.
 """
 
-from ._bench import _baseline_numpy as baseline_numpy
 from ._bridge import MODULUS_MECHANISMS as MODULUS_MECHANISMS
 from ._bridge import AffineEstimate as AffineEstimate
 from ._bridge import Moduli as Moduli
@@ -21,9 +20,9 @@ from ._bridge import layer_modulus as layer_modulus
 from ._bridge import segment_fraction as segment_fraction
 from ._bridge import triangular_lattice_moduli as triangular_lattice_moduli
 from ._bridge import window_stress as window_stress
-from ._core import _PAIR_MARGIN as _PAIR_MARGIN
 from ._core import FIRE as FIRE
 from ._core import LBFGS as LBFGS
+from ._core import PAIR_MARGIN as PAIR_MARGIN
 from ._core import RSA_JAMMING_COVERAGE as RSA_JAMMING_COVERAGE
 from ._core import Frames as Frames
 from ._core import Links as Links
@@ -169,3 +168,13 @@ from .cli._dispersion import main as dispersion_main
 from .cli._fit import main as fit_main
 from .cli._rate import main as rate_main
 from .cli._run import main as run_main
+
+
+def __getattr__(name):
+    # The NumPy/SciPy baseline needs scipy (a test extra): imported on first use, so that
+    # `import jaxnodule.internal` works on the core install.
+    if name == "baseline_numpy":
+        from ._bench import _baseline_numpy
+
+        return _baseline_numpy
+    raise AttributeError(f"module 'jaxnodule.internal' has no attribute {name!r}")

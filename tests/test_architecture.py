@@ -195,3 +195,18 @@ def test_only_the_cli_parses_argv():
             ):
                 offenders.append(rel)
     assert not offenders, f"argv parsed outside jaxnodule.cli: {sorted(set(offenders))}"
+
+
+def test_core_install_imports_without_test_extras():
+    """The core install has no scipy (a test extra): importing
+    jaxnodule, jaxnodule.internal and continuum must not need it. Catches a module-level
+    `import scipy` (or of the SciPy baseline) anywhere below the public entry points."""
+    code = (
+        "import sys\n"
+        "for m in ('scipy', 'hypothesis', 'pytest', 'nbclient'):\n"
+        "    sys.modules[m] = None  # any import of them raises ImportError\n"
+        "import jaxnodule, jaxnodule.internal, jaxnodule.cli, continuum\n"
+        "assert 'scipy' not in [k for k, v in sys.modules.items() if v is not None]\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-3000:]

@@ -70,6 +70,6 @@ from ._step_geometry import _build as _build
 from ._step_geometry import _linked as _linked
 from ._step_geometry import make_grid as make_grid
 from ._step_geometry import step_geometry as step_geometry
-from ._step_solve import _PAIR_MARGIN as _PAIR_MARGIN
+from ._step_solve import PAIR_MARGIN as PAIR_MARGIN
 from ._step_solve import _equilibrate as _equilibrate
 from ._step_solve import repulsion_pairs as repulsion_pairs

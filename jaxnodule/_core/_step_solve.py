@@ -10,7 +10,7 @@ from ._energy import Pairs
 from ._equilibrium import equilibrate
 from ._state import State
 
-_PAIR_MARGIN = 0.15
+PAIR_MARGIN = 0.15
 
 
 def repulsion_pairs(r, idx, cutoff, capacity: int):
@@ -62,7 +62,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None):
         return particles, info, jnp.array(False)
     n = state.particles.r.shape[0]
     cap = config.pair_capacity * n
-    cutoff = params.d_core + 2 * _PAIR_MARGIN
+    cutoff = params.d_core + 2 * PAIR_MARGIN
 
     def solve(particles):
         pairs, over = repulsion_pairs(particles.r, nbrs.idx, cutoff, cap)
@@ -70,7 +70,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None):
             particles, state.links, params, m, neighbors=pairs, solver=config.solver, active=active
         )
         moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
-        return p2, info, over, moved > _PAIR_MARGIN**2
+        return p2, info, over, moved > PAIR_MARGIN**2
 
     def cond(c):
         _, _, _, stale, tries, _ = c

@@ -89,10 +89,10 @@ def main(argv=None) -> int:
     # one energy+gradient evaluation at the final state of the exact run (median of 50)
     st = tr.final.state
     e = energy_fn(SimConfig().mechanisms)
-    from .._core import _PAIR_MARGIN, repulsion_pairs
+    from .._core import PAIR_MARGIN, repulsion_pairs
 
     cap = SimConfig().pair_capacity * args.n
-    nb, _ = repulsion_pairs(st.particles.r, tr.final.nbrs.idx, p.d_core + 2 * _PAIR_MARGIN, cap)
+    nb, _ = repulsion_pairs(st.particles.r, tr.final.nbrs.idx, p.d_core + 2 * PAIR_MARGIN, cap)
     g = jax.jit(jax.grad(lambda x: e(x, st.particles, st.links, p, nb)))
     x = pack(st.particles.r, st.particles.phi)
     jax.block_until_ready(g(x))
