@@ -5,7 +5,7 @@ import pytest
 from _layers import scipy_pairs
 
 from jaxnodule import Mechanisms, PackingError, Params, forces_and_torques, init_state, pack
-from jaxnodule.internal import RSA_JAMMING_COVERAGE, default_capacity, energy_fn, random_packing
+from jaxnodule.internal import default_capacity, energy_fn, random_packing
 
 
 def test_packing_respects_d_min_box_and_seed():
@@ -25,8 +25,10 @@ def test_packing_respects_d_min_box_and_seed():
 def test_impossible_density_gives_a_clear_error_quickly():
     with pytest.raises(PackingError, match="jamming.*N <= 435"):
         random_packing(800, 20.0, 0.8, seed=0)
-    # near jamming RSA slows down; an attempt budget stops it instead of looping forever
-    assert 400 * np.pi * 0.8**2 / 4 / 400 < RSA_JAMMING_COVERAGE
+    # near jamming RSA slows down; an attempt budget stops it instead of looping forever.
+    # The same layer (coverage 0.503, under jamming) packs with the default budget, so the
+    # error below comes from the budget alone.
+    assert random_packing(400, 20.0, 0.8, seed=0).shape == (400, 2)
     with pytest.raises(PackingError, match="did not finish"):
         random_packing(400, 20.0, 0.8, seed=0, max_attempts_per_particle=3)
     with pytest.raises(PackingError, match="N=0"):

@@ -129,20 +129,64 @@ def _random_layer(seed, n=12):
     return particles, links
 
 
+def paper_forces_and_torques(r, phi, r0, phi0, links, p):
+    """Forces and torques written out from the paper's equations, link by link (NumPy).
+
+    Per link l = (i, j), d = |r_j − r_i|, u = (r_j − r_i)/d, n = ẑ × u, and preferred
+    directions t_i at angle φ_i + θ_i, t_j at φ_j + θ_j:
+
+    * eq. (Hook): F^∥ = k (d − ℓ) pulls i toward j and j toward i;
+    * eq. (Mbend): M_i = g (t_i × u), M_j = g (t_j × (−u));
+    * shear (Fig. model d): the pair of forces ∓(M_i + M_j)/d · n perpendicular to the
+      link that balances the link's torques (angular momentum M_i + M_j + d u × F_j = 0);
+    * substrate: F = −k0 (r − r⁰), M = −g0 (φ − φ⁰).
+
+    Not the code's energy: no autodiff, and the shear force comes from the torque balance.
+    """
+    f = -p.k0 * (r - r0)
+    m = -p.g0 * (phi - phi0)
+    act = np.asarray(links.active)
+    for i, j, ell, th_i, th_j in zip(
+        *(np.asarray(a)[act] for a in (links.i, links.j, links.ell, links.theta_i, links.theta_j)),
+        strict=True,
+    ):
+        dr = r[j] - r[i]
+        d = np.hypot(*dr)
+        u = dr / d
+        n = np.array([-u[1], u[0]])
+        t_i = np.array([np.cos(phi[i] + th_i), np.sin(phi[i] + th_i)])
+        t_j = np.array([np.cos(phi[j] + th_j), np.sin(phi[j] + th_j)])
+        m_i = p.g * (t_i[0] * u[1] - t_i[1] * u[0])
+        m_j = p.g * (-t_j[0] * u[1] + t_j[1] * u[0])
+        hooke = p.k * (d - ell) * u
+        shear = (m_i + m_j) / d * n
+        f[i] += hooke + shear
+        f[j] -= hooke + shear
+        m[i] += m_i
+        m[j] += m_j
+    return f, m
+
+
 @pytest.mark.parametrize("seed", range(3))
-def test_gradient_matches_central_finite_differences(seed):
+def test_forces_and_torques_match_the_papers_formulas_on_a_random_layer(seed):
+    """jax.grad of the one energy against :func:`paper_forces_and_torques` (1e-10).
+
+    A 12-particle layer with stretched and compressed links, misaligned preferred
+    directions and displaced anchors, so every term is loaded. Mutants it catches: a sign
+    flip or factor in the bending energy, a bending term that ignores the link direction's
+    dependence on positions (no shear forces), the substrate spring on the wrong anchor,
+    θ stored absolute instead of relative to φ.
+    """
     particles, links = _random_layer(seed)
-    p = Params()
-    energy = energy_fn(Mechanisms(repulsion=False))
+    p = Params(k=7.0, g=2.5, k0=0.3, g0=0.7)
     x = pack(particles.r, particles.phi)
-    grad = jax.grad(energy)(x, particles, links, p)
-    h = 1e-6
-    rng = np.random.default_rng(seed)
-    for _ in range(10):
-        a, b = rng.integers(x.shape[0]), rng.integers(3)
-        e = jnp.zeros_like(x).at[a, b].set(h)
-        fd = (energy(x + e, particles, links, p) - energy(x - e, particles, links, p)) / (2 * h)
-        np.testing.assert_allclose(grad[a, b], fd, rtol=1e-6, atol=1e-8)
+    f, m = forces_and_torques(energy_fn(Mechanisms(repulsion=False)), x, particles, links, p)
+    want_f, want_m = paper_forces_and_torques(
+        *(np.asarray(a, float) for a in particles[:4]), links, p
+    )
+    assert np.abs(want_f).max() > 0.1 and np.abs(want_m).max() > 0.1  # every term loaded
+    np.testing.assert_allclose(np.asarray(f), want_f, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(m), want_m, rtol=1e-10, atol=1e-12)
 
 
 def test_inactive_slots_contribute_nothing_and_stay_nan_free():

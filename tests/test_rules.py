@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _layers import scipy_pairs
 
 from jaxnodule import PER_HOUR, Mechanisms, Params, simulate
 from jaxnodule.internal import Particles, SimConfig, SimulationError, State, make_links
@@ -205,24 +206,82 @@ def test_anchor_drift_under_a_pulling_link():
     np.testing.assert_allclose(x, np.broadcast_to(x_expect, x.shape), rtol=3e-3)
 
 
-@pytest.mark.parametrize("leap_tau", [0.0, 0.5], ids=["exact", "leap"])
-def test_event_counts_agree_with_integrated_rates(leap_tau):
-    # leap mode: the compensator is Σ (1 − exp(−R τ)) and the variance is smaller than
-    # it (Bernoulli), so the same |Z| < 4 bound is conservative
+def paper_total_rates(frames, params, tau=0.0):
+    """Total removal and insertion rate of every saved frame, from the paper's formulas alone.
+
+    Removal, eqs. (link_removal), (fl): A exp(F^t/F0) per active link, F^t = max(F, 0) the
+    frame's Hooke tension. Insertion, eq. (link_insert): B (1 − d/d_max) per unlinked
+    Voronoi pair closer than d_max, the pairs from scipy's Delaunay triangulation of the
+    frame's positions (not jaxnodule's geometry). With ``tau > 0`` (leap mode) each rate R
+    becomes (1 − exp(−R τ))/τ: the window's firing probability per unit time.
+
+    Returns:
+        (F,) removal and (F,) insertion totals, units of B.
+    """
+    g = (lambda x: x) if tau == 0 else (lambda x: -np.expm1(-x * tau) / tau)
+    rem, ins = [], []
+    for k in range(len(frames.t)):
+        act = np.asarray(frames.active[k])
+        f = np.asarray(frames.tension[k])[act]
+        rem.append(g(params.A * np.exp(np.maximum(f, 0.0) / params.F0)).sum())
+        r = np.asarray(frames.r[k])
+        linked = {
+            tuple(sorted(e))
+            for e in zip(
+                np.asarray(frames.link_i[k])[act].tolist(),
+                np.asarray(frames.link_j[k])[act].tolist(),
+                strict=True,
+            )
+        }
+        pairs = map(tuple, scipy_pairs(r, params.d_max).tolist())
+        e = np.array([x for x in pairs if x not in linked], int).reshape(-1, 2)
+        d = np.linalg.norm(r[e[:, 0]] - r[e[:, 1]], axis=1)
+        ins.append(g(params.B * (1.0 - d / params.d_max)).sum())
+    return np.array(rem), np.array(ins)
+
+
+@pytest.mark.parametrize("leap_tau, save_every", [(0.0, 0.25), (0.5, 0.5)], ids=["exact", "leap"])
+def test_event_counts_follow_the_paper_rates_in_a_remodelling_layer(leap_tau, save_every):
+    """A whole layer remodelling for 2 h: counts against ∫R dt written from the paper.
+
+    The expected count Λ is computed by :func:`paper_total_rates` from the saved frames
+    (tensions, positions, links), independently of the code's rate kernels. Two checks:
+
+    * the code's own compensator (``Counters.*_rate_integral``, built from its kernels)
+      equals Λ: exactly in leap mode (frames sit at the window starts, where its rates are
+      frozen), to 3 % in exact mode (Λ is a trapezoid over 0.25-unit frames, ~1 event each;
+      measured 0.8 % and 0.2 %). Mutants it catches: Bell's exp(F/F0) with F0 doubled
+      (Λ_code/Λ = 0.46 on these frames), a threshold exp((F − F*)/F0) (0.24), an insertion
+      rate B (1 − d/d_max)², a missing unlinked-pair filter.
+    * the event counts are Poisson around Λ, |N − Λ| < Z √Λ + the trapezoid's error bound
+      (half the left–right Riemann spread); leap mode's Bernoulli variance is smaller, so
+      the bound is conservative there. A loop that fires events at a rate other than the
+      one it integrates (e.g. drawing Δt from the wrong total) fails it.
+    """
     from jaxnodule import init_state
 
     p = Params(A=1 / 30)  # more removals per unit time in a short test
     state = init_state(1, n=64, box=8.0, params=p)
-    cfg = SimConfig(box=8.0, save_every=4.0, leap_tau=leap_tau)
+    cfg = SimConfig(box=8.0, save_every=save_every, leap_tau=leap_tau)
     traj = simulate(p, state, t_end_h=2.0, config=cfg)
-    c = traj.final.counters
-    for count, lam in (
-        (c.removals, c.removal_rate_integral),
-        (c.insertions, c.insertion_rate_integral),
+    fr, c = traj.frames, traj.final.counters
+    t = np.asarray(fr.t)
+    dt = np.diff(t)
+    rem, ins = paper_total_rates(fr, p, tau=leap_tau)
+    for rate, counts, code in (
+        (rem, fr.removals, c.removal_rate_integral),
+        (ins, fr.insertions, c.insertion_rate_integral),
     ):
-        lam = float(lam)
-        assert lam > 20
-        assert abs(int(count) - lam) < Z * np.sqrt(lam), (int(count), lam)
+        left, right = np.sum(rate[:-1] * dt), np.sum(rate[1:] * dt)
+        if leap_tau:
+            lam, err = left, 0.0  # rates frozen over each window [t_k, t_k + τ)
+            np.testing.assert_allclose(float(code), lam, rtol=1e-9)
+        else:
+            lam, err = np.trapezoid(rate, t), abs(right - left) / 2
+            np.testing.assert_allclose(float(code), lam, rtol=0.03)
+        n_events = int(counts[-1] - counts[0])
+        assert lam > 100
+        assert abs(n_events - lam) < Z * np.sqrt(lam) + err, (n_events, lam, err)
 
 
 @pytest.mark.parametrize("leap_tau", [0.0, 0.5], ids=["exact", "leap"])
