@@ -206,6 +206,13 @@ def test_anchor_drift_under_a_pulling_link():
     np.testing.assert_allclose(x, np.broadcast_to(x_expect, x.shape), rtol=3e-3)
 
 
+# The remodelling-layer tests share three configurations (N = 64, L = 8), so that each
+# compiles once per test worker: a compiled event loop costs ~40 s here, a 2 h run ~2 s.
+LAYER_EXACT = SimConfig(box=8.0, save_every=0.25)
+LAYER_LEAP = SimConfig(box=8.0, save_every=0.5, leap_tau=0.5)
+LAYER_LEAP_SMALL_TAU = SimConfig(box=8.0, save_every=0.25, leap_tau=0.05)
+
+
 def paper_total_rates(frames, params, tau=0.0):
     """Total removal and insertion rate of every saved frame, from the paper's formulas alone.
 
@@ -240,8 +247,8 @@ def paper_total_rates(frames, params, tau=0.0):
     return np.array(rem), np.array(ins)
 
 
-@pytest.mark.parametrize("leap_tau, save_every", [(0.0, 0.25), (0.5, 0.5)], ids=["exact", "leap"])
-def test_event_counts_follow_the_paper_rates_in_a_remodelling_layer(leap_tau, save_every):
+@pytest.mark.parametrize("cfg", [LAYER_EXACT, LAYER_LEAP], ids=["exact", "leap"])
+def test_event_counts_follow_the_paper_rates_in_a_remodelling_layer(cfg):
     """A whole layer remodelling for 2 h: counts against ∫R dt written from the paper.
 
     The expected count Λ is computed by :func:`paper_total_rates` from the saved frames
@@ -261,8 +268,8 @@ def test_event_counts_follow_the_paper_rates_in_a_remodelling_layer(leap_tau, sa
     from jaxnodule import init_state
 
     p = Params(A=1 / 30)  # more removals per unit time in a short test
+    leap_tau = cfg.leap_tau
     state = init_state(1, n=64, box=8.0, params=p)
-    cfg = SimConfig(box=8.0, save_every=save_every, leap_tau=leap_tau)
     traj = simulate(p, state, t_end_h=2.0, config=cfg)
     fr, c = traj.frames, traj.final.counters
     t = np.asarray(fr.t)
@@ -284,12 +291,11 @@ def test_event_counts_follow_the_paper_rates_in_a_remodelling_layer(leap_tau, sa
         assert abs(n_events - lam) < Z * np.sqrt(lam) + err, (n_events, lam, err)
 
 
-@pytest.mark.parametrize("leap_tau", [0.0, 0.5], ids=["exact", "leap"])
-def test_same_seed_same_trajectory_bit_for_bit(leap_tau):
+@pytest.mark.parametrize("cfg", [LAYER_EXACT, LAYER_LEAP], ids=["exact", "leap"])
+def test_same_seed_same_trajectory_bit_for_bit(cfg):
     from jaxnodule import init_state
 
     p = Params()
-    cfg = SimConfig(box=8.0, save_every=2.0, leap_tau=leap_tau)
     runs = [
         simulate(p, init_state(5, n=64, box=8.0, params=p), t_end_h=1.0, config=cfg)
         for _ in range(2)
@@ -328,20 +334,46 @@ def test_leap_overflow_stops_before_the_window_and_keeps_a_valid_state():
     assert n_active == int(fin.counters.insertions) <= 3
 
 
+def welch(a, b):
+    """Welch's t statistic and its Welch–Satterthwaite degrees of freedom."""
+    va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
+    t = (a.mean() - b.mean()) / np.sqrt(va + vb)
+    dof = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
+    return t, dof
+
+
 def test_leap_mode_matches_exact_mode_statistically_at_small_tau():
-    """τ → 0: leap mode's event counts and S approach exact mode's (ensemble of 4 seeds)."""
-    from jaxnodule import init_ensemble, simulate_ensemble
+    """τ → 0: leap mode's removals, insertions, link count and S match exact mode's.
+
+    Each mode runs its own 8 independent layers (seeds 0–7 and 100–107: no shared initial
+    state), 2 h at A = 1/30. Each of the four observables is compared by Welch's t-test on
+    the per-seed values (sample variances only, Welch–Satterthwaite degrees of freedom), at
+    a two-sided false-alarm rate of 1e-4 per check (t < 5.5 at the ~12 degrees of freedom
+    seen). S is the coarse-grained density standard deviation of the final frame.
+
+    Measured (seed mean ± sd): removals 211 ± 11 exact against 219 ± 7 leap, insertions
+    157 ± 10 against 167 ± 11, S 1.61 ± 0.44 against 1.23 ± 0.25 (|t| ≤ 2.1). So a leap
+    mode whose counts are biased by more than ~12 % (26 removals) fails.
+    """
+    from scipy import stats
+
+    from jaxnodule import init_state
 
     p = Params(A=1 / 30)
-    states = init_ensemble(range(4), n=64, box=8.0, params=p)
+    runs = {0.0: (LAYER_EXACT, range(8)), 0.05: (LAYER_LEAP_SMALL_TAU, range(100, 108))}
     res = {}
-    for tau in (0.0, 0.05):
-        cfg = SimConfig(box=8.0, save_every=6.0, leap_tau=tau)
-        tr = simulate_ensemble(p, states, t_end_h=2.0, config=cfg)
-        c = tr.final.counters
-        res[tau] = (np.asarray(c.removals), np.asarray(c.insertions), tr.frames.n_links[:, -1])
-    for a, b in zip(res[0.0], res[0.05], strict=True):
-        a, b = a.astype(float), b.astype(float)
-        # each count is Poisson-like: the difference of the means is within Z sigma
-        se = np.sqrt((a.var(ddof=1) + b.var(ddof=1)) / a.size + (a.mean() + b.mean()) / a.size)
-        assert abs(a.mean() - b.mean()) < Z * se, (a, b)
+    for tau, (cfg, seeds) in runs.items():
+        rows = []
+        for seed in seeds:
+            tr = simulate(p, init_state(seed, n=64, box=8.0, params=p), t_end_h=2.0, config=cfg)
+            c = tr.final.counters
+            rows.append(
+                (int(c.removals), int(c.insertions), tr.frames.n_links[-1], tr.frames.S[-1])
+            )
+        res[tau] = dict(
+            zip(("removals", "insertions", "links", "S"), np.array(rows, float).T, strict=True)
+        )
+    for name in res[0.0]:
+        t, dof = welch(res[0.0][name], res[0.05][name])
+        assert abs(t) < stats.t.ppf(1 - 5e-5, dof), (name, t, dof, res)
+    assert res[0.0]["removals"].mean() > 100  # enough events for the counts to mean something

@@ -19,16 +19,23 @@ from jaxnodule import (
 @pytest.mark.slow
 def test_sixteen_hours_at_default_parameters_keep_every_pair_apart():
     """The printed rules alone collapse linked pairs within hours; the soft core and the
-    rest-length floor must keep every pair apart and every rest length physical."""
-    p = Params()
-    box = 8.0
-    state = init_state(2, n=64, box=box, params=p)
-    traj = simulate(p, state, t_end_h=16.0, config=SimConfig(box=box, save_every=4.0))
+    rest-length floor must keep every pair apart and every rest length physical.
+
+    N = 100 at the paper's density in L = 10 with a 0.5 d0 fixed band: 19 % of the
+    particles are fixed, as at paper size (N = 400, L = 20, 1 d0 band: 19 %), where the
+    N = 64, L = 8 layer with the 1 d0 band fixes 44 %. Every other parameter is default.
+    """
+    p = Params(fixed_band=0.5)
+    box, n = 10.0, 100
+    state = init_state(2, n=n, box=box, params=p)
+    fixed = float(np.mean(np.asarray(state.particles.fixed)))
+    assert 0.14 < fixed < 0.24, fixed
+    traj = simulate(p, state, t_end_h=16.0, config=SimConfig(box=box, save_every=8.0))
     f = traj.frames
     assert f.t[-1] == 96.0
     r = f.r
     d = np.linalg.norm(r[:, :, None, :] - r[:, None, :, :], axis=-1)
-    d[:, np.arange(64), np.arange(64)] = np.inf
+    d[:, np.arange(n), np.arange(n)] = np.inf
     assert d.min() > 0.5 * p.d_core, d.min()
     # rest lengths: tension = k (d − ℓ) ⇒ ℓ = d − F/k ≥ ell_min on active links
     li, lj, act = f.link_i, f.link_j, f.active
@@ -38,7 +45,8 @@ def test_sixteen_hours_at_default_parameters_keep_every_pair_apart():
     ell = dl - f.tension / p.k
     assert ell[act].min() >= p.ell_min - 1e-12
     assert f.residual.max() <= 1e-8
-    assert int(traj.final.counters.removals) > 100  # the layer really remodelled
+    assert int(traj.final.counters.removals) > 200  # the layer really remodelled
+    assert f.S[-1] > 1.5 * f.S[0]  # and contracted into denser patches
 
 
 def test_links_beyond_d_max_persist_and_keep_their_tension():
