@@ -21,15 +21,16 @@ def test_sixteen_hours_at_default_parameters_keep_every_pair_apart():
     """The printed rules alone collapse linked pairs within hours; the soft core and the
     rest-length floor must keep every pair apart and every rest length physical.
 
-    N = 100 at the paper's density in L = 10 with a 0.5 d0 fixed band: 19 % of the
-    particles are fixed, as at paper size (N = 400, L = 20, 1 d0 band: 19 %), where the
-    N = 64, L = 8 layer with the 1 d0 band fixes 44 %. Every other parameter is default.
+    N = 100 at the paper's density in L = 10 with a 0.35 d0 fixed band fixes 21 % of the
+    particles (18–23 % over seeds 0–3), as at paper size (N = 400, L = 20, 1 d0 band:
+    21–23 %), where the N = 64, L = 8 layer with the 1 d0 band fixes 47–50 %. Every other
+    parameter is default.
     """
-    p = Params(fixed_band=0.5)
+    p = Params(fixed_band=0.35)
     box, n = 10.0, 100
     state = init_state(2, n=n, box=box, params=p)
     fixed = float(np.mean(np.asarray(state.particles.fixed)))
-    assert 0.14 < fixed < 0.24, fixed
+    assert 0.16 < fixed < 0.26, fixed
     traj = simulate(p, state, t_end_h=16.0, config=SimConfig(box=box, save_every=8.0))
     f = traj.frames
     assert f.t[-1] == 96.0
@@ -62,7 +63,7 @@ def test_links_beyond_d_max_persist_and_keep_their_tension():
 
 def test_ensemble_via_vmap_matches_individual_runs():
     """A sharded ensemble (2 forced host devices, see conftest; B = 3 is padded to 4)
-    equals the individual runs; a plain vmap-ed one batches parameters."""
+    equals the individual runs, and batches parameters."""
     import jax
 
     assert jax.device_count() == 2, "conftest forces 2 host devices"
@@ -80,12 +81,18 @@ def test_ensemble_via_vmap_matches_individual_runs():
         np.testing.assert_array_equal(batch.frames.active[b], single.frames.active)
         np.testing.assert_array_equal(batch.frames.removals[b], single.frames.removals)
         np.testing.assert_allclose(batch.frames.r[b], single.frames.r, atol=1e-9)
-    # parameters can be batched too: no recompilation, different physics
-    pb = p._replace(F_star=jnp.array([1.0, 4.0]))
-    two = simulate_ensemble(
-        pb, init_ensemble([11, 11], n=64, box=box, params=p), t_end_h=4.0 / PER_HOUR, config=cfg
+    # parameters can be batched too: different physics from the same layer, and (B = 4, the
+    # padded size above) the same executable
+    pb = p._replace(F_star=jnp.array([1.0, 4.0, 1.0, 4.0]))
+    four = simulate_ensemble(
+        pb,
+        init_ensemble([11] * 4, n=64, box=box, params=p),
+        t_end_h=4.0 / PER_HOUR,
+        config=cfg,
+        devices="all",
     )
-    assert not np.allclose(two.frames.tension[0, -1], two.frames.tension[1, -1])
+    assert not np.allclose(four.frames.tension[0, -1], four.frames.tension[1, -1])
+    np.testing.assert_array_equal(four.frames.r[0], four.frames.r[2])
 
 
 def test_linked_lookup_by_sorted_keys_matches_all_pairs_comparison():
