@@ -107,6 +107,7 @@ nav:
       - Speed and accuracy: speed_accuracy.md
       - Stability: stability.md
       - Architecture: architecture.md
+      - "Testing: what each test catches": testing.md
   - API reference:
       - api/index.md
       - Parameters and state: api/parameters.md

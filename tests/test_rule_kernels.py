@@ -19,6 +19,7 @@ from jaxnodule import Params
 from jaxnodule.internal import (
     Particles,
     adapt_rest_lengths,
+    bounded_exp,
     choose_event,
     drift_anchors,
     log_insertion_rates,
@@ -92,6 +93,21 @@ def test_rest_length_adaptation_solves_the_paper_ode():
     np.testing.assert_allclose(P.k * (d - late), P.F_star, rtol=1e-10)
 
 
+def test_rest_length_adaptation_switched_off_is_the_identity_with_finite_gradients():
+    """C = 0 (adaptation off, e.g. a fit's lower bound): ℓ is unchanged and ∂ℓ'/∂ℓ = 1,
+    ∂ℓ'/∂d = 0, with no NaN. The compressed-phase time (ℓ − d)/C is guarded by a
+    double ``where``; a guard that lets C = 0 through to the division (rate ≥ 0, or a
+    0.0 placeholder, found by mutation testing) leaves the value right but makes the
+    reverse-mode gradient 0 · inf = NaN."""
+    p0 = P._replace(C=0.0)
+    ell = jnp.asarray([0.5, 1.0, 1.3])  # stretched, slack, compressed
+    d = jnp.ones(3)
+    np.testing.assert_allclose(adapt_rest_lengths(ell, d, p0, 2.0), ell, rtol=1e-15)
+    g_ell, g_d = jax.grad(lambda a, b: jnp.sum(adapt_rest_lengths(a, b, p0, 2.0)), (0, 1))(ell, d)
+    np.testing.assert_allclose(g_ell, np.ones(3), rtol=1e-15)  # NaN fails assert_allclose
+    np.testing.assert_allclose(g_d, np.zeros(3), atol=1e-15)
+
+
 def test_anchor_drift_solves_the_paper_ode():
     """Eq. (alpha): dr⁰/dt = α d0/F0 · k0 (r − r⁰) and its angular twin with β, g0.
 
@@ -160,14 +176,33 @@ def test_new_link_is_stress_free_and_torque_free():
     """An inserted link takes the current distance as rest length, and its anchoring angles
     the link direction relative to each cell's orientation (so F = 0 and M = 0 at birth).
 
-    Catches: the angle at j measured from j→i without the π, angles not relative to φ.
+    Off the origin, with unequal components (|Δ| = (0.6, 1.7)): catches the angle at j
+    measured from j→i without the π, angles not relative to φ, r_b + r_a for the
+    separation and a non-Euclidean length such as Σ Δ³ (found by mutation testing: the
+    earlier pair (0, 0)–(1, 1) could not tell r_b + r_a, or Δ³, from the right answer).
     """
-    r = jnp.asarray([[0.0, 0.0], [1.0, 1.0]])
+    r = jnp.asarray([[2.0, -1.0], [2.6, 0.7]])
     phi = jnp.asarray([0.3, -0.2])
     part = Particles(r=r, phi=phi, r0=r, phi0=phi, fixed=jnp.zeros(2, bool))
     i, j, ell, th_i, th_j = new_link(part, jnp.asarray(0), jnp.asarray(1))
     assert (int(i), int(j)) == (0, 1)
-    np.testing.assert_allclose(ell, math.sqrt(2.0), rtol=1e-15)
-    np.testing.assert_allclose(th_i, math.pi / 4 - 0.3, rtol=1e-14)
-    # from j the link points along −(1, 1): angle π/4 + π
-    np.testing.assert_allclose(th_j, math.pi / 4 + math.pi + 0.2, rtol=1e-14)
+    np.testing.assert_allclose(ell, math.hypot(0.6, 1.7), rtol=1e-15)
+    ang = math.atan2(1.7, 0.6)
+    np.testing.assert_allclose(th_i, ang - 0.3, rtol=1e-14)
+    # from j the link points along −(0.6, 1.7): angle ang + π
+    np.testing.assert_allclose(th_j, ang + math.pi + 0.2, rtol=1e-14)
+    # (P,) index arrays: one link per entry (a reduction over the wrong axis would mix them)
+    i2, j2, ell2, *_ = new_link(part, jnp.asarray([0, 1]), jnp.asarray([1, 0]))
+    np.testing.assert_array_equal(np.asarray(i2), [0, 1])
+    np.testing.assert_allclose(ell2, [math.hypot(0.6, 1.7)] * 2, rtol=1e-15)
+
+
+def test_bounded_exp_keeps_products_with_zero_finite():
+    """The diagnostic exp is exact below its cap and finite above it, in both dtypes, so
+    that exp(log R) · 0 is 0, never inf · 0 = nan. Catches a cap at or above
+    log(float max) (e.g. 0.5 + log max, found by mutation testing)."""
+    for dt in (jnp.float32, jnp.float64):
+        x = jnp.asarray([-3.0, 0.0, 20.0], dt)
+        np.testing.assert_allclose(bounded_exp(x), np.exp(np.asarray(x, float)), rtol=1e-6)
+        big = bounded_exp(jnp.asarray([1e4, jnp.inf], dt))
+        assert bool(jnp.all(jnp.isfinite(big))) and bool(jnp.all(big * 0 == 0)), big
