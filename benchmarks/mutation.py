@@ -7,8 +7,9 @@ killed / (killed + survived); every survivor is either killed by a new or strong
 written down in docs/testing.md as equivalent (the mutation does not change behaviour).
 
 cosmic-ray mutates the files of its working tree in place, so each module runs in its own
-clone of this checkout under ``--workdir``; the session database there is kept, and a
-second call resumes the pending mutants instead of starting again.
+clone of this checkout under ``--workdir`` (made on the first call; delete it to test
+newer tests); the session database there is kept, and a second call resumes the pending
+mutants instead of starting again.
 
 Operators left out (recorded as skipped, not counted): replacements of an arithmetic
 operator (+ − × / **) by a bitwise, shift, floor-division or modulo operator. On the
@@ -68,7 +69,6 @@ def _prepare(key: str, workdir: Path, timeout: float) -> Path:
         subprocess.run(["git", "clone", "-q", str(ROOT), str(tree)], check=True)
     # a run killed mid-mutant leaves that mutant in the file: restore it before resuming
     subprocess.run(["git", "checkout", "--", module], cwd=tree, check=True)
-    subprocess.run(["git", "-C", str(tree), "fetch", "-q", str(ROOT), "HEAD"], check=True)
     (tree / "cr.toml").write_text(_config(module, tests, timeout))
     db = tree / "session.sqlite"
     if not db.exists():

@@ -257,13 +257,12 @@ def test_event_counts_follow_the_paper_rates_in_a_remodelling_layer(cfg):
     * the code's own compensator (``Counters.*_rate_integral``, built from its kernels)
       equals Λ: exactly in leap mode (frames sit at the window starts, where its rates are
       frozen), to 3 % in exact mode (Λ is a trapezoid over 0.25-unit frames, ~1 event each;
-      measured 0.8 % and 0.2 %). Mutants it catches: Bell's exp(F/F0) with F0 doubled
-      (Λ_code/Λ = 0.46 on these frames), a threshold exp((F − F*)/F0) (0.24), an insertion
-      rate B (1 − d/d_max)², a missing unlinked-pair filter.
+      measured 0.8 % and 0.2 %). Mutant it catches: Bell's exp(F/F0) with F0 doubled in
+      `log_removal_rates` (run once: the leap case fails). On the correct run's frames
+      that mutant's rate integral is 0.46 Λ, and a threshold exp((F − F*)/F0) gives 0.24 Λ.
     * the event counts are Poisson around Λ, |N − Λ| < Z √Λ + the trapezoid's error bound
       (half the left–right Riemann spread); leap mode's Bernoulli variance is smaller, so
-      the bound is conservative there. A loop that fires events at a rate other than the
-      one it integrates (e.g. drawing Δt from the wrong total) fails it.
+      the bound is conservative there.
     """
     from jaxnodule import init_state
 
