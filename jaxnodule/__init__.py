@@ -47,6 +47,7 @@ from ._core import substrate_energy as substrate_energy
 from ._core import unpack as unpack
 from ._core import validate_params as validate_params
 from ._errors import RESULTS as RESULTS
+from ._errors import ExecutorError as ExecutorError
 from ._errors import FitError as FitError
 from ._errors import GeometryError as GeometryError
 from ._errors import GeometryWarning as GeometryWarning
@@ -102,6 +103,9 @@ from ._observables import soft_contraction_rate as soft_contraction_rate
 from ._observables import soft_extent as soft_extent
 from ._observables import summarize as summarize
 from ._plot import save_kymograph as save_kymograph
+from ._runner import DaskExecutor as DaskExecutor
+from ._runner import InProcessExecutor as InProcessExecutor
+from ._runner import run_scan as run_scan
 from ._scenes import KymographLine as KymographLine
 from ._scenes import Numerics as Numerics
 from ._scenes import Output as Output

@@ -40,6 +40,10 @@ class GeometryError(JaxnoduleError, RuntimeError):
     """A geometry kernel's flags were raised (capacity, grid, witnesses); names the fix."""
 
 
+class ExecutorError(JaxnoduleError, RuntimeError):
+    """A scan's executor could not start or run (engine missing, scheduler unreachable)."""
+
+
 class GeometryWarning(UserWarning):
     """Some steps used an uncertified Voronoi-neighbour row (see Counters)."""
 

@@ -145,10 +145,15 @@ from ._observables import summarize as summarize
 from ._observables import summarize_series as summarize_series
 from ._plot import plot_configuration as plot_configuration
 from ._plot import save_kymograph as save_kymograph
+from ._runner import RunTask as RunTask
+from ._runner import enable_compile_cache as enable_compile_cache
 from ._runner import is_complete as is_complete
+from ._runner import machine_key as machine_key
+from ._runner import make_executor as make_executor
 from ._runner import output_paths as output_paths
 from ._runner import run_one as run_one
 from ._runner import run_scan as run_scan
+from ._runner import run_task as run_task
 from ._scenes import SUMMARIES as SUMMARIES
 from ._scenes import ContinuumScene as ContinuumScene
 from ._scenes import Scene as Scene
@@ -164,6 +169,7 @@ from ._scenes import schedule_breakpoints as schedule_breakpoints
 from ._scenes import schedule_segments as schedule_segments
 from ._scenes import sim_config as sim_config
 from ._scenes import validate_scene as validate_scene
+from .cli import main as cli_main
 from .cli._dispersion import main as dispersion_main
 from .cli._fit import main as fit_main
 from .cli._rate import main as rate_main

@@ -57,6 +57,7 @@ def _bounded_compiled_code():
 # starting a 7-minute file at the end.
 _SLOW_FIRST = (
     "test_rules.py",
+    "test_distributed.py",
     "test_stability_matrix.py",
     "test_particle_grad.py",
     "test_cli_and_notebooks.py",

@@ -1,4 +1,4 @@
-"""The scene runner: one (scene point, seed) run to an incremental file, and a whole scan.
+"""The scene runner: one (scene point, seed) run to an incremental file.
 
 Output is written after every chunk of frames, atomically (:func:`jaxnodule.internal.write_run`),
 so an interrupted run (Ctrl-C, SIGTERM, a killed process) keeps every finished chunk in a
@@ -114,6 +114,8 @@ def run_one(
         )
         done = int(resume_file.meta["frames_done"])
         resume = (carry, done)
+        # provenance: the frame counts at which this run was continued (--resume, a retry)
+        meta["resumed_at"] = [*resume_file.meta.get("resumed_at", []), done]
         chunks.append(resume_file.frames)
         wall_before = float(resume_file.meta.get("wall_seconds", 0.0))
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
@@ -173,50 +175,3 @@ def run_one(
     )
     print(f"wrote {out} and {png}")
     return {"out": out, "wall_seconds": wall, "S_final": float(frames.S[-1])}
-
-
-def run_scan(
-    scene,
-    out: str | None = None,
-    *,
-    chunk_frames: int = 8,
-    skip_complete: bool = False,
-    summary: bool = True,
-    quiet: bool = False,
-) -> list[str]:
-    """Run every (scan point, seed) of a particle scene, each to its own atomic file.
-
-    Args:
-        scene: a validated :class:`jaxnodule.Scene`.
-        out: a ``.npz`` path for a single run, or a folder for several (default
-            ``out/SCENE``; see :func:`output_paths`).
-        chunk_frames: frames per chunk written to disk.
-        skip_complete: skip runs whose file is already complete (continue a scan).
-        summary: write ``summary.json`` and the scene's figures after the runs.
-        quiet: no progress bar.
-
-    Returns:
-        The output paths, one per run, in scan order.
-    """
-    from .._scenes import expand_scan
-
-    runs = [(label, s) for label, _ in expand_scan(scene) for s in scene.seeds]
-    subs = dict(expand_scan(scene))
-    outs = output_paths(scene, runs, out)
-    for (label, seed), path in zip(runs, outs, strict=True):
-        if len(runs) > 1 and not quiet:
-            print(f"run {label or scene.name} seed {seed} -> {path}", file=sys.stderr)
-        if skip_complete and is_complete(path):
-            print(f"{path} is complete; skipped")
-            continue
-        run_one(subs[label], seed, path, label=label, chunk_frames=chunk_frames, quiet=quiet)
-    if summary:
-        from .._plot import summarize_scene
-
-        folder = os.path.dirname(os.path.abspath(outs[0]))
-        prefix = "" if len(runs) > 1 else os.path.splitext(os.path.basename(outs[0]))[0] + "_"
-        summarize_scene(
-            scene, [(lab, s, o) for (lab, s), o in zip(runs, outs, strict=True)], folder, prefix
-        )
-        print(f"wrote {os.path.join(folder, prefix + 'summary.json')} and figures")
-    return outs
