@@ -105,6 +105,7 @@ nav:
       - "Bridge: particle to continuum": bridge.md
       - Scenes: scenes.md
       - Speed and accuracy: speed_accuracy.md
+      - Scans on a cluster (Dask): distributed.md
       - Stability: stability.md
       - Architecture: architecture.md
       - "Testing: what each test catches": testing.md

@@ -22,8 +22,12 @@ force, is this per d0 of width):
 layers differ only by a dilation: the spring part of C11 is then the same at every ρ and
 only the bending part (∝ g ρ) changes.
 
+The (density, seed) layers are independent tasks (``modulus_ensemble``): ``--executor dask``
+measures them on a local Dask cluster (``--workers``) or an existing one (``--scheduler``),
+with the same numbers as in process (docs/distributed.md).
+
 Run:  python benchmarks/bridge_modulus.py [--n 400 --densities 0.6,0.7,0.8,0.9,1.0 --seeds 16]
-      [--similar] [--json out.json]
+      [--similar] [--json out.json] [--executor dask [--workers 2 | --scheduler ADDR]]
 """
 
 from __future__ import annotations
@@ -39,10 +43,14 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
-from jaxnodule.internal import elastic_modulus, triangular_lattice_moduli  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
+    make_executor,
+    modulus_ensemble,
+    triangular_lattice_moduli,
+)
 
 
-def measure(n, density, seeds, params, margin=None, strain=1e-3, similar=False):
+def measure(n, density, seeds, params, margin=None, strain=1e-3, similar=False, executor=None):
     """Per-seed results at one density; returns a JSON-ready dict.
 
     With ``similar`` the lengths d_min, d_max and the fixed band (and ``margin``) scale with
@@ -55,26 +63,32 @@ def measure(n, density, seeds, params, margin=None, strain=1e-3, similar=False):
             d_min=params.d_min * s, d_max=params.d_max * s, fixed_band=params.fixed_band * s
         )
         margin = None if margin is None else margin * s
-    per_seed = []
     t0 = time.perf_counter()
-    for seed in range(seeds):
-        state = jn.init_state(seed=seed, n=n, box=box, params=params)
-        r = elastic_modulus(state, params, box=box, margin=margin, strain=strain)
-        per_seed.append(
-            {
-                "seed": seed,
-                "c11": r.modulus,
-                "c12": r.c12,
-                "hooke_c11": r.hooke.c11,
-                "bending_c11": r.bending.c11,
-                "affine_c11": r.affine.total.c11,
-                "chain_factor": r.affine.chain_factor,
-                "link_density": r.affine.link_density,
-                "linearity_error": r.linearity_error,
-                "asymmetry": r.asymmetry,
-                "n_cells": r.n_cells,
-            }
-        )
+    results = modulus_ensemble(
+        params,
+        n=n,
+        densities=[density],
+        seeds=range(seeds),
+        executor=executor,
+        margin=margin,
+        strain=strain,
+    )[0]
+    per_seed = [
+        {
+            "seed": seed,
+            "c11": r.modulus,
+            "c12": r.c12,
+            "hooke_c11": r.hooke.c11,
+            "bending_c11": r.bending.c11,
+            "affine_c11": r.affine.total.c11,
+            "chain_factor": r.affine.chain_factor,
+            "link_density": r.affine.link_density,
+            "linearity_error": r.linearity_error,
+            "asymmetry": r.asymmetry,
+            "n_cells": r.n_cells,
+        }
+        for seed, r in enumerate(results)
+    ]
     wall = time.perf_counter() - t0
 
     def stat(key):
@@ -120,7 +134,11 @@ def main(argv=None):
         help="scale d_min, d_max, fixed band and margin with the spacing rho^-1/2",
     )
     ap.add_argument("--json", default=None)
+    ap.add_argument("--executor", choices=("inprocess", "dask"), default=None)
+    ap.add_argument("--scheduler", default=None, help="Dask scheduler address")
+    ap.add_argument("--workers", type=int, default=None, help="local Dask workers")
     args = ap.parse_args(argv)
+    executor = make_executor(args.executor, scheduler=args.scheduler, workers=args.workers)
     params = jn.Params() if args.d_min is None else jn.Params(d_min=args.d_min)
     densities = [float(x) for x in args.densities.split(",")]
     print(
@@ -136,19 +154,22 @@ def main(argv=None):
     print(head)
     print("-" * len(head))
     rows = []
-    for rho in densities:
-        row = measure(args.n, rho, args.seeds, params, args.margin, args.strain, args.similar)
-        rows.append(row)
-        c11, c12 = row["c11"], row["c12"]
-        print(
-            f"{rho:5.2f} {row['box']:6.2f} {row['n_cells']:5.0f} "
-            f"{c11[0]:7.2f} ± {c11[1]:4.2f} {c12[0]:6.2f} ± {c12[1]:4.2f} "
-            f"{row['affine_c11'][0]:7.2f} {row['ratio_affine']:7.3f} {row['lattice_c11']:7.2f} "
-            f"{row['link_estimate']:6.2f} {row['chain_factor'][0]:6.3f} "
-            f"{row['single_chain']:5.1f} {row['single_chain_rho']:8.1f} "
-            f"{row['linearity_error_max']:8.1e} {row['wall_s']:6.1f}",
-            flush=True,
-        )
+    with executor:
+        for rho in densities:
+            row = measure(
+                args.n, rho, args.seeds, params, args.margin, args.strain, args.similar, executor
+            )
+            rows.append(row)
+            c11, c12 = row["c11"], row["c12"]
+            print(
+                f"{rho:5.2f} {row['box']:6.2f} {row['n_cells']:5.0f} "
+                f"{c11[0]:7.2f} ± {c11[1]:4.2f} {c12[0]:6.2f} ± {c12[1]:4.2f} "
+                f"{row['affine_c11'][0]:7.2f} {row['ratio_affine']:7.3f} {row['lattice_c11']:7.2f} "
+                f"{row['link_estimate']:6.2f} {row['chain_factor'][0]:6.3f} "
+                f"{row['single_chain']:5.1f} {row['single_chain_rho']:8.1f} "
+                f"{row['linearity_error_max']:8.1e} {row['wall_s']:6.1f}",
+                flush=True,
+            )
     if args.json:
         meta = {
             "n": args.n,

@@ -145,12 +145,15 @@ from ._observables import summarize as summarize
 from ._observables import summarize_series as summarize_series
 from ._plot import plot_configuration as plot_configuration
 from ._plot import save_kymograph as save_kymograph
+from ._runner import ModulusTask as ModulusTask
 from ._runner import RunTask as RunTask
 from ._runner import enable_compile_cache as enable_compile_cache
 from ._runner import is_complete as is_complete
 from ._runner import machine_key as machine_key
 from ._runner import make_executor as make_executor
+from ._runner import modulus_ensemble as modulus_ensemble
 from ._runner import output_paths as output_paths
+from ._runner import run_modulus_task as run_modulus_task
 from ._runner import run_one as run_one
 from ._runner import run_scan as run_scan
 from ._runner import run_task as run_task

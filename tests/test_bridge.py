@@ -47,7 +47,7 @@ from scipy.optimize import minimize_scalar
 from scipy.spatial import cKDTree
 
 import jaxnodule as jn
-from jaxnodule.internal import default_capacity, elastic_modulus, make_links
+from jaxnodule.internal import default_capacity, elastic_modulus, make_links, modulus_ensemble
 
 SQ3 = math.sqrt(3.0)
 
@@ -208,10 +208,15 @@ def test_random_layer_modulus(density):
     """
     params = jn.Params()
     box = math.sqrt(N_RANDOM / density)
+    # the seed ensemble as executor tasks (in process here; tests/test_distributed.py runs
+    # tasks on Dask); the last seed is held against a direct call (catches a grid mix-up)
+    results = modulus_ensemble(params, n=N_RANDOM, densities=[density], seeds=SEEDS)[0]
+    direct = elastic_modulus(
+        jn.init_state(seed=SEEDS[-1], n=N_RANDOM, box=box, params=params), params, box=box
+    )
+    assert results[-1].modulus == direct.modulus and results[0].modulus != direct.modulus
     rows = []
-    for seed in SEEDS:
-        state = jn.init_state(seed=seed, n=N_RANDOM, box=box, params=params)
-        res = elastic_modulus(state, params, box=box)
+    for res in results:
         assert res.modulus > 0 and res.mu > 0
         assert res.linearity_error < 1e-2
         assert res.asymmetry < 5e-2

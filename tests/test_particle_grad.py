@@ -13,7 +13,7 @@ Checks, on a tiny free patch (N = 36 cells, 6 × 6 d0, 1.5 h, leap τ = 0.5):
 import numpy as np
 import pytest
 
-from jaxnodule import Mechanisms
+from jaxnodule import Mechanisms, Params
 from jaxnodule.internal import (
     PatchSetup,
     finite_difference_gradient,
@@ -21,6 +21,7 @@ from jaxnodule.internal import (
     patch_state,
     patch_width,
     rate_and_gradient,
+    rates_and_gradients,
     window_weights,
 )
 
@@ -50,6 +51,35 @@ def test_width_and_rate_of_a_shrinking_uniform_square():
     for t0, t1 in [(0.0, 0.5), (0.5, 2.0), (0.0, 2.0)]:
         a = window_weights(jnp.asarray(t), (t0, t1))
         assert float(a @ wq) == pytest.approx(-(3 - 2 * (t0 + t1)), rel=1e-10)
+
+
+class _PicklingExecutor:
+    """Runs tasks here, but sends each item and result through pickle, as Dask does."""
+
+    name = "pickling"
+    client = "here"  # already "entered"
+
+    def map(self, fn, items, *, names=None, quiet=False):
+        import pickle
+
+        fn = pickle.loads(pickle.dumps(fn))  # a module-level function, by reference
+        return [pickle.loads(pickle.dumps(fn(pickle.loads(pickle.dumps(x))))) for x in items]
+
+
+def test_estimate_on_an_executor_is_the_in_process_estimate():
+    """The seed ensemble as one task per seed (the path a DaskExecutor takes) gives the
+    in-process estimate bit for bit, for two windows; catches seeds reordered or dropped,
+    a task that loses base parameters or float64 on the way, windows mixed up."""
+    seeds = [3, 1, 2]
+    windows = [(0.5, 1.5), (0.0, 1.0)]
+    base = Params(k0=0.5)
+    here = rates_and_gradients(THETA, seeds, SETUP, base, windows)
+    there = rates_and_gradients(THETA, seeds, SETUP, base, windows, executor=_PicklingExecutor())
+    for a, b in zip(here, there, strict=True):
+        np.testing.assert_array_equal(a.rates, b.rates)
+        np.testing.assert_array_equal(a.per_seed, b.per_seed)
+        assert a.rate == b.rate
+    assert here[0].rate != here[1].rate
 
 
 def test_patch_state_is_centred_and_free():

@@ -98,6 +98,7 @@ def fit(
     progress: bool = True,
     seed: int = 0,
     n_starts: int = 1,
+    executor=None,
 ) -> FitResult:
     """Fits particle-model parameters to measured contraction rates by gradient descent.
 
@@ -137,6 +138,8 @@ def fit(
             take it).
         n_starts: particle route only: Levenberg–Marquardt multi-start (see
             :func:`~jaxnodule.internal.fit_particle`).
+        executor: particle route only: where each iteration's seeds run, ``None`` (this
+            process) or a :class:`~jaxnodule.DaskExecutor` (docs/distributed.md).
 
     Returns:
         :class:`FitResult`.
@@ -169,7 +172,10 @@ def fit(
             progress=progress,
             method="adam" if optimizer == "adam" else "lm",
             n_starts=n_starts,
+            executor=executor,
         )
+    if executor is not None:
+        raise FitError("executor= is a particle-route option (the continuum route is one process)")
     if n_starts != 1:
         raise FitError(f"n_starts={n_starts}: multi-start is a particle-route option")
     del seed

@@ -150,8 +150,12 @@ def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
     return th, base, setup._replace(window_h=tuple(window)), absolute
 
 
-def particle_rates(theta: dict, data, *, fixed: Params = Params(), setup=PatchSetup(), seeds):
+def particle_rates(
+    theta: dict, data, *, fixed: Params = Params(), setup=PatchSetup(), seeds, executor=None
+):
     """Model rates and gradient estimates for every condition of ``data``.
+
+    ``executor``: where the seeds run (see :func:`jaxnodule.rates_and_gradients`).
 
     Returns:
         (rates (M,), rate_se (M,), grads (M, P) with respect to log θ of the fitted names).
@@ -172,7 +176,12 @@ def particle_rates(theta: dict, data, *, fixed: Params = Params(), setup=PatchSe
     for members in groups.values():
         _, th, base, st, _ = members[0]
         ests = rates_and_gradients(
-            {k: th[k] for k in names}, seeds, st, base, [mb[3].window_h for mb in members]
+            {k: th[k] for k in names},
+            seeds,
+            st,
+            base,
+            [mb[3].window_h for mb in members],
+            executor=executor,
         )
         for (c, _, _, _, absolute), est in zip(members, ests, strict=True):
             rates[c] = est.rate
@@ -209,6 +218,7 @@ def fit_particle(
     n_starts: int = 1,
     start_spread: float = 4.0,
     explore_steps: int = 6,
+    executor=None,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -247,7 +257,15 @@ def fit_particle(
             (which count every evaluation).
         start_spread: half-width factor of the multi-start box.
         explore_steps: evaluations of each short multi-start run.
+        executor: where each iteration's seeds run: ``None`` (this process) or a
+            :class:`jaxnodule.DaskExecutor` (entered here if it is not already; one task
+            per seed and condition group). The fit is the same either way.
     """
+    if executor is not None and getattr(executor, "client", True) is None:
+        # a DaskExecutor not yet connected: connect for the whole fit, then close
+        kwargs = {k: v for k, v in locals().items() if k not in ("data", "executor")}
+        with executor:
+            return fit_particle(data, executor=executor, **kwargs)
     import jax.numpy as jnp
     import optax
 
@@ -294,7 +312,9 @@ def fit_particle(
 
     def evaluate(z, it):
         theta = {k: float(np.exp(z[i])) for i, k in enumerate(names)}
-        pred, pred_se, g = particle_rates(theta, data, fixed=base, setup=setup, seeds=seeds_at(it))
+        pred, pred_se, g = particle_rates(
+            theta, data, fixed=base, setup=setup, seeds=seeds_at(it), executor=executor
+        )
         r = (pred - y) / err
         loss = 0.5 * float(np.sum(r**2))
         history.append(loss)
@@ -379,7 +399,9 @@ def fit_particle(
             # the final evaluation uses a fresh ensemble twice the size
             seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
             values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-            pred, pred_se, g = particle_rates(values, data, fixed=base, setup=setup, seeds=seeds)
+            pred, pred_se, g = particle_rates(
+                values, data, fixed=base, setup=setup, seeds=seeds, executor=executor
+            )
         else:  # the best iterate was evaluated on these seeds already
             best = int(np.argmin(history))
             z_fit, seeds = path[best], seeds_at(0)

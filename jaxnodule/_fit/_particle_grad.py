@@ -251,18 +251,84 @@ def rate_and_gradient(
     return rates_and_gradients(theta, seeds, setup, base, [setup.window_h])[0]
 
 
+class SeedTask(NamedTuple):
+    """One seed of a gradient ensemble, as plain data that pickles to a Dask worker.
+
+    Attributes:
+        z: (len(FITTABLE),) log θ of every fittable name (NumPy, float64).
+        seed: the patch seed.
+        setup: the :class:`PatchSetup`.
+        base: the other parameters (:class:`jaxnodule.Params`).
+    """
+
+    z: np.ndarray
+    seed: int
+    setup: PatchSetup
+    base: Params
+
+
+def run_seed_task(task: SeedTask):
+    """One seed's width series and its forward-mode derivatives (what the estimator combines).
+
+    Runs wherever the executor puts it; on a fresh worker it first enables float64 when
+    ``z`` is float64, so the numbers are the in-process ones.
+
+    Returns:
+        ``(w, d_w, d_logp, t)`` as NumPy arrays: widths (F,) µm, their derivatives (F, P)
+        and those of the path log-probability (P,) with respect to log θ of every
+        fittable name, and the frame times (F,).
+
+    Raises:
+        SimulationError: the run stopped on a flag (named with the seed).
+    """
+    if np.asarray(task.z).dtype == np.float64:
+        jax.config.update("jax_enable_x64", True)
+    grad = _compiled(task.setup)
+    st = patch_state(int(task.seed), task.setup, task.base)
+    w, d_w, d_logp, t, carry = grad(jnp.asarray(task.z), st, task.base)
+    _check(carry, task.seed)
+    return np.asarray(w), np.asarray(d_w), np.asarray(d_logp), np.asarray(t)
+
+
+def _per_seed(z, seeds, setup, base, executor):
+    """``run_seed_task`` for every seed: here in a loop, or as tasks on ``executor``."""
+    if executor is None or getattr(executor, "name", "") == "inprocess":
+        return [run_seed_task(SeedTask(z, int(s), setup, base)) for s in seeds]
+    # base travels as it is (jax arrays pickle), so a worker traces the in-process types
+    tasks = [SeedTask(np.asarray(z), int(s), setup, base) for s in seeds]
+    out = executor.map(
+        run_seed_task, tasks, names=[f"gradient seed {s}" for s in seeds], quiet=True
+    )
+    lost = [r for r in out if isinstance(r, dict)]
+    if lost:
+        raise SimulationError(
+            f"{len(lost)} of {len(out)} gradient seeds failed on the executor: "
+            + "; ".join(f"{r['name']}: {r['error']}" for r in lost)
+        )
+    return out
+
+
 def rates_and_gradients(
     theta: dict,
     seeds,
     setup: PatchSetup = PatchSetup(),
     base: Params = Params(),
     windows=((0.5, 2.0),),
+    *,
+    executor=None,
 ) -> list[GradientEstimate]:
     """:func:`rate_and_gradient` for several rate windows of the same simulations.
 
     One simulation per seed gives the width series; each window's rate and derivatives
     are linear in it (:func:`window_weights`), so extra windows cost nothing. Rates of
     different windows share their seeds and are correlated.
+
+    Args:
+        theta, seeds, setup, base: as :func:`rate_and_gradient`.
+        windows: rate windows (t0_h, t1_h) within ``setup.hours``.
+        executor: where the seeds run: ``None`` (a loop in this process) or an entered
+            :class:`jaxnodule.DaskExecutor` (one task per seed, :func:`run_seed_task`).
+            The estimate is the same either way.
 
     Returns:
         One :class:`GradientEstimate` per window, in order.
@@ -280,18 +346,15 @@ def rates_and_gradients(
                 f"rate window {w} must satisfy 0 <= start < end <= {setup.hours} h "
                 "(PatchSetup.hours)"
             )
-    grad = _compiled(setup)
     z = _z(theta, base)
     sel = np.asarray([FITTABLE.index(k) for k in names])
     ws, d_ws, d_logps = [], [], []
-    t = None
-    for s in seeds:
-        st = patch_state(int(s), setup, base)
-        w, d_w, d_logp, t, carry = grad(z, st, base)
-        _check(carry, s)
-        ws.append(np.asarray(w))
-        d_ws.append(np.asarray(d_w)[:, sel])
-        d_logps.append(np.asarray(d_logp)[sel])
+    runs = _per_seed(z, seeds, setup, base, executor)
+    t = runs[0][3]  # the frame times: the same for every seed
+    for w, d_w, d_logp, _ in runs:
+        ws.append(w)
+        d_ws.append(d_w[:, sel])
+        d_logps.append(d_logp[sel])
     ws, d_ws, d_logps = np.asarray(ws), np.asarray(d_ws), np.asarray(d_logps)
     out = []
     m = len(seeds)

@@ -4,6 +4,9 @@
 run (in process, or on Dask); :mod:`._cache` is the per-machine compilation cache.
 """
 
+from ._bridge_tasks import ModulusTask as ModulusTask
+from ._bridge_tasks import modulus_ensemble as modulus_ensemble
+from ._bridge_tasks import run_modulus_task as run_modulus_task
 from ._cache import enable_compile_cache as enable_compile_cache
 from ._cache import machine_key as machine_key
 from ._continuum import run_continuum_scene as run_continuum_scene

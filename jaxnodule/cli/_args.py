@@ -1,4 +1,4 @@
-"""``NAME=VALUE`` options of the command line (``--set``, ``--init``, ``--fix``): one parser."""
+"""Shared command-line options: ``NAME=VALUE`` (``--set``, ``--init``, ``--fix``), executors."""
 
 from __future__ import annotations
 
@@ -57,3 +57,68 @@ def parse_assignments(
                 raise error(f"{option} {name}={text}: the value must be a finite number > 0")
             out[name] = value
     return out
+
+
+def add_executor_args(ap, description: str) -> None:
+    """The executor options (``--executor``, ``--scheduler``, ...) of ``run`` and ``fit``."""
+    ex = ap.add_argument_group("executor", description)
+    ex.add_argument(
+        "--executor",
+        choices=("inprocess", "dask"),
+        default=None,
+        help="inprocess (default), or dask (implied by --scheduler, --scheduler-file, "
+        "--jobqueue); without an address dask starts a local cluster",
+    )
+    ex.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
+    ex.add_argument(
+        "--scheduler-file", metavar="FILE", help="from `dask scheduler --scheduler-file FILE`"
+    )
+    ex.add_argument(
+        "--jobqueue",
+        choices=("slurm", "pbs", "sge", "lsf", "htcondor"),
+        help="submit Dask workers as batch jobs (dask-jobqueue; cores, memory, queue and "
+        "account from ~/.config/dask/jobqueue.yaml)",
+    )
+    ex.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local Dask worker processes (default one per core) or --jobqueue jobs",
+    )
+    ex.add_argument(
+        "--connect-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for the Dask scheduler before giving up (default 10)",
+    )
+    ex.add_argument(
+        "--compile-cache",
+        metavar="DIR",
+        default=None,
+        help="persistent XLA compilation cache root, one folder per kind of CPU under it "
+        "(default for Dask workers: ~/.cache/jaxnodule/xla or $JAXNODULE_COMPILE_CACHE; "
+        "in process: off unless given)",
+    )
+    ex.add_argument(
+        "--no-compile-cache", action="store_true", help="no persistent compilation cache"
+    )
+
+
+def executor_from_args(args):
+    """The executor the options of :func:`add_executor_args` ask for."""
+    from .._runner import enable_compile_cache, make_executor
+
+    cache = None if args.no_compile_cache else (args.compile_cache or "default")
+    executor = make_executor(
+        args.executor,
+        scheduler=args.scheduler,
+        scheduler_file=args.scheduler_file,
+        jobqueue=args.jobqueue,
+        workers=args.workers,
+        compile_cache=cache,
+        connect_timeout=args.connect_timeout,
+    )
+    if executor.name == "inprocess" and args.compile_cache and not args.no_compile_cache:
+        enable_compile_cache(args.compile_cache)
+    return executor

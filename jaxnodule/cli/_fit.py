@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from .._fit import FitError
-from ._args import parse_assignments
+from ._args import add_executor_args, executor_from_args, parse_assignments
 
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff")
 
@@ -98,6 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the paper's sigma* = F* rho instead of the saturating law (see docs/fitting.md)",
     )
+    add_executor_args(
+        ap,
+        "--route particle only: where each iteration's seed ensemble runs (docs/distributed.md): "
+        "in this process (default), or one task per seed on Dask (pip install "
+        "'jaxnodule[dask]'); the fit is the same either way",
+    )
     return ap
 
 
@@ -164,6 +170,13 @@ def main(argv: list[str] | None = None) -> int:
     init = parse_assignments(args.init, option="--init", **_FIT_VALUES)
     fixed = parse_assignments(args.fix, option="--fix", **_FIT_VALUES)
     setup = _setup(args) if args.route == "continuum" else None
+    remote = args.executor == "dask" or args.scheduler or args.scheduler_file or args.jobqueue
+    if remote and args.route != "particle":
+        raise FitError(
+            "--executor/--scheduler/--jobqueue apply to --route particle only (the continuum "
+            "route runs in one process)"
+        )
+    executor = executor_from_args(args) if remote else None
     data = load_inputs(
         args.inputs,
         pixel_size_um=args.pixel_size,
@@ -183,6 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         gtol=args.gtol,
         progress=not args.quiet,
         n_starts=args.starts,
+        executor=executor,
     )
     if args.json:
         out = res.to_dict()

@@ -14,7 +14,7 @@ import sys
 
 from .._core import Params
 from .._runner import on_sigterm, run_one, run_scan
-from ._args import parse_assignments
+from ._args import add_executor_args, executor_from_args, parse_assignments
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,52 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-summary", action="store_true", help="do not write summary.json and figures"
     )
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
-    ex = ap.add_argument_group(
-        "executor",
+    add_executor_args(
+        ap,
         "where the runs of a scan go (docs/distributed.md): in this process (default), or on "
         "Dask (pip install 'jaxnodule[dask]'). Each (scan point, seed) is one task writing "
         "its own file; a killed worker's task is retried and resumes its partial file.",
-    )
-    ex.add_argument(
-        "--executor",
-        choices=("inprocess", "dask"),
-        default=None,
-        help="inprocess (default), or dask (implied by --scheduler, --scheduler-file, "
-        "--jobqueue); without an address dask starts a local cluster",
-    )
-    ex.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786")
-    ex.add_argument(
-        "--scheduler-file", metavar="FILE", help="from `dask scheduler --scheduler-file FILE`"
-    )
-    ex.add_argument(
-        "--jobqueue",
-        choices=("slurm", "pbs", "sge", "lsf", "htcondor"),
-        help="submit Dask workers as batch jobs (dask-jobqueue; cores, memory, queue and "
-        "account from ~/.config/dask/jobqueue.yaml)",
-    )
-    ex.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="local Dask worker processes (default one per core) or --jobqueue jobs",
-    )
-    ex.add_argument(
-        "--connect-timeout",
-        type=float,
-        default=10.0,
-        metavar="S",
-        help="seconds to wait for the Dask scheduler before giving up (default 10)",
-    )
-    ex.add_argument(
-        "--compile-cache",
-        metavar="DIR",
-        default=None,
-        help="persistent XLA compilation cache root, one folder per kind of CPU under it "
-        "(default for Dask workers: ~/.cache/jaxnodule/xla or $JAXNODULE_COMPILE_CACHE; "
-        "in process: off unless given)",
-    )
-    ex.add_argument(
-        "--no-compile-cache", action="store_true", help="no persistent compilation cache"
     )
     return ap
 
@@ -216,24 +175,6 @@ def _run_continuum(args, scene) -> int:
     return 0 if summary["passed"] else 1
 
 
-def _executor_from_args(args):
-    from .._runner import enable_compile_cache, make_executor
-
-    cache = None if args.no_compile_cache else (args.compile_cache or "default")
-    executor = make_executor(
-        args.executor,
-        scheduler=args.scheduler,
-        scheduler_file=args.scheduler_file,
-        jobqueue=args.jobqueue,
-        workers=args.workers,
-        compile_cache=cache,
-        connect_timeout=args.connect_timeout,
-    )
-    if executor.name == "inprocess" and args.compile_cache and not args.no_compile_cache:
-        enable_compile_cache(args.compile_cache)
-    return executor
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.chunk_frames is not None and args.chunk_frames < 1:
@@ -281,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
             skip_complete=args.skip_complete,
             summary=not args.no_summary,
             quiet=args.quiet,
-            executor=_executor_from_args(args),
+            executor=executor_from_args(args),
         )
     except KeyboardInterrupt:
         sys.stderr.write(
