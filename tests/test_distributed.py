@@ -130,7 +130,7 @@ def _wait_for_partial(folder, alive, at_least=3, timeout=400):
 
 @pytest.mark.slow
 def test_killed_worker_loses_only_its_task_and_the_retry_is_bit_identical(
-    tmp_path, reference, cache
+    tmp_path, reference, cache, capsys
 ):
     folder = tmp_path / "scan"
     cluster = distributed.LocalCluster(
@@ -143,7 +143,7 @@ def test_killed_worker_loses_only_its_task_and_the_retry_is_bit_identical(
         def scan():
             try:
                 box["outs"] = jn.run_scan(
-                    _scene(), str(folder), chunk_frames=1, quiet=True, executor=executor
+                    _scene(), str(folder), chunk_frames=1, quiet=False, executor=executor
                 )
             except BaseException as exc:  # noqa: BLE001 - reported by the test
                 box["exc"] = exc
@@ -167,6 +167,11 @@ def test_killed_worker_loses_only_its_task_and_the_retry_is_bit_identical(
     finally:
         cluster.close()
 
+    # the one progress line (a line per change when stderr is not a terminal) counted the
+    # retry, read from the scheduler (a worker may hold a second, queued task: >= 1)
+    progress = [ln for ln in capsys.readouterr().err.splitlines() if " done, " in ln]
+    assert progress and "4/4 done, 0 failed" in progress[-1], progress[-3:]
+    assert int(progress[-1].split(" failed, ")[1].split(" retried")[0]) >= 1, progress[-1]
     assert 3 <= killed_at < TOTAL
     resumed = read_run(str(_path(folder, victim))).meta.get("resumed_at")
     assert resumed is not None and resumed[0] >= killed_at, resumed  # resumed, not restarted

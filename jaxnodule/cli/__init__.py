@@ -1,4 +1,4 @@
-"""Command-line interface: ``jaxnodule run | scenes | rate | dispersion``."""
+"""Command-line interface: ``jaxnodule run | scenes | kymograph | rate | fit | bench | ...``."""
 
 from __future__ import annotations
 
@@ -50,6 +50,12 @@ def _fit(argv: list[str]) -> int:
     return fit_main(argv)
 
 
+def _kymograph(argv: list[str]) -> int:
+    from ._kymograph import main as kymograph_main
+
+    return kymograph_main(argv)
+
+
 def _rate(argv: list[str]) -> int:
     from ._rate import main as rate_main
 
@@ -59,7 +65,8 @@ def _rate(argv: list[str]) -> int:
 COMMANDS = {
     "run": (_run, "run the default paper scene (N=400, L=20, 16 h) or a scene file"),
     "scenes": (_scenes, "list the built-in scenes (or print one as TOML)"),
-    "rate": (_rate, "contraction rate (µm/h) of aggregates in a kymograph image"),
+    "kymograph": (_kymograph, "a kymograph from a time-lapse movie along a line (Fiji style)"),
+    "rate": (_rate, "contraction rate (µm/h) of aggregates in a kymograph image or a movie"),
     "fit": (_fit, "fit F*, alpha, C to measured contraction rates (continuum model)"),
     "bench": (_bench, "time the default scene against the NumPy/SciPy baseline"),
     "dispersion": (_dispersion, "continuum model: analytic and numeric growth rates s±(q)"),

@@ -8,6 +8,8 @@ import math
 
 import numpy as np
 
+from ._kymograph import add_movie_args, kymograph_from_args
+
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
@@ -17,7 +19,11 @@ def build_parser() -> argparse.ArgumentParser:
         "aggregate's extent is segmented in every frame (Otsu threshold, sub-pixel edges) "
         "and fitted by least squares against time; positive rates mean shrinking.",
     )
-    ap.add_argument("image", metavar="IMAGE", help="kymograph image (grayscale PNG or TIFF)")
+    ap.add_argument(
+        "image",
+        metavar="IMAGE",
+        help="kymograph image (grayscale PNG or TIFF), or a time-lapse movie with --line",
+    )
     ap.add_argument(
         "--pixel-size",
         type=float,
@@ -53,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--min-frames", type=int, default=3, help="fewest frames per fitted aggregate (>= 3)"
     )
+    add_movie_args(ap, required=False)
     return ap
 
 
@@ -71,12 +78,15 @@ def main(argv: list[str] | None = None) -> int:
     from .._io import read_kymograph_image
     from .._observables import contraction_rate
 
-    kymo = read_kymograph_image(
-        args.image,
-        pixel_size_um=args.pixel_size,
-        frame_interval_min=args.frame_interval,
-        dark=args.dark,
-    )
+    if args.line is not None:  # a movie: make the kymograph first, in one step
+        kymo = kymograph_from_args(args, args.image)
+    else:
+        kymo = read_kymograph_image(
+            args.image,
+            pixel_size_um=args.pixel_size,
+            frame_interval_min=args.frame_interval,
+            dark=args.dark,
+        )
     res = contraction_rate(
         kymo,
         threshold=args.threshold,
