@@ -399,3 +399,53 @@ def test_cli_errors_are_value_errors(tmp_path):
         rate_main([str(tmp_path / "nope.png"), "--pixel-size", "2", "--frame-interval", "12"])
     with pytest.raises(ValueError, match="window"):
         rate_main([str(path), "--pixel-size", "2", "--frame-interval", "12", "--window", "5", "1"])
+
+
+def _ar1(rho, sigma, n, rng):
+    """A stationary AR(1) series: e_i = rho e_{i-1} + sigma ξ_i."""
+    e = np.empty(n)
+    e[0] = sigma * rng.standard_normal() / math.sqrt(1 - rho**2)
+    for i in range(1, n):
+        e[i] = rho * e[i - 1] + sigma * rng.standard_normal()
+    return e
+
+
+def test_standard_error_covers_the_truth_when_the_edges_wander():
+    """95 % intervals (rate ± 1.96 se) over 300 independent kymographs whose extent
+    wanders as AR(1) with ρ = 0.5 around 300 − 20 t µm (innovations 3 µm), plus the pixel
+    noise. Measured: coverage 0.90, sd of (rate − 20)/se 1.19; the plain OLS error that
+    assumes independent frames gives 0.71 and 1.88 (the mutant this catches). Tolerance:
+    coverage ≥ 0.85 (binomial s.e. 0.017 at 300 replicates)."""
+    x = np.arange(X_PIX) * PX_UM
+    z = []
+    for seed in range(300):
+        e = _ar1(0.5, 3.0, T_H.size, np.random.default_rng(1000 + seed))
+        band = [(250.0, lambda t, e=e: 300.0 - 20.0 * t + e)]
+        res = contraction_rate(Kymograph(_bands(band, seed=seed), T_H, x, kind="image"))
+        z.append((res.rate_um_per_h - 20.0) / res.stderr_um_per_h)
+    z = np.asarray(z)
+    coverage = float(np.mean(np.abs(z) <= 1.96))
+    assert 0.85 <= coverage <= 0.99, coverage
+    assert np.std(z) < 1.35, np.std(z)
+
+
+def test_photobleaching_does_not_read_as_contraction():
+    """A band of constant width (true rate 0) whose signal and background fade as
+    exp(−t / 4 h) over a camera offset: one global threshold sees it shrink (the mutant:
+    bleach_correction off), the per-frame rescaling does not; a shrinking band fading the
+    same way keeps its 20 µm/h."""
+    x = np.arange(X_PIX) * PX_UM
+    fade = np.exp(-T_H / 4.0)[:, None]
+
+    def faded(bands, seed):
+        clean = _bands(bands, noise=0.0, seed=seed)
+        rng = np.random.default_rng(seed)
+        return 0.05 + fade * clean + 0.01 * rng.standard_normal(clean.shape)
+
+    steady = Kymograph(faded([(250.0, lambda t: 200.0 + 0 * t)], 0), T_H, x, kind="image")
+    res = contraction_rate(steady)
+    assert abs(res.rate_um_per_h) < max(4 * res.stderr_um_per_h, 0.5), res.rate_um_per_h
+    naive = contraction_rate(steady, bleach_correction=False)
+    assert naive.rate_um_per_h > 5.0  # what a fading movie did before
+    shrinking = Kymograph(faded(ONE_BAND, 1), T_H, x, kind="image")
+    assert contraction_rate(shrinking).rate_um_per_h == pytest.approx(20.0, rel=0.03)

@@ -9,7 +9,9 @@ Algorithm of :func:`contraction_rate`:
 1. Light smoothing: a Gaussian of ``smooth_px`` pixels along x in each row (rows are
    never mixed, so every frame's edges are measured from that frame only).
 2. Threshold: Otsu's between-class-variance maximum over a 256-bin histogram of all
-   pixels (:func:`otsu_threshold`), or the caller's ``threshold``.
+   pixels (:func:`otsu_threshold`), or the caller's ``threshold``. For images every
+   frame is first rescaled to its own range (``bleach_correction``), so photobleaching
+   or illumination drift, which scale a whole frame, do not read as contraction.
 3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
    ``min_width_px`` are noise and dropped.
 4. Tracking: a run continues the aggregate whose previous-frame run it overlaps. If one
@@ -20,7 +22,9 @@ Algorithm of :func:`contraction_rate`:
    pixels that straddle it. A run touching the image border has an unknown extent: such
    frames are never fitted.
 6. Fit: ordinary least squares of extent against time over the window, per aggregate;
-   the standard error of the slope is sqrt(SSR / (n − 2) / Σ(t − t̄)²). Aggregates with
+   the standard error of the slope is sqrt(SSR / (n − 2) / Σ(t − t̄)²), inflated by
+   sqrt((1 + ρ)/(1 − ρ)) for the residuals' lag-1 correlation ρ (frames are not
+   independent: the edges wander; see :func:`_ols`). Aggregates with
    fewer than ``min_frames`` fitted frames are dropped. With several aggregates the
    reported rate is their mean and its standard error sqrt(Σ se²) / A.
 
@@ -285,14 +289,45 @@ def _track(sm, x, thr, min_width):
     return tracks
 
 
+def _per_frame_scaled(sm: np.ndarray) -> np.ndarray:
+    """Each row to [≈0, 1]: (row − its 5th percentile) / (its max − 5th percentile).
+
+    The 5th percentile is background in any row where the background covers more than
+    5 % of the line; the maximum of the smoothed row is the aggregate's peak. A row
+    without contrast is left as it is.
+    """
+    lo = np.percentile(sm, 5, axis=1, keepdims=True)
+    span = sm.max(axis=1, keepdims=True) - lo
+    span = np.where(span > 0, span, 1.0)
+    return (sm - lo) / span
+
+
 def _ols(t: np.ndarray, y: np.ndarray):
+    """Slope of y(t) and its standard error, allowing for serially correlated frames.
+
+    An aggregate's edges wander (cells move, the threshold crossing jitters with the
+    texture), so the residuals of successive frames are correlated, and the plain OLS
+    error sqrt(SSR / (n − 2) / Σ(t − t̄)²) assumes they are not. For a linear trend with
+    AR(1) residuals of lag-1 correlation ρ, the variance of the OLS slope is the plain one
+    times (1 + ρ)/(1 − ρ) (to leading order in 1/n). ρ is estimated from the residuals
+    with the small-sample bias correction ρ̂ + (1 + 3ρ̂)/n (the residual autocorrelation
+    of a short series is biased low), clipped to [0, 0.9]: negative correlation is not
+    used to shrink the error, and ρ → 1 (a random walk) is not a line. Measured coverage
+    of the 95 % interval: tests/test_rate.py.
+    """
     tm = t.mean()
     sxx = float(np.sum((t - tm) ** 2))
     slope = float(np.sum((t - tm) * (y - y.mean())) / sxx)
     resid = y - (y.mean() + slope * (t - tm))
-    dof = t.size - 2
-    se = math.sqrt(float(np.sum(resid**2)) / dof / sxx) if dof > 0 else float("inf")
-    return slope, se
+    n = t.size
+    dof = n - 2
+    if dof <= 0:
+        return slope, float("inf")
+    se = math.sqrt(float(np.sum(resid**2)) / dof / sxx)
+    ss = float(np.sum(resid**2))
+    rho = float(np.sum(resid[1:] * resid[:-1]) / ss) if ss > 0 and n > 3 else 0.0
+    rho = min(max(rho + (1 + 3 * rho) / n, 0.0), 0.9)
+    return slope, se * math.sqrt((1 + rho) / (1 - rho))
 
 
 def contraction_rate(
@@ -303,6 +338,7 @@ def contraction_rate(
     min_frames: int = 3,
     smooth_px: float = 1.0,
     min_width_px: int = 2,
+    bleach_correction: bool | None = None,
 ) -> RateResult:
     """Contraction rate of the bright aggregate(s) of a kymograph (see module docstring).
 
@@ -317,6 +353,14 @@ def contraction_rate(
             for its error).
         smooth_px: Gaussian sigma of the smoothing along x, pixels (0 = none).
         min_width_px: runs narrower than this (pixels) are ignored as noise.
+        bleach_correction: rescale every frame (row) to its own intensity range before
+            thresholding: (row − 5th percentile) / (max − 5th percentile) of the smoothed
+            row. Photobleaching and illumination drift scale (and offset) a whole frame;
+            with one global threshold the fading aggregate would seem to shrink. A
+            ``threshold`` then is a fraction of each frame's range. Default (``None``):
+            on for images (``kymo.kind == "image"``), off for model kymographs, whose
+            values are densities. A frame without an aggregate would be stretched to
+            the full range: restrict ``window`` to frames that show one.
 
     Returns:
         :class:`RateResult`; ``rate_um_per_h`` > 0 for a shrinking aggregate.
@@ -363,6 +407,10 @@ def contraction_rate(
     else:
         in_win = np.ones(t.size, bool)
     sm = _smooth_rows(data, smooth_px)
+    if bleach_correction is None:
+        bleach_correction = getattr(kymo, "kind", "") == "image"
+    if bleach_correction:
+        sm = _per_frame_scaled(sm)
     lo, hi = float(sm.min()), float(sm.max())
     if threshold is None:
         thr = otsu_threshold(sm)

@@ -59,6 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--min-frames", type=int, default=3, help="fewest frames per fitted aggregate (>= 3)"
     )
+    ap.add_argument(
+        "--no-bleach-correction",
+        action="store_true",
+        help="one threshold for all frames (default: every frame rescaled to its own "
+        "range first, so photobleaching does not read as contraction)",
+    )
     add_movie_args(ap, required=False)
     return ap
 
@@ -92,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         threshold=args.threshold,
         window=None if args.window is None else tuple(args.window),
         min_frames=args.min_frames,
+        bleach_correction=False if args.no_bleach_correction else None,
     )
     if args.json:
         out = {
