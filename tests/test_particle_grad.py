@@ -159,6 +159,23 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     )
     assert abs(np.log(lm.values["F_star"] / 2.0)) < 0.05, lm.path
     assert min(lm.loss_history) == pytest.approx(lm.chi2 / 2)
+    # the convergence flag: LM sits at the exact minimum of its sample objective; a
+    # single evaluation at the start, a factor 3 away, has not converged (a flag that is
+    # always True fails)
+    assert lm.converged, lm.message
+    start = fit_particle(
+        data, fit="F_star", init={"F_star": 6.0}, setup=SETUP, n_seeds=4, steps=1, progress=False
+    )
+    assert not start.converged, start.message
+    # χ² weights each condition by 1/(σ² + s²), s the model's Monte-Carlo error
+    sig = np.sqrt(0.05**2 * float(y[0]) ** 2 + lm.prediction_se[0] ** 2)
+    assert lm.residuals[0] == pytest.approx((lm.predictions[0] - data.rate[0]) / sig)
+    # a fitted name that every condition overrides is not identified: infinite error, not 0
+    fixed_alpha = rate_data(["control"], [float(y[0])], [0.05 * float(y[0])], [{"alpha": 0.1}])
+    both = fit_particle(
+        fixed_alpha, fit=("F_star", "alpha"), setup=SETUP, n_seeds=4, steps=2, progress=False
+    )
+    assert np.isinf(both.stderr["alpha"]) and np.isfinite(both.stderr["F_star"])
     # conditions differing only in their window share the simulations: the same numbers
     # as separate estimates with each window
     two = rate_data(

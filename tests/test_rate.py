@@ -432,8 +432,9 @@ def test_standard_error_covers_the_truth_when_the_edges_wander():
 def test_photobleaching_does_not_read_as_contraction():
     """A band of constant width (true rate 0) whose signal and background fade as
     exp(−t / 4 h) over a camera offset: one global threshold sees it shrink (the mutant:
-    bleach_correction off), the per-frame rescaling does not; a shrinking band fading the
-    same way keeps its 20 µm/h."""
+    bleach_correction off), the simple-ratio correction does not; a compacting band
+    (300 → 100 µm at constant total signal, so it brightens) fading the same way gives,
+    corrected, the rate of the same movie without fading."""
     x = np.arange(X_PIX) * PX_UM
     fade = np.exp(-T_H / 4.0)[:, None]
 
@@ -443,9 +444,20 @@ def test_photobleaching_does_not_read_as_contraction():
         return 0.05 + fade * clean + 0.01 * rng.standard_normal(clean.shape)
 
     steady = Kymograph(faded([(250.0, lambda t: 200.0 + 0 * t)], 0), T_H, x, kind="image")
-    res = contraction_rate(steady)
+    res = contraction_rate(steady, bleach_correction=True)
     assert abs(res.rate_um_per_h) < max(4 * res.stderr_um_per_h, 0.5), res.rate_um_per_h
-    naive = contraction_rate(steady, bleach_correction=False)
+    naive = contraction_rate(steady)  # the default: one global threshold
     assert naive.rate_um_per_h > 5.0  # what a fading movie did before
-    shrinking = Kymograph(faded(ONE_BAND, 1), T_H, x, kind="image")
-    assert contraction_rate(shrinking).rate_um_per_h == pytest.approx(20.0, rel=0.03)
+    width = _linear(300.0, 100.0)
+    clean = _bands(ONE_BAND, noise=0.0, bg=0.0, fg=1.0)
+    compact = 0.1 + 0.7 * clean * (300.0 / width(T_H))[:, None]  # conserved signal
+    rng = np.random.default_rng(1)
+    noise = 0.01 * rng.standard_normal(compact.shape)
+    # the reference: the same movie without fading, measured plainly (a brightening band
+    # with blurred edges reads somewhat below 20 µm/h with any one global threshold)
+    unfaded = contraction_rate(Kymograph(0.05 + compact + noise, T_H, x, kind="image"))
+    faded_ = Kymograph(0.05 + fade * compact + noise, T_H, x, kind="image")
+    corrected = contraction_rate(faded_, bleach_correction=True)
+    both = math.hypot(corrected.stderr_um_per_h, unfaded.stderr_um_per_h)
+    assert abs(corrected.rate_um_per_h - unfaded.rate_um_per_h) < max(4 * both, 0.3)
+    assert abs(contraction_rate(faded_).rate_um_per_h - unfaded.rate_um_per_h) > 2.0

@@ -28,6 +28,14 @@ from .._core import Params
 from .._errors import FitError
 from ._data import _FACTOR
 from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
+from ._result import _laplace
+
+
+def _num(v):
+    """A float for JSON: inf and NaN as None."""
+    v = float(v)
+    return v if np.isfinite(v) else None
+
 
 __all__ = ["ParticleFitResult", "fit_particle", "particle_rates"]
 
@@ -39,8 +47,13 @@ class ParticleFitResult(NamedTuple):
         names: fitted parameters.
         values: fitted values (the lowest-χ² evaluation on the fixed seeds; with
             ``resample=True`` the average of the last third of the iterates).
-        stderr_log, stderr: Fisher standard errors of log θ and of θ (delta method).
-        cov_log: covariance of log θ (pseudo-inverse of the Fisher information).
+        stderr_log, stderr: Fisher standard errors of log θ and of θ (delta method);
+            inf for a parameter with a component along a direction the data do not
+            identify (Fisher eigenvalue below 1e-10 of the largest).
+        cov_log: covariance of log θ (inverse of the Fisher information on the identified
+            subspace; inf variance, NaN covariances along the rest). The Fisher
+            information and χ² weight each condition by 1/(σ² + s²): σ the data error,
+            s the model rate's Monte-Carlo standard error over the seeds.
         fisher_eigvals, fisher_eigvecs: the identified (large eigenvalue) and poorly
             identified combinations of log θ.
         predictions, prediction_se: model rates at the fit and their Monte-Carlo errors.
@@ -52,6 +65,10 @@ class ParticleFitResult(NamedTuple):
         wall_s: fit time.
         route: ``"particle"``.
         conditions: condition names.
+        method: ``"lm"`` or ``"adam"``.
+        converged: a Gauss–Newton step from the reported point would lower χ² by less
+            than 1, i.e. it stays inside the 1-σ region of every identified direction.
+        message: the convergence verdict and the predicted χ² drop.
     """
 
     names: tuple
@@ -72,13 +89,16 @@ class ParticleFitResult(NamedTuple):
     route: str
     conditions: tuple
     method: str = "lm"
+    converged: bool = False
+    message: str = ""
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
         lines = [
             f"particle-route fit ({len(self.seeds)} seeds per condition, "
             f"{len(self.loss_history)} {'Levenberg-Marquardt' if self.method == 'lm' else 'Adam'} "
-            f"evaluations, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}"
+            f"evaluations, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}",
+            f"  {self.message}",
         ]
         for k in self.names:
             lines.append(
@@ -97,9 +117,9 @@ class ParticleFitResult(NamedTuple):
             "route": self.route,
             "names": list(self.names),
             "values": self.values,
-            "stderr": self.stderr,
-            "stderr_log": self.stderr_log,
-            "cov_log": self.cov_log.tolist(),
+            "stderr": {k: _num(v) for k, v in self.stderr.items()},
+            "stderr_log": {k: _num(v) for k, v in self.stderr_log.items()},
+            "cov_log": [[_num(c) for c in row] for row in self.cov_log.tolist()],
             "fisher_eigvals": self.fisher_eigvals.tolist(),
             "fisher_eigvecs": self.fisher_eigvecs.tolist(),
             "predictions": self.predictions.tolist(),
@@ -109,6 +129,8 @@ class ParticleFitResult(NamedTuple):
             "loss_history": self.loss_history,
             "seeds": list(self.seeds),
             "method": self.method,
+            "converged": self.converged,
+            "message": self.message,
             "wall_s": self.wall_s,
             "conditions": list(self.conditions),
         }
@@ -315,7 +337,9 @@ def fit_particle(
         pred, pred_se, g = particle_rates(
             theta, data, fixed=base, setup=setup, seeds=seeds_at(it), executor=executor
         )
-        r = (pred - y) / err
+        # the model rate is itself a Monte-Carlo mean: its error adds to the data's
+        eff = np.sqrt(err**2 + pred_se**2)
+        r = (pred - y) / eff
         loss = 0.5 * float(np.sum(r**2))
         history.append(loss)
         path.append(np.asarray(z))
@@ -325,7 +349,7 @@ def fit_particle(
             print(
                 f"[particle fit] step {it + 1}/{steps}: chi2/2={loss:.4g}  {vals}", file=sys.stderr
             )
-        return loss, r, g / err[:, None]
+        return loss, r, g / eff[:, None]
 
     history, path, evals = [], [], []
     z = np.log(np.asarray([start[k] for k in names]))
@@ -408,10 +432,23 @@ def fit_particle(
             pred, pred_se, g = evals[best]
     path = np.asarray(path)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-    fisher = (g / err[:, None] ** 2).T @ g
-    cov = np.linalg.pinv(fisher)
+    eff = np.sqrt(err**2 + pred_se**2)  # data error and the model's Monte-Carlo error
+    fisher = (g / eff[:, None] ** 2).T @ g
+    # inf variance along directions the data do not identify (as the continuum route)
+    cov, se_log, _, _ = _laplace(names, fisher)
     w, v = np.linalg.eigh(fisher)
-    se_log = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    # converged when a Gauss-Newton step from the reported point would lower χ² by less
+    # than 1 (the step stays inside the 1-σ region of the identified directions)
+    grad = (g / eff[:, None]).T @ ((pred - y) / eff)
+    good = w > max(float(w.max()), 1e-300) * 1e-10
+    drop = float(np.sum((v[:, good].T @ grad) ** 2 / w[good]))
+    converged = bool(np.isfinite(drop) and drop < 1.0)
+    message = (
+        f"converged: a Gauss-Newton step would lower chi2 by {drop:.3g} < 1"
+        if converged
+        else f"not converged: a Gauss-Newton step would still lower chi2 by {drop:.3g} "
+        f"(>= 1); raise steps"
+    )
     return ParticleFitResult(
         names=names,
         values=values,
@@ -422,8 +459,8 @@ def fit_particle(
         fisher_eigvecs=v,
         predictions=pred,
         prediction_se=pred_se,
-        residuals=(pred - y) / err,
-        chi2=float(np.sum(((pred - y) / err) ** 2)),
+        residuals=(pred - y) / eff,
+        chi2=float(np.sum(((pred - y) / eff) ** 2)),
         loss_history=history,
         path=np.exp(path),
         seeds=seeds,
@@ -431,4 +468,6 @@ def fit_particle(
         route="particle",
         conditions=tuple(data.condition),
         method=method,
+        converged=converged,
+        message=message,
     )

@@ -9,9 +9,10 @@ Algorithm of :func:`contraction_rate`:
 1. Light smoothing: a Gaussian of ``smooth_px`` pixels along x in each row (rows are
    never mixed, so every frame's edges are measured from that frame only).
 2. Threshold: Otsu's between-class-variance maximum over a 256-bin histogram of all
-   pixels (:func:`otsu_threshold`), or the caller's ``threshold``. For images every
-   frame is first rescaled to its own range (``bleach_correction``), so photobleaching
-   or illumination drift, which scale a whole frame, do not read as contraction.
+   pixels (:func:`otsu_threshold`), or the caller's ``threshold``. With
+   ``bleach_correction`` every frame is first corrected as by Fiji's simple ratio, so
+   photobleaching or illumination drift, which scale a whole frame, do not read as
+   contraction.
 3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
    ``min_width_px`` are noise and dropped.
 4. Tracking: a run continues the aggregate whose previous-frame run it overlaps. If one
@@ -289,17 +290,21 @@ def _track(sm, x, thr, min_width):
     return tracks
 
 
-def _per_frame_scaled(sm: np.ndarray) -> np.ndarray:
-    """Each row to [≈0, 1]: (row − its 5th percentile) / (its max − 5th percentile).
+def _bleach_corrected(sm: np.ndarray) -> np.ndarray:
+    """Fiji's "Simple Ratio" bleach correction, per kymograph row.
 
-    The 5th percentile is background in any row where the background covers more than
-    5 % of the line; the maximum of the smoothed row is the aggregate's peak. A row
-    without contrast is left as it is.
+    Each row loses its own background (its 5th percentile: camera offset and background
+    fluorescence, which fade too) and is then scaled so that its mean signal equals the
+    median over rows. Photobleaching and illumination drift scale a whole frame; the
+    total signal of a contracting aggregate does not change (the cells are still there,
+    only closer: the aggregate gets brighter as it shrinks), so the ratio removes the
+    fading and keeps the compaction. A row without signal is left at zero.
     """
-    lo = np.percentile(sm, 5, axis=1, keepdims=True)
-    span = sm.max(axis=1, keepdims=True) - lo
-    span = np.where(span > 0, span, 1.0)
-    return (sm - lo) / span
+    sig = sm - np.percentile(sm, 5, axis=1, keepdims=True)
+    total = sig.mean(axis=1, keepdims=True)
+    ref = float(np.median(total))
+    scale = np.where(total > 0, ref / np.where(total > 0, total, 1.0), 1.0)
+    return sig * scale
 
 
 def _ols(t: np.ndarray, y: np.ndarray):
@@ -338,7 +343,7 @@ def contraction_rate(
     min_frames: int = 3,
     smooth_px: float = 1.0,
     min_width_px: int = 2,
-    bleach_correction: bool | None = None,
+    bleach_correction: bool = False,
 ) -> RateResult:
     """Contraction rate of the bright aggregate(s) of a kymograph (see module docstring).
 
@@ -353,14 +358,16 @@ def contraction_rate(
             for its error).
         smooth_px: Gaussian sigma of the smoothing along x, pixels (0 = none).
         min_width_px: runs narrower than this (pixels) are ignored as noise.
-        bleach_correction: rescale every frame (row) to its own intensity range before
-            thresholding: (row − 5th percentile) / (max − 5th percentile) of the smoothed
-            row. Photobleaching and illumination drift scale (and offset) a whole frame;
-            with one global threshold the fading aggregate would seem to shrink. A
-            ``threshold`` then is a fraction of each frame's range. Default (``None``):
-            on for images (``kymo.kind == "image"``), off for model kymographs, whose
-            values are densities. A frame without an aggregate would be stretched to
-            the full range: restrict ``window`` to frames that show one.
+        bleach_correction: correct each frame (row) for photobleaching and illumination
+            drift before thresholding, as Fiji's "Simple Ratio": subtract the row's 5th
+            percentile (background) and scale its mean signal to the median over rows
+            (:func:`_bleach_corrected`). It assumes the signal along the line is
+            conserved, as for an aggregate that compacts along the line (it gets
+            brighter as it shrinks); with one global threshold a fading aggregate would
+            seem to shrink. A ``threshold`` then applies to the corrected data. Off by
+            default: it changes what is measured when the signal along the line is not
+            conserved (a band that narrows at constant brightness reads 8 % slower with
+            it), and model rates in :func:`jaxnodule.fit` use one global threshold.
 
     Returns:
         :class:`RateResult`; ``rate_um_per_h`` > 0 for a shrinking aggregate.
@@ -407,10 +414,8 @@ def contraction_rate(
     else:
         in_win = np.ones(t.size, bool)
     sm = _smooth_rows(data, smooth_px)
-    if bleach_correction is None:
-        bleach_correction = getattr(kymo, "kind", "") == "image"
     if bleach_correction:
-        sm = _per_frame_scaled(sm)
+        sm = _bleach_corrected(sm)
     lo, hi = float(sm.min()), float(sm.max())
     if threshold is None:
         thr = otsu_threshold(sm)

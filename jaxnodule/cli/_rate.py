@@ -60,10 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--min-frames", type=int, default=3, help="fewest frames per fitted aggregate (>= 3)"
     )
     ap.add_argument(
-        "--no-bleach-correction",
+        "--bleach-correction",
         action="store_true",
-        help="one threshold for all frames (default: every frame rescaled to its own "
-        "range first, so photobleaching does not read as contraction)",
+        help="correct each frame for photobleaching first (Fiji's simple ratio: the "
+        "signal along the line is taken as conserved); off by default",
     )
     add_movie_args(ap, required=False)
     return ap
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
         threshold=args.threshold,
         window=None if args.window is None else tuple(args.window),
         min_frames=args.min_frames,
-        bleach_correction=False if args.no_bleach_correction else None,
+        bleach_correction=args.bleach_correction,
     )
     if args.json:
         out = {
