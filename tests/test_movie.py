@@ -22,6 +22,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import jaxnodule as jn
 from jaxnodule.internal import cli_main
@@ -183,3 +185,52 @@ def test_bad_movies_and_lines_name_the_fix(tmp_path):
         jn.read_movie(short)
     with pytest.raises(jn.KymographError, match="does not exist"):
         jn.read_movie(tmp_path / "missing.tif")
+
+
+def test_a_single_image_is_not_a_movie(tmp_path):
+    path = tmp_path / "one.tif"
+    tifffile.imwrite(path, np.zeros((16, 16), np.uint16))
+    with pytest.raises(jn.KymographError, match="single 2D image, not a movie"):
+        jn.read_movie(path)
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    head=st.sampled_from([b"II*\x00", b"MM\x00*", b"II+\x00", b""]), body=st.binary(max_size=400)
+)
+def test_fuzz_random_bytes_raise_only_kymograph_error(tmp_path, head, body):
+    path = tmp_path / "fuzz.tif"
+    path.write_bytes(head + body)
+    try:
+        jn.read_movie(path, pixel_size_um=1.0, frame_interval_min=1.0)
+    except jn.KymographError:
+        pass
+
+
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    shape=st.tuples(st.integers(1, 5), st.integers(1, 3), st.integers(1, 9), st.integers(1, 9)),
+    line=st.lists(st.one_of(st.floats(-3, 12), st.just(float("nan"))), min_size=0, max_size=7),
+    width=st.integers(-1, 4),
+    data=st.data(),
+)
+def test_fuzz_small_movies_and_lines_raise_only_kymograph_error(tmp_path, shape, line, width, data):
+    arr = data.draw(st.sampled_from(["random", "constant"]))
+    movie = np.random.default_rng(0).random(shape) if arr == "random" else np.ones(shape)
+    path = tmp_path / "m.tif"
+    tifffile.imwrite(path, (movie * 1000).astype(np.uint16), metadata={"axes": "TCYX"})
+    try:
+        m = jn.read_movie(path, pixel_size_um=1.0, frame_interval_min=1.0)
+        k = jn.movie_kymograph(
+            m,
+            np.asarray(line).reshape(-1, 2) if len(line) % 2 == 0 else line,
+            width=width,
+            channel=0,
+        )
+        assert np.all(np.isfinite(k.data))
+    except jn.KymographError:
+        pass

@@ -171,10 +171,17 @@ def read_movie(
             f"path: {str(p)!r} is not a TIFF movie tifffile can read ({type(exc).__name__}: "
             f"{exc}); save it from Fiji as TIFF or OME-TIFF"
         ) from None
+    if axes in ("YX", "XY"):
+        raise KymographError(
+            f"{p.name} is a single 2D image, not a movie: a kymograph image is measured "
+            "with `jaxnodule rate IMAGE` (no --line); a movie must hold its frames as one "
+            "multi-page TIFF (Fiji: Image > Stacks > Images to Stack, then Save As > Tiff)"
+        )
     if "S" in axes:
         raise KymographError(
-            f"{p.name} is RGB (axes {axes}); kymographs need one intensity per pixel: split "
-            "the channels in Fiji (Image > Color > Split Channels) and save one"
+            f"{p.name} is RGB (axes {axes}), or a 3- or 4-frame stack saved without axes "
+            "metadata; kymographs need one intensity per pixel: split the channels in Fiji "
+            "(Image > Color > Split Channels) and save one, or save the stack with its axes"
         )
     unknown = set(axes) - set("TCZYXIQ")
     if unknown or "Y" not in axes or "X" not in axes:
@@ -182,11 +189,14 @@ def read_movie(
     # generic stack axes (I, Q) are Z; a stack with Z and no T is a time series (Fiji
     # saves a sequence as slices); then order as T, Z, C, Y, X and fold Z
     ax = axes
-    for a in "IQ":
-        if a in ax:
-            if "Z" in ax:
-                raise KymographError(f"{p.name}: cannot tell the time axis among {axes!r}")
-            ax = ax.replace(a, "Z")
+    generic = [a for a in ax if a in "IQ"]
+    if len(generic) + ("Z" in ax) > 1:
+        raise KymographError(
+            f"{p.name}: cannot tell the time and channel axes among {axes!r} (the file has "
+            "no axes metadata); save it as an ImageJ hyperstack or OME-TIFF, or as T x Y x X"
+        )
+    for a in generic:
+        ax = ax.replace(a, "Z")
     if "T" not in ax:
         ax = ax.replace("Z", "T")
     data = np.transpose(data, [ax.index(a) for a in "TZCYX" if a in ax])

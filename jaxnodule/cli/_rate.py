@@ -110,12 +110,16 @@ def main(argv: list[str] | None = None) -> int:
             "threshold": res.threshold,
             "aggregates": [
                 {
+                    "track": a + 1,
+                    "centre_um": _num(float(np.nanmean(0.5 * (res.left_um[a] + res.right_um[a])))),
                     "rate_um_per_h": float(r),
                     "stderr_um_per_h": _num(float(s)),
                     "n_frames": int(u.sum()),
                     "window_h": [float(res.t_h[u][0]), float(res.t_h[u][-1])],
                 }
-                for r, s, u in zip(res.rates_um_per_h, res.stderrs_um_per_h, res.used, strict=True)
+                for a, (r, s, u) in enumerate(
+                    zip(res.rates_um_per_h, res.stderrs_um_per_h, res.used, strict=True)
+                )
             ],
         }
         print(json.dumps(out, indent=2))
