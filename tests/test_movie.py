@@ -222,7 +222,9 @@ def test_fuzz_small_movies_and_lines_raise_only_kymograph_error(tmp_path, shape,
     arr = data.draw(st.sampled_from(["random", "constant"]))
     movie = np.random.default_rng(0).random(shape) if arr == "random" else np.ones(shape)
     path = tmp_path / "m.tif"
-    tifffile.imwrite(path, (movie * 1000).astype(np.uint16), metadata={"axes": "TCYX"})
+    tifffile.imwrite(
+        path, (movie * 1000).astype(np.uint16), photometric="minisblack", metadata={"axes": "TCYX"}
+    )
     try:
         m = jn.read_movie(path, pixel_size_um=1.0, frame_interval_min=1.0)
         k = jn.movie_kymograph(

@@ -114,8 +114,17 @@ def test_two_aggregates_reported_each_and_mean(tmp_path):
     assert res.n_aggregates == 2
     # ordered by position: the left one shrinks at 16 µm/h, the right one at 8 µm/h
     np.testing.assert_allclose(res.rates_um_per_h, [16.0, 8.0], rtol=0.02)
-    assert res.rate_um_per_h == pytest.approx(12.0, rel=0.02)
-    assert res.stderr_um_per_h == pytest.approx(math.hypot(*res.stderrs_um_per_h) / 2, rel=1e-12)
+    # inverse-variance weighted mean, and its error widened by the Birge ratio: the two
+    # rates differ by far more than their errors (catches the unweighted mean, and an
+    # error that ignores the spread between aggregates)
+    r, se = res.rates_um_per_h, res.stderrs_um_per_h
+    w = 1 / se**2
+    mean = float(np.sum(w * r) / np.sum(w))
+    birge = math.sqrt(float(np.sum(w * (r - mean) ** 2)) / (len(r) - 1))
+    assert birge > 10
+    assert res.rate_um_per_h == pytest.approx(mean, rel=1e-12)
+    assert res.stderr_um_per_h == pytest.approx(birge / math.sqrt(float(np.sum(w))), rel=1e-12)
+    assert 8.0 < res.rate_um_per_h < 16.0 and res.stderr_um_per_h > 2.0
     assert res.extent_um.shape == (2, 51) and res.used.all()
 
 

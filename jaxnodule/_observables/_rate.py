@@ -27,7 +27,11 @@ Algorithm of :func:`contraction_rate`:
    sqrt((1 + ρ)/(1 − ρ)) for the residuals' lag-1 correlation ρ (frames are not
    independent: the edges wander; see :func:`_ols`). Aggregates with
    fewer than ``min_frames`` fitted frames are dropped. With several aggregates the
-   reported rate is their mean and its standard error sqrt(Σ se²) / A.
+   reported rate is their inverse-variance weighted mean Σ w_a r_a / Σ w_a, w_a = 1/se_a²
+   (a 3-frame noisy track counts less than a clean one), with standard error
+   (Σ w_a)^(-1/2) · max(1, sqrt(χ²/(A − 1))), χ² = Σ w_a (r_a − r̄)²: the Birge-ratio
+   scaling, so aggregates that really differ widen the error instead of being averaged
+   as if they measured one rate (:func:`_combine`).
 
 :func:`soft_extent` and :func:`soft_contraction_rate` are a differentiable counterpart in
 ``jax.numpy`` (sigmoid soft threshold, closed-form least squares) for use inside losses.
@@ -54,8 +58,9 @@ class RateResult(NamedTuple):
     """Result of :func:`contraction_rate`. A = number of aggregates, T = number of frames.
 
     Attributes:
-        rate_um_per_h: contraction rate, µm/h, positive = shrinking (mean over aggregates).
-        stderr_um_per_h: its standard error, µm/h.
+        rate_um_per_h: contraction rate, µm/h, positive = shrinking (inverse-variance
+            weighted mean over aggregates).
+        stderr_um_per_h: its standard error, µm/h (Birge-scaled over aggregates).
         t_window_h: (start, end) of the frames fitted, hours (over all aggregates).
         extent_um: (A, T) extent right − left per frame, µm; NaN where not segmented.
         left_um, right_um: (A, T) sub-pixel edges, µm; NaN where not segmented. At the
@@ -307,6 +312,23 @@ def _bleach_corrected(sm: np.ndarray) -> np.ndarray:
     return sig * scale
 
 
+def _combine(rates: np.ndarray, ses: np.ndarray) -> tuple[float, float]:
+    """Inverse-variance weighted mean of per-aggregate rates and its (Birge-scaled) error.
+
+    A track with a zero or infinite error cannot be weighted: then the plain mean and
+    sqrt(Σ se²)/A are returned.
+    """
+    if rates.size == 1:
+        return float(rates[0]), float(ses[0])
+    if not (np.all(np.isfinite(ses)) and np.all(ses > 0)):
+        return float(rates.mean()), float(math.sqrt(float(np.sum(ses**2))) / rates.size)
+    w = 1.0 / ses**2
+    mean = float(np.sum(w * rates) / np.sum(w))
+    chi2 = float(np.sum(w * (rates - mean) ** 2))
+    birge = max(1.0, math.sqrt(chi2 / (rates.size - 1)))
+    return mean, float(birge / math.sqrt(float(np.sum(w))))
+
+
 def _ols(t: np.ndarray, y: np.ndarray):
     """Slope of y(t) and its standard error, allowing for serially correlated frames.
 
@@ -469,9 +491,10 @@ def contraction_rate(
         slope, se = _ols(t[f[ok]], np.asarray(tr.right)[ok] - np.asarray(tr.left)[ok])
         rates[a], ses[a] = -slope, se
     frames_used = np.flatnonzero(used.any(axis=0))
+    combined = _combine(rates, ses)
     return RateResult(
-        rate_um_per_h=float(rates.mean()),
-        stderr_um_per_h=float(math.sqrt(float(np.sum(ses**2))) / A),
+        rate_um_per_h=combined[0],
+        stderr_um_per_h=combined[1],
         t_window_h=(float(t[frames_used[0]]), float(t[frames_used[-1]])),
         extent_um=right - left,
         left_um=left,
