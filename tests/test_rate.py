@@ -454,7 +454,7 @@ def test_photobleaching_does_not_read_as_contraction():
 
     steady = Kymograph(faded([(250.0, lambda t: 200.0 + 0 * t)], 0), T_H, x, kind="image")
     res = contraction_rate(steady, bleach_correction=True)
-    assert abs(res.rate_um_per_h) < max(4 * res.stderr_um_per_h, 0.5), res.rate_um_per_h
+    assert abs(res.rate_um_per_h) < 4 * res.stderr_um_per_h, res.rate_um_per_h  # 0.07 ± 0.05
     naive = contraction_rate(steady)  # the default: one global threshold
     assert naive.rate_um_per_h > 5.0  # what a fading movie did before
     width = _linear(300.0, 100.0)
@@ -468,5 +468,5 @@ def test_photobleaching_does_not_read_as_contraction():
     faded_ = Kymograph(0.05 + fade * compact + noise, T_H, x, kind="image")
     corrected = contraction_rate(faded_, bleach_correction=True)
     both = math.hypot(corrected.stderr_um_per_h, unfaded.stderr_um_per_h)
-    assert abs(corrected.rate_um_per_h - unfaded.rate_um_per_h) < max(4 * both, 0.3)
+    assert abs(corrected.rate_um_per_h - unfaded.rate_um_per_h) < 4 * both  # 0.05 < 0.10
     assert abs(contraction_rate(faded_).rate_um_per_h - unfaded.rate_um_per_h) > 2.0

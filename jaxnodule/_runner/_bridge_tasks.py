@@ -81,7 +81,7 @@ def modulus_ensemble(
         ExecutorError: some tasks failed after their retries (the message names them).
     """
     from .._errors import ExecutorError
-    from ._executor import InProcessExecutor
+    from ._executor import InProcessExecutor, connected
 
     executor = InProcessExecutor() if executor is None else executor
     fields = tuple((k, float(v)) for k, v in params._asdict().items())
@@ -89,14 +89,8 @@ def modulus_ensemble(
     grid = [(float(rho), int(s)) for rho in densities for s in seeds]
     tasks = [ModulusTask(fields, int(n), rho, s, opts) for rho, s in grid]
     names = [f"modulus rho={rho:g} seed {s}" for rho, s in grid]
-    entered = executor.name != "inprocess" and getattr(executor, "client", None) is None
-    if entered:
-        executor.__enter__()
-    try:
+    with connected(executor):
         flat = executor.map(run_modulus_task, tasks, names=names, quiet=quiet)
-    finally:
-        if entered:
-            executor.__exit__(None, None, None)
     lost = [r for r in flat if isinstance(r, dict) and r.get("status") == "failed"]
     if lost:
         raise ExecutorError(

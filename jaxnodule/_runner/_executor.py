@@ -29,6 +29,7 @@ store for large arrays) are not what independent file-writing tasks need.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -38,7 +39,7 @@ import uuid
 
 from .._errors import ExecutorError
 
-__all__ = ["DaskExecutor", "InProcessExecutor", "make_executor"]
+__all__ = ["DaskExecutor", "InProcessExecutor", "connected", "make_executor"]
 
 _SLUG = re.compile(r"[^\w=.,-]+")
 _INSTALL = "pip install 'jaxnodule[dask]'"
@@ -77,6 +78,17 @@ class InProcessExecutor:
         return out
 
 
+@contextlib.contextmanager
+def connected(executor):
+    """``executor``, connected for the block: a DaskExecutor not yet entered is entered
+    here and closed after; an entered one, or an in-process one, is used as it is."""
+    if executor.name == "inprocess" or getattr(executor, "client", None) is not None:
+        yield executor
+        return
+    with executor:
+        yield executor
+
+
 def _require(module: str):
     import importlib
 
@@ -101,13 +113,11 @@ def _task_state(dask_scheduler=None, keys=(), retries=0):
 
 def _worker_check(probe):
     """On a worker: can it see ``probe`` (shared file system) and which jaxnodule is it?"""
-    import os as _os
-
     try:
         from .._version import __version__
     except ImportError:  # pragma: no cover - a worker without jaxnodule cannot unpickle this
         __version__ = None
-    return {"sees_output": _os.path.exists(probe), "version": __version__}
+    return {"sees_output": os.path.exists(probe), "version": __version__}
 
 
 class DaskExecutor:

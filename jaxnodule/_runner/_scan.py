@@ -54,7 +54,7 @@ def run_scan(
     """
     from .._errors import ExecutorError, SimulationError
     from .._scenes import expand_scan, scene_to_toml
-    from ._executor import InProcessExecutor
+    from ._executor import InProcessExecutor, connected
     from ._task import RunTask, run_task
 
     executor = InProcessExecutor() if executor is None else executor
@@ -78,16 +78,10 @@ def run_scan(
     names = [f"{label or scene.name} seed {seed}" for label, seed in runs]
     if not remote:  # in process each run is announced with its file
         names = [f"{n} -> {p}" for n, p in zip(names, outs, strict=True)]
-    entered = remote and getattr(executor, "client", None) is None
-    if entered:
-        executor.__enter__()
-    try:
+    with connected(executor):
         if remote:
             executor.check_workers(os.path.dirname(tasks[0].out))
         results = executor.map(run_task, tasks, names=names, quiet=quiet)
-    finally:
-        if entered:
-            executor.__exit__(None, None, None)
     for r in results:
         if r["status"] == "skipped":
             print(f"{r['out']} is complete; skipped")
