@@ -9,15 +9,19 @@ what it is: a look inside.
 """
 
 from ._bridge import MODULUS_MECHANISMS as MODULUS_MECHANISMS
+from ._bridge import RELAXATION_MECHANISMS as RELAXATION_MECHANISMS
 from ._bridge import AffineEstimate as AffineEstimate
 from ._bridge import Moduli as Moduli
 from ._bridge import ModulusResult as ModulusResult
+from ._bridge import RelaxationResult as RelaxationResult
 from ._bridge import WindowStress as WindowStress
 from ._bridge import affine_moduli as affine_moduli
 from ._bridge import default_window as default_window
 from ._bridge import elastic_modulus as elastic_modulus
+from ._bridge import fit_exponential as fit_exponential
 from ._bridge import layer_modulus as layer_modulus
 from ._bridge import segment_fraction as segment_fraction
+from ._bridge import stress_relaxation as stress_relaxation
 from ._bridge import triangular_lattice_moduli as triangular_lattice_moduli
 from ._bridge import window_stress as window_stress
 from ._core import FIRE as FIRE

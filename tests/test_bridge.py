@@ -40,14 +40,13 @@ from __future__ import annotations
 
 import math
 
-import jax.numpy as jnp
 import numpy as np
 import pytest
+from _layers import lattice_window, triangular_layer
 from scipy.optimize import minimize_scalar
-from scipy.spatial import cKDTree
 
 import jaxnodule as jn
-from jaxnodule.internal import default_capacity, elastic_modulus, make_links, modulus_ensemble
+from jaxnodule.internal import elastic_modulus, modulus_ensemble
 
 SQ3 = math.sqrt(3.0)
 
@@ -98,30 +97,10 @@ def test_hand_formula_is_the_lattice_energy_curvature(g):
 # ---------------------------------------------------------------- the lattice, measured
 
 
-def _triangular_layer(nx=20, ny=20, a=1.0, band=2):
-    """A stress-free triangular lattice, nearest neighbours linked, ``band`` rows held."""
-    r = np.array([((n + 0.5 * (m % 2)) * a, m * a * SQ3 / 2) for m in range(ny) for n in range(nx)])
-    col = np.tile(np.arange(nx), ny)
-    row = np.repeat(np.arange(ny), nx)
-    fixed = (col < band) | (col >= nx - band) | (row < band) | (row >= ny - band)
-    ij = cKDTree(r).query_pairs(1.01 * a, output_type="ndarray")
-    n = r.shape[0]
-    rj, phi = jnp.asarray(r), jnp.zeros(n)
-    links, overflow = make_links(rj, phi, ij[:, 0], ij[:, 1], default_capacity(n))
-    assert not overflow and int(links.active.sum()) == 3 * nx * ny - 2 * nx - 2 * ny + 1
-    particles = jn.Particles(r=rj, phi=phi, r0=rj, phi0=phi, fixed=jnp.asarray(fixed))
-    state = jn.State(particles, links, jnp.zeros(()), jnp.zeros(2, jnp.uint32), jnp.array(False))
-    return state, r
-
-
 @pytest.fixture(scope="module")
 def lattice():
-    state, r = _triangular_layer()
-    h = SQ3 / 2
-    # 13 periods in x, 5 in y (10 rows, the edges half-way between rows so that no link
-    # lies on an edge), inside the held band (2 rows) plus one more row of margin
-    window = (3.25, 16.25, 2.5 * h, 12.5 * h)
-    return state, window
+    state, _ = triangular_layer()
+    return state, lattice_window()
 
 
 @pytest.mark.parametrize("g", [0.0, jn.Params().g])

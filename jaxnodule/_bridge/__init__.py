@@ -19,6 +19,13 @@ from ._modulus import ModulusResult as ModulusResult
 from ._modulus import default_window as default_window
 from ._modulus import elastic_modulus as elastic_modulus
 from ._modulus import layer_modulus as layer_modulus
+from ._relaxation import RELAXATION_MECHANISMS as RELAXATION_MECHANISMS
+from ._relaxation import RelaxationResult as RelaxationResult
+from ._relaxation import fit_exponential as fit_exponential
+from ._relaxation import stress_relaxation as stress_relaxation
+from ._steady import STEADY_MECHANISMS as STEADY_MECHANISMS
+from ._steady import SteadyTensionResult as SteadyTensionResult
+from ._steady import steady_tension as steady_tension
 from ._virial import WindowStress as WindowStress
 from ._virial import segment_fraction as segment_fraction
 from ._virial import window_stress as window_stress
