@@ -19,7 +19,7 @@ Printed per (ρ, F*), mean ± s.e. over independent seeds:
 ``--dt-caps`` repeats one (ρ, F*) at several splitting steps of the event loop (with no
 events, the step between exact adaptation and equilibrium): the knob's cost and its effect.
 
-Run:  python benchmarks/bridge_relaxation.py [--n 400 --densities 0.8,1.0,1.2
+Run:  python benchmarks/bridge_relaxation.py [--n 400 --densities 0.6,0.8,1.0
       --f-stars 1,2,4 --seeds 8 --dt-caps 0.05,0.25,1.0 --decays 7] [--json out.json]
 """
 
@@ -31,18 +31,11 @@ import math
 import time
 
 import jax
-import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
-from jaxnodule.internal import fit_exponential, stress_relaxation  # noqa: E402
-
-
-def _stat(v):
-    v = np.asarray(v, float)
-    se = float(v.std(ddof=1) / math.sqrt(v.size)) if v.size > 1 else 0.0
-    return float(v.mean()), se
+from jaxnodule.internal import fit_exponential, stress_relaxation, summarise  # noqa: E402
 
 
 def measure(n, density, params, seeds, dt_cap, decays, t_pre):
@@ -72,8 +65,7 @@ def measure(n, density, params, seeds, dt_cap, decays, t_pre):
             }
         )
     wall = time.perf_counter() - t0
-    keys = [k for k in per_seed[0] if k != "seed"]
-    out = {k: _stat([row[k] for row in per_seed]) for k in keys}
+    out = summarise(per_seed)
     out.update(
         density=density,
         F_star=float(params.F_star),
@@ -104,7 +96,7 @@ def _print_row(row):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--n", type=int, default=400)
-    ap.add_argument("--densities", default="0.8,1.0,1.2")
+    ap.add_argument("--densities", default="0.6,0.8,1.0")
     ap.add_argument("--f-stars", default="1,2,4")
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--dt-cap", type=float, default=0.25)

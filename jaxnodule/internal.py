@@ -17,11 +17,16 @@ from ._bridge import RelaxationResult as RelaxationResult
 from ._bridge import WindowStress as WindowStress
 from ._bridge import affine_moduli as affine_moduli
 from ._bridge import default_window as default_window
+from ._bridge import drag_predicted_rate as drag_predicted_rate
+from ._bridge import drag_relaxation as drag_relaxation
 from ._bridge import elastic_modulus as elastic_modulus
 from ._bridge import fit_exponential as fit_exponential
 from ._bridge import layer_modulus as layer_modulus
+from ._bridge import mean_se as mean_se
 from ._bridge import segment_fraction as segment_fraction
+from ._bridge import steady_tension as steady_tension
 from ._bridge import stress_relaxation as stress_relaxation
+from ._bridge import summarise as summarise
 from ._bridge import triangular_lattice_moduli as triangular_lattice_moduli
 from ._bridge import window_stress as window_stress
 from ._core import FIRE as FIRE

@@ -14,6 +14,12 @@ from ._affine import AffineEstimate as AffineEstimate
 from ._affine import Moduli as Moduli
 from ._affine import affine_moduli as affine_moduli
 from ._affine import triangular_lattice_moduli as triangular_lattice_moduli
+from ._drag import DRAG_MECHANISMS as DRAG_MECHANISMS
+from ._drag import DragResult as DragResult
+from ._drag import drag_predicted_rate as drag_predicted_rate
+from ._drag import drag_relaxation as drag_relaxation
+from ._ensemble import mean_se as mean_se
+from ._ensemble import summarise as summarise
 from ._modulus import MODULUS_MECHANISMS as MODULUS_MECHANISMS
 from ._modulus import ModulusResult as ModulusResult
 from ._modulus import default_window as default_window

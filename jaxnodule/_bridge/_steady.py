@@ -56,6 +56,9 @@ class SteadyTensionResult(NamedTuple):
         window: (x0, x1, y0, y1), d0.
         removals: removal events over the run.
         insertions: insertion events over the run.
+        removals_after_burn: removal events between the first averaged frame and the end.
+        insertions_after_burn: insertion events over the same span (in a steady state
+            equal to the removals within their Poisson error).
     """
 
     t: np.ndarray
@@ -71,6 +74,8 @@ class SteadyTensionResult(NamedTuple):
     window: tuple[float, float, float, float]
     removals: int
     insertions: int
+    removals_after_burn: int
+    insertions_after_burn: int
 
 
 @jax.jit
@@ -160,6 +165,8 @@ def steady_tension(
     if rows.shape[0] != times.size or not np.allclose(times, np.asarray(times_seen)):
         raise RuntimeError("steady_tension: frames and recorded states are out of step")
     keep = times >= t_burn
+    fr = traj.frames
+    first = int(np.argmax(keep))
     stress = rows[:, 0] + rows[:, 1] + rows[:, 2]
     return SteadyTensionResult(
         t=times,
@@ -175,4 +182,6 @@ def steady_tension(
         window=window,
         removals=int(traj.final.counters.removals),
         insertions=int(traj.final.counters.insertions),
+        removals_after_burn=int(fr.removals[-1] - fr.removals[first]),
+        insertions_after_burn=int(fr.insertions[-1] - fr.insertions[first]),
     )
