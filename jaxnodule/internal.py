@@ -11,6 +11,8 @@ what it is: a look inside.
 from ._bridge import MODULUS_MECHANISMS as MODULUS_MECHANISMS
 from ._bridge import RELAXATION_MECHANISMS as RELAXATION_MECHANISMS
 from ._bridge import AffineEstimate as AffineEstimate
+from ._bridge import BridgeMeasurement as BridgeMeasurement
+from ._bridge import Coefficient as Coefficient
 from ._bridge import Moduli as Moduli
 from ._bridge import ModulusResult as ModulusResult
 from ._bridge import RelaxationResult as RelaxationResult
@@ -23,6 +25,7 @@ from ._bridge import elastic_modulus as elastic_modulus
 from ._bridge import fit_exponential as fit_exponential
 from ._bridge import layer_modulus as layer_modulus
 from ._bridge import mean_se as mean_se
+from ._bridge import measure_bridge as measure_bridge
 from ._bridge import segment_fraction as segment_fraction
 from ._bridge import steady_tension as steady_tension
 from ._bridge import stress_relaxation as stress_relaxation

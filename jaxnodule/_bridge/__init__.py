@@ -32,6 +32,9 @@ from ._relaxation import stress_relaxation as stress_relaxation
 from ._steady import STEADY_MECHANISMS as STEADY_MECHANISMS
 from ._steady import SteadyTensionResult as SteadyTensionResult
 from ._steady import steady_tension as steady_tension
+from ._summary import BridgeMeasurement as BridgeMeasurement
+from ._summary import Coefficient as Coefficient
+from ._summary import measure_bridge as measure_bridge
 from ._virial import WindowStress as WindowStress
 from ._virial import segment_fraction as segment_fraction
 from ._virial import window_stress as window_stress

@@ -102,6 +102,7 @@ def drag_relaxation(
     frames: int = 24,
     dt_cap: float = 0.05,
     margin: float | None = None,
+    symmetric: bool = False,
     throw: bool = True,
 ) -> list[DragResult]:
     """Measure the decay rate s(q) of longitudinal anchor-displacement modes.
@@ -119,6 +120,11 @@ def drag_relaxation(
         frames: frames per run.
         dt_cap: largest step of the event loop (the split-step error is ≈ γ Δt/2).
         margin: inset of the projection window beyond the band in y, d0 (default d_max).
+        symmetric: run +A and −A and take half the difference. Needed for a pre-stressed
+            layer (e.g. the final state of :func:`steady_tension`): its anchors are reset
+            to the cells, which the links' tensions then pull on, and the whole layer
+            creeps; the difference cancels that background to O(A²). A stress-free layer
+            has no background (one run suffices).
         throw: raise :class:`jaxnodule.SimulationError` if a solve fails.
 
     Returns:
@@ -133,7 +139,8 @@ def drag_relaxation(
     ref, info = _relax(state.particles, state.links, params, pairs, mech, NewtonCG())
     if throw and not bool(info.converged):
         raise SimulationError("drag_relaxation: the reference did not relax; check the layer")
-    # anchors at the relaxed cells: the reference carries no substrate load
+    # anchors at the relaxed cells: a stress-free reference carries no substrate load (a
+    # pre-stressed one then creeps: see ``symmetric``)
     ref = ref._replace(r0=ref.r, phi0=ref.phi)
     r_ref = np.asarray(ref.r)
     fixed = np.asarray(ref.fixed, bool)
@@ -153,38 +160,45 @@ def drag_relaxation(
         s_guess = drag_predicted_rate(q, float(params.k), density, params)
         t_end = decays / s_guess
         save_every = t_end / frames
-        u0 = np.zeros_like(r_ref)
-        u0[:, 0] = amplitude * shape
-        r0 = jnp.asarray(r_ref + u0, ref.r.dtype)
-        p = ref._replace(r=r0, r0=r0)
-        p, info = _relax(p, state.links, params, pairs, mech, NewtonCG())
-        start = state._replace(particles=p, t=jnp.zeros((), ref.r.dtype))
         config = SimConfig(
             box=float(box),
             mechanisms=mech,
             dt_cap=min(float(dt_cap), save_every),
             save_every=save_every,
         )
-        amp, cell_amp, times = [], [], []
         norm = float(np.sum(shape[inside] ** 2))
+        series = []
+        for sign in (1.0, -1.0) if symmetric else (1.0,):
+            u0 = np.zeros_like(r_ref)
+            u0[:, 0] = sign * amplitude * shape
+            r0 = jnp.asarray(r_ref + u0, ref.r.dtype)
+            p = ref._replace(r=r0, r0=r0)
+            p, info = _relax(p, state.links, params, pairs, mech, NewtonCG())
+            start = state._replace(particles=p, t=jnp.zeros((), ref.r.dtype))
+            amp, cell_amp, times = [], [], []
 
-        def record(carry, shape=shape, norm=norm, amp=amp, cell_amp=cell_amp, times=times):
-            pt = carry.state.particles
-            du0 = np.asarray(pt.r0)[:, 0] - r_ref[:, 0]
-            du = np.asarray(pt.r)[:, 0] - r_ref[:, 0]
-            amp.append(float(np.sum(du0[inside] * shape[inside]) / norm))
-            cell_amp.append(float(np.sum(du[inside] * shape[inside]) / norm))
-            times.append(float(carry.state.t))
+            def record(carry, shape=shape, norm=norm, amp=amp, cell_amp=cell_amp, times=times):
+                pt = carry.state.particles
+                du0 = np.asarray(pt.r0)[:, 0] - r_ref[:, 0]
+                du = np.asarray(pt.r)[:, 0] - r_ref[:, 0]
+                amp.append(float(np.sum(du0[inside] * shape[inside]) / norm))
+                cell_amp.append(float(np.sum(du[inside] * shape[inside]) / norm))
+                times.append(float(carry.state.t))
 
-        simulate(
-            params,
-            start,
-            t_end_h=t_end / _PER_HOUR,
-            config=config,
-            chunk_frames=1,
-            on_chunk=lambda frames, carry: record(carry),
-            throw=throw,
-        )
+            simulate(
+                params,
+                start,
+                t_end_h=t_end / _PER_HOUR,
+                config=config,
+                chunk_frames=1,
+                on_chunk=lambda frames, carry, record=record: record(carry),
+                throw=throw,
+            )
+            series.append((np.asarray(times), sign * np.asarray(amp), sign * np.asarray(cell_amp)))
+        times = series[0][0]
+        # ±A: a background creep of a pre-stressed reference cancels to O(A²)
+        amp = np.mean([s_[1] for s_ in series], axis=0)
+        cell_amp = np.mean([s_[2] for s_ in series], axis=0)
         t = np.asarray(times)
         a = np.asarray(amp)
         rate, _, _, misfit = fit_exponential(t, a, rate_bounds=(1e-4, 1e2))

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._core import Mechanisms, Params, SimConfig, init_state, pack, simulate
+from .._core import Mechanisms, Params, SimConfig, State, init_state, pack, simulate
 from ._modulus import _soft_core_pairs, default_window
 from ._virial import segment_fraction, window_stress
 
@@ -59,6 +59,8 @@ class SteadyTensionResult(NamedTuple):
         removals_after_burn: removal events between the first averaged frame and the end.
         insertions_after_burn: insertion events over the same span (in a steady state
             equal to the removals within their Poisson error).
+        final: the :class:`jaxnodule.State` at the end (the remodelled layer, e.g. for
+            :func:`stress_relaxation` or :func:`drag_relaxation` on it).
     """
 
     t: np.ndarray
@@ -76,6 +78,7 @@ class SteadyTensionResult(NamedTuple):
     insertions: int
     removals_after_burn: int
     insertions_after_burn: int
+    final: State
 
 
 @jax.jit
@@ -184,4 +187,5 @@ def steady_tension(
         insertions=int(traj.final.counters.insertions),
         removals_after_burn=int(fr.removals[-1] - fr.removals[first]),
         insertions_after_burn=int(fr.insertions[-1] - fr.insertions[first]),
+        final=traj.final.state,
     )

@@ -56,6 +56,12 @@ def _kymograph(argv: list[str]) -> int:
     return kymograph_main(argv)
 
 
+def _bridge(argv: list[str]) -> int:
+    from ._bridge import main as bridge_main
+
+    return bridge_main(argv)
+
+
 def _rate(argv: list[str]) -> int:
     from ._rate import main as rate_main
 
@@ -70,6 +76,7 @@ COMMANDS = {
     "fit": (_fit, "fit F*, alpha, C to measured contraction rates (continuum model)"),
     "bench": (_bench, "time the default scene against the NumPy/SciPy baseline"),
     "dispersion": (_dispersion, "continuum model: analytic and numeric growth rates s±(q)"),
+    "bridge": (_bridge, "measure the continuum coefficients (E~, C~, alpha~, sigma*) of the model"),
 }
 
 
