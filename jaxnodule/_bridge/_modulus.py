@@ -159,6 +159,17 @@ def _soft_core_pairs(r: np.ndarray, params: Params, capacity: int) -> tuple[Pair
     return Pairs(jnp.asarray(ij[:, 0]), jnp.asarray(ij[:, 1])), set(listed)
 
 
+def strained_window(window, centre, stretch_x: float) -> tuple[float, float, float, float]:
+    """The image of a window (x0, x1, y0, y1) under F = diag(stretch_x, 1) about ``centre``."""
+    cx = float(centre[0])
+    return (
+        cx + (window[0] - cx) * stretch_x,
+        cx + (window[1] - cx) * stretch_x,
+        window[2],
+        window[3],
+    )
+
+
 def default_window(r, params: Params, box=None, margin=None) -> tuple[float, float, float, float]:
     """Interior window: the box shrunk by the fixed band plus ``margin`` on every side.
 
@@ -273,12 +284,7 @@ def elastic_modulus(
         if eps != 0.0:
             p, info = _relax(p, links, params, pairs, mechanisms, solver)
             infos.append(info)
-        w = (
-            centre[0] + (window[0] - centre[0]) * stretch[0],
-            centre[0] + (window[1] - centre[0]) * stretch[0],
-            window[2],
-            window[3],
-        )
+        w = strained_window(window, centre, stretch[0])
         s, weight = _stress(p, links, params, jnp.asarray(w, ref.r.dtype), pairs, mechanisms)
         if repulsion:
             _check_pairs(np.asarray(p.r), params, listed)

@@ -45,8 +45,14 @@ import numpy as np
 
 from .._core import Links, NewtonCG, Params, SimConfig, State, pack, simulate
 from .._errors import SimulationError
-from ._modulus import MODULUS_MECHANISMS, _relax, _soft_core_pairs, default_window
-from ._virial import window_stress
+from ._modulus import (
+    MODULUS_MECHANISMS,
+    _relax,
+    _soft_core_pairs,
+    default_window,
+    strained_window,
+)
+from ._virial import segment_fraction, window_stress
 
 #: Step-strain relaxation: rest-length adaptation on, everything else as for the modulus
 #: (no events, no noise, no anchor drift, substrate off, bending and soft core on).
@@ -143,22 +149,16 @@ def fit_exponential(t, y, rate_bounds=(1e-3, 1e2)) -> tuple[float, float, float,
 
 @jax.jit
 def _frame_stress(r, phi, tension, links: Links, params: Params, window, pairs):
-    """(T, 3) σ_xx of the Hooke, bending and soft-core terms over the frames."""
-    d = jnp.linalg.norm(r[:, links.j] - r[:, links.i], axis=-1)
+    """(3,) σ_xx of the Hooke, bending and soft-core terms of one saved frame.
+
+    Frames save tensions, not rest lengths: ℓ = d − F∥/k recovers them (no events run, so
+    the link table is otherwise the start's).
+    """
+    d = jnp.linalg.norm(r[links.j] - r[links.i], axis=-1)
     ell = jnp.where(links.active, d - tension / params.k, links.ell)
-
-    def one(r_f, phi_f, ell_f):
-        s = window_stress(
-            pack(r_f, phi_f),
-            links._replace(ell=ell_f),
-            params,
-            window,
-            RELAXATION_MECHANISMS._replace(repulsion=pairs is not None),
-            pairs,
-        )
-        return jnp.stack([s.hooke[0, 0], s.bending[0, 0], s.repulsion[0, 0]])
-
-    return jax.vmap(one)(r, phi, ell)
+    mech = RELAXATION_MECHANISMS._replace(repulsion=pairs is not None)
+    s = window_stress(pack(r, phi), links._replace(ell=ell), params, window, mech, pairs)
+    return jnp.stack([s.hooke[0, 0], s.bending[0, 0], s.repulsion[0, 0]])
 
 
 def stress_relaxation(
@@ -269,31 +269,13 @@ def stress_relaxation(
         traj = simulate(params, start, t_end_h=t_end / _PER_HOUR, config=config, throw=throw)
         fr = traj.frames
         residual = max(residual, float(np.max(fr.residual)))
-        w = jnp.asarray(
-            (
-                centre[0] + (window[0] - centre[0]) * stretch[0],
-                centre[0] + (window[1] - centre[0]) * stretch[0],
-                window[2],
-                window[3],
-            ),
-            ref.r.dtype,
-        )
+        w = jnp.asarray(strained_window(window, centre, stretch[0]), ref.r.dtype)
         parts = []
         for f in range(fr.t.shape[0]):
             # one frame at a time: the soft-core pair list is the frame's own
             pr = _soft_core_pairs(fr.r[f], params, cap)[0] if repulsion else None
             parts.append(
-                np.asarray(
-                    _frame_stress(
-                        jnp.asarray(fr.r[f : f + 1]),
-                        jnp.asarray(fr.phi[f : f + 1]),
-                        jnp.asarray(fr.tension[f : f + 1]),
-                        links,
-                        params,
-                        w,
-                        pr,
-                    )
-                )[0]
+                np.asarray(_frame_stress(fr.r[f], fr.phi[f], fr.tension[f], links, params, w, pr))
             )
         runs[eps] = (np.asarray(fr.t), np.stack(parts))
     t = runs[strain][0]
@@ -332,8 +314,6 @@ def _prestress_estimate(r, links: Links, window, params: Params) -> float:
     A link at fixed tension F* contributes F* d c_x² to A σ_xx; under ε_xx its length gains
     d c_x² ε, c_x² gains 2 c_x² c_y² ε and the area ε A, net d c_x² c_y² ε.
     """
-    from ._virial import segment_fraction
-
     i = np.asarray(links.i)
     j = np.asarray(links.j)
     act = np.asarray(links.active, bool)
