@@ -174,6 +174,11 @@ def drag_relaxation(
             r0 = jnp.asarray(r_ref + u0, ref.r.dtype)
             p = ref._replace(r=r0, r0=r0)
             p, info = _relax(p, state.links, params, pairs, mech, NewtonCG())
+            if throw and not bool(info.converged):
+                raise SimulationError(
+                    f"drag_relaxation: the cells did not relax onto the mode m={m} anchors "
+                    f"(residual {float(info.residual):.3g}); use a smaller amplitude"
+                )
             start = state._replace(particles=p, t=jnp.zeros((), ref.r.dtype))
             amp, cell_amp, times = [], [], []
 

@@ -28,7 +28,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._core import Mechanisms, Params, SimConfig, State, init_state, pack, simulate
+from .._core import (
+    Mechanisms,
+    Params,
+    SimConfig,
+    State,
+    init_state,
+    link_tension,
+    pack,
+    simulate,
+)
 from ._modulus import _soft_core_pairs, default_window
 from ._virial import segment_fraction, window_stress
 
@@ -87,7 +96,7 @@ def _state_stress(r, phi, links, params, window, pairs):
     iso = lambda m: 0.5 * (m[0, 0] + m[1, 1])  # noqa: E731
     d = jnp.linalg.norm(r[links.j] - r[links.i], axis=-1)
     w = jnp.where(links.active, segment_fraction(r[links.i], r[links.j], window), 0.0)
-    f = jnp.where(links.active, params.k * (d - links.ell), 0.0)
+    f = link_tension(pack(r, phi), links, params.k)
     net = 0.5 * jnp.sum(w * params.F_star * d) / s.area
     mean_f = jnp.sum(w * f) / jnp.maximum(jnp.sum(w), 1e-300)
     return jnp.stack(
