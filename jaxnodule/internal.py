@@ -18,6 +18,7 @@ from ._bridge import ModulusResult as ModulusResult
 from ._bridge import RelaxationResult as RelaxationResult
 from ._bridge import WindowStress as WindowStress
 from ._bridge import affine_moduli as affine_moduli
+from ._bridge import assumed_bridge as assumed_bridge
 from ._bridge import default_window as default_window
 from ._bridge import drag_predicted_rate as drag_predicted_rate
 from ._bridge import drag_relaxation as drag_relaxation

@@ -2,10 +2,12 @@
 
 The virtual experiments behind it are tested one by one (test_bridge*.py); here:
 
-* ``maxwell_params(assumed=True)`` at the default particle parameters is the
+* ``assumed_bridge`` (the column ``measure_bridge`` reports) at the default particle
+  parameters, through ``maxwell_params(assumed=True)``, is the
   ``continuum.MaxwellParams()`` default set (Ẽ = 10, C̃ = 5/6, α̃ = 10, σ*'ρ0 = 2), i.e. the
-  "assumed" column really is docs/continuum.md's single-chain bridge (a wrong formula,
-  e.g. C̃ = C or α̃ = F0/(αρ), fails);
+  "assumed" column really is docs/continuum.md's single-chain bridge; at ρ0 = 0.8 the
+  density factors are checked by hand values (mutants run: C̃ = C fails two tests,
+  α̃ = F0/(αρ) fails the ρ = 0.8 check; at ρ = 1 it would pass);
 * ``predictions()`` agree with the continuum's own dispersion relation evaluated at
   ``maxwell_params()``: the plateau s+(q → ∞) = C̃σ*'ρ0/Ẽ at q = 1e4, and the small-q
   limit s+ ≈ q² σ*'ρ0/α̃ = q² a/C̃ (relative 1e-6); a swapped Ẽ and α̃ fails;
@@ -23,30 +25,30 @@ import pytest
 
 import continuum
 import jaxnodule as jn
-from jaxnodule.internal import BridgeMeasurement, Coefficient
+from jaxnodule.internal import BridgeMeasurement, Coefficient, assumed_bridge
 
 
 def _measurement(params=jn.Params(), density=1.0):
-    def c(v, a):
-        return Coefficient(v, 0.1 * abs(v) + 1e-3, a, (v, v))
-
-    k, cc, fs, al = params.k, params.C, params.F_star, params.alpha
-    return BridgeMeasurement(
-        density=density,
-        n=144,
-        seeds=(0, 1),
-        hours=8.0,
-        delta=0.15,
-        modulus=c(14.8, k),
-        relaxation_rate=c(0.82, cc * k / fs),
-        residual_modulus=c(1.5, 0.0),
-        drag=c(10.3, params.F0 * density / al),
-        sigma_star=c(1.97, fs * density),
-        sigma_slope=c(2.63, fs * density),
-    )
+    """Made-up measured values; the assumed column is what measure_bridge puts there."""
+    assumed = assumed_bridge(params, density)
+    values = {
+        "modulus": 14.8,
+        "relaxation_rate": 0.82,
+        "residual_modulus": 1.5,
+        "drag": 10.3,
+        "sigma_star": 1.97,
+        "sigma_slope": 2.63,
+    }
+    coefs = {k: Coefficient(v, 0.1 * v, assumed[k], (v, v)) for k, v in values.items()}
+    return BridgeMeasurement(density=density, n=144, seeds=(0, 1), hours=8.0, delta=0.15, **coefs)
 
 
 def test_assumed_bridge_is_the_continuum_default():
+    assert assumed_bridge()["residual_modulus"] == 0.0
+    # away from rho0 = 1 the density enters: alpha~ = F0 rho/(alpha d0), sigma* = F* rho
+    # (docs/continuum.md), 8 and 1.6 at rho = 0.8 with the defaults
+    at = assumed_bridge(jn.Params(), 0.8)
+    assert (at["drag"], at["sigma_star"], at["sigma_slope"]) == pytest.approx((8.0, 1.6, 1.6))
     mp = _measurement().maxwell_params(assumed=True)
     ref = continuum.MaxwellParams()
     for name in ("E", "C", "alpha", "rho0", "F_star"):

@@ -34,6 +34,7 @@ from ._steady import SteadyTensionResult as SteadyTensionResult
 from ._steady import steady_tension as steady_tension
 from ._summary import BridgeMeasurement as BridgeMeasurement
 from ._summary import Coefficient as Coefficient
+from ._summary import assumed_bridge as assumed_bridge
 from ._summary import measure_bridge as measure_bridge
 from ._virial import WindowStress as WindowStress
 from ._virial import segment_fraction as segment_fraction

@@ -154,6 +154,21 @@ class BridgeMeasurement(NamedTuple):
         }
 
 
+def assumed_bridge(params: Params = Params(), density: float = 1.0) -> dict:
+    """The single-chain estimates of docs/continuum.md, keyed as the fields of
+    :class:`BridgeMeasurement`: Ẽ = k d0, C̃ = C k d0/F*, G∞ = 0 (a fluid),
+    α̃ = F0 ρ/(α d0), σ*(ρ0) = F* ρ0 and σ*'(ρ0)ρ0 = F* ρ0 (the law σ* = F* ρ)."""
+    k, c, fs = float(params.k), float(params.C), float(params.F_star)
+    return {
+        "modulus": k,
+        "relaxation_rate": c * k / fs,
+        "residual_modulus": 0.0,
+        "drag": float(params.F0) * density / float(params.alpha),
+        "sigma_star": fs * density,
+        "sigma_slope": fs * density,
+    }
+
+
 def measure_bridge(
     params: Params = Params(),
     *,
@@ -216,23 +231,17 @@ def measure_bridge(
         (dr,) = drag_relaxation(final, params, box=box, modes=(mode,), symmetric=True)
         kq = rel.g0 * dr.q**2 / dr.density
         rows["alpha"].append((rel.g0 * dr.q**2 / dr.rate) / (1.0 + kq / float(params.k0)))
-    k, c, fs, al, f0 = (
-        float(params.k),
-        float(params.C),
-        float(params.F_star),
-        float(params.alpha),
-        float(params.F0),
-    )
+    assumed = assumed_bridge(params, density)
     return BridgeMeasurement(
         density=float(density),
         n=int(n),
         seeds=tuple(int(s) for s in seeds),
         hours=float(hours),
         delta=float(delta),
-        modulus=_coef(rows["E"], k),
-        relaxation_rate=_coef(rows["C"], c * k / fs),
-        residual_modulus=_coef(rows["Ginf"], 0.0),
-        drag=_coef(rows["alpha"], f0 * density / al),
-        sigma_star=_coef(rows["sigma"], fs * density),
-        sigma_slope=_coef(rows["slope"], fs * density),
+        modulus=_coef(rows["E"], assumed["modulus"]),
+        relaxation_rate=_coef(rows["C"], assumed["relaxation_rate"]),
+        residual_modulus=_coef(rows["Ginf"], assumed["residual_modulus"]),
+        drag=_coef(rows["alpha"], assumed["drag"]),
+        sigma_star=_coef(rows["sigma"], assumed["sigma_star"]),
+        sigma_slope=_coef(rows["slope"], assumed["sigma_slope"]),
     )
