@@ -4,6 +4,8 @@
   ``jax.grad`` of the model's energy.
 * :mod:`._affine`: closed forms (triangular lattice, affine bound) for the elastic
   constants.
+* :mod:`._growth`: the particle model's own dispersion relation: a remodelled layer,
+  the drift switched on, growth rates of Hann-tapered density modes (:func:`mode_growth`).
 * :mod:`._modulus`: :func:`elastic_modulus`, the uniaxial step-strain experiment that
   measures the layer's Ẽ(ρ) = λ + 2μ; :func:`layer_modulus` on the paper's random layer.
 
@@ -20,6 +22,16 @@ from ._drag import drag_predicted_rate as drag_predicted_rate
 from ._drag import drag_relaxation as drag_relaxation
 from ._ensemble import mean_se as mean_se
 from ._ensemble import summarise as summarise
+from ._growth import GrowthRun as GrowthRun
+from ._growth import ModeGrowth as ModeGrowth
+from ._growth import density_modes as density_modes
+from ._growth import grow_layer as grow_layer
+from ._growth import mode_growth as mode_growth
+from ._growth import prepare_layer as prepare_layer
+from ._growth import shells as shells
+from ._growth import taper_kernel as taper_kernel
+from ._growth import window_modes as window_modes
+from ._growth import windowed_rate as windowed_rate
 from ._modulus import MODULUS_MECHANISMS as MODULUS_MECHANISMS
 from ._modulus import ModulusResult as ModulusResult
 from ._modulus import default_window as default_window

@@ -1,0 +1,342 @@
+"""The particle model's own dispersion relation s(q), against the continuum's s+(q).
+
+For each seed (an independent layer): ``prepare_layer`` (the paper's random layer, N cells
+at ρ, remodelling with every rule but the anchor drift for ``--prep-hours``), then
+``grow_layer`` with the drift switched on, in exact mode and, on the same prepared layer,
+in leap mode (``--leap-tau``). Density modes are taken over the interior window with a
+Hann taper at each ``--margins`` value and their growth rates measured with the lag
+regression of ``mode_growth`` (docs/bridge.md, "The particle model's dispersion
+relation"). Errors are delete-one jackknife over seeds.
+
+The continuum's prediction uses the *measured* bridge of ``--bridge`` (a ``jaxnodule
+bridge`` summary JSON) with no fitting: s+(q) at the shell's |q|, and the same seen through
+the taper (``windowed_rate``). Its error comes from the bridge's seed errors (normal draws
+of Ẽ, C̃, α̃, σ*'ρ0).
+
+Per-seed frames are kept in ``--workdir`` (one .npz per seed and mode); a rerun skips the
+seeds already there, so an interrupted run loses nothing finished.
+
+Run:  python benchmarks/bridge_dispersion.py [--n 400 --seeds 32 --prep-hours 6
+      --hours 2 --leap-tau 0.5 --margins 1,3] [--workdir DIR] [--json out.json]
+      [--figure out.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+import continuum  # noqa: E402
+import jaxnodule as jn  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
+    default_window,
+    density_modes,
+    grow_layer,
+    mode_growth,
+    prepare_layer,
+    windowed_rate,
+)
+
+
+def run_seed(args, params, seed, path):
+    t0 = time.perf_counter()
+    state = prepare_layer(
+        params,
+        n=args.n,
+        density=args.density,
+        seed=seed,
+        prep_hours=args.prep_hours,
+        prep_leap_tau=args.prep_leap_tau,
+    )
+    box = math.sqrt(args.n / args.density)
+    t1 = time.perf_counter()
+    out = {}
+    for label, tau in (("exact", 0.0), ("leap", args.leap_tau)):
+        if label == "leap" and tau <= 0:
+            continue
+        g = grow_layer(
+            state,
+            params,
+            box=box,
+            seed=seed,
+            hours=args.hours,
+            leap_tau=tau,
+            save_every=args.save_every,
+        )
+        out[f"{label}_r"] = g.r
+        out[f"{label}_t"] = g.t
+        out[f"{label}_S"] = g.S
+        out[f"{label}_events"] = np.array([g.removals, g.insertions])
+        out[f"{label}_wall"] = np.array(time.perf_counter() - t1)
+        t1 = time.perf_counter()
+    out["prep_wall"] = np.array(t1 - t0)
+    np.savez(path + ".tmp.npz", **out)
+    os.replace(path + ".tmp.npz", path)  # a seed is either complete on disk or absent
+
+
+def bridge_params(path, draws=0, rng=None):
+    """MaxwellParams of the measured bridge; with draws > 0 a list of normal draws too."""
+    with open(path) as f:
+        b = json.load(f)
+    keys = ("modulus", "relaxation_rate", "drag", "sigma_slope")
+
+    def make(v):
+        return continuum.MaxwellParams(E=v[0], C=v[1], alpha=v[2], rho0=1.0, F_star=v[3])
+
+    mean = [b[k]["value"] for k in keys]
+    se = [b[k]["se"] for k in keys]
+    samples = []
+    for _ in range(draws):
+        v = [rng.normal(m, s) for m, s in zip(mean, se, strict=True)]
+        if min(v) > 0:
+            samples.append(make(v))
+    return make(mean), samples, b
+
+
+def analyse(args, data, params, margin, label, cont, cont_draws, side_box):
+    window = default_window(np.zeros((1, 2)), params, side_box, margin)
+    side = window[1] - window[0]
+    amps, norms = [], []
+    for d in data:
+        ns, q, a, nm = density_modes(d[f"{label}_r"], window, args.n_max)
+        amps.append(a)
+        norms.append(nm)
+    t = data[0][f"{label}_t"]
+    lags = tuple(float(x) for x in args.lags.split(","))
+    g = mode_growth(np.stack(amps), t, ns, q=q, t_from=args.t_from, lags=lags, norm=np.stack(norms))
+    per_hour = 6.0
+
+    def sp(p, qq):
+        return np.asarray(continuum.dispersion_relation(np.asarray(qq, float), p)[0])
+
+    base = t[(t >= args.t_from - 1e-9) & (t <= t[-1] - max(lags) + 1e-9)]
+    rows = []
+    for k, qk, m, s, se, ps, pse in zip(
+        g.shell, g.q, g.modes, g.rate, g.se, g.power_rate, g.power_se, strict=True
+    ):
+        n_rep = (int(k), 0)
+        s_c = float(sp(cont, [qk])[0])
+        s_w = windowed_rate(lambda qq: sp(cont, qq), n_rep, side, lags=lags, t_base=base)
+        draws = [
+            windowed_rate(lambda qq, p=p: sp(p, qq), n_rep, side, lags=lags, t_base=base)
+            for p in cont_draws
+        ]
+        rows.append(
+            {
+                "shell": int(k),
+                "q": float(qk),
+                "wavelength": float(2 * math.pi / qk),
+                "modes_per_seed": int(m),
+                "rate_per_hour": float(s * per_hour),
+                "se_per_hour": float(se * per_hour),
+                "power_rate_per_hour": float(ps * per_hour),
+                "power_se_per_hour": float(pse * per_hour),
+                "continuum_per_hour": s_c * per_hour,
+                "continuum_windowed_per_hour": s_w * per_hour,
+                "continuum_windowed_se_per_hour": float(np.std(draws, ddof=1) * per_hour)
+                if len(draws) > 1
+                else float("nan"),
+                "power_first": float(g.power[list(g.shell).index(k)][0]),
+                "power_last": float(g.power[list(g.shell).index(k)][-1]),
+            }
+        )
+    return {"margin": margin, "window_side": side, "mode": label, "rows": rows}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=400)
+    ap.add_argument("--density", type=float, default=1.0)
+    ap.add_argument("--seeds", type=int, default=32)
+    ap.add_argument("--first-seed", type=int, default=0)
+    ap.add_argument("--prep-hours", type=float, default=6.0)
+    ap.add_argument("--prep-leap-tau", type=float, default=0.5)
+    ap.add_argument("--hours", type=float, default=2.0)
+    ap.add_argument("--save-every", type=float, default=0.5)
+    ap.add_argument("--leap-tau", type=float, default=0.5)
+    ap.add_argument("--margins", default="1,3")
+    ap.add_argument("--n-max", type=int, default=8)
+    ap.add_argument("--t-from", type=float, default=2.0)
+    ap.add_argument("--lags", default="2,3,4,5,6")
+    ap.add_argument("--bridge", default="docs/results/bridge_N144/bridge.json")
+    ap.add_argument("--workdir", default="/tmp/jaxnodule_dispersion")
+    ap.add_argument("--analyse-only", action="store_true")
+    ap.add_argument("--json")
+    ap.add_argument("--figure")
+    args = ap.parse_args()
+    params = jn.Params()
+    os.makedirs(args.workdir, exist_ok=True)
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    tag = f"n{args.n}_rho{args.density:g}_p{args.prep_hours:g}_h{args.hours:g}"
+    paths = {s: os.path.join(args.workdir, f"{tag}_seed{s}.npz") for s in seeds}
+    for s in seeds:
+        if args.analyse_only or os.path.exists(paths[s]):
+            continue
+        run_seed(args, params, s, paths[s])
+        d = np.load(paths[s])
+        print(
+            f"seed {s}: prep {float(d['prep_wall']):.1f} s, exact {float(d['exact_wall']):.1f} s"
+            + (f", leap {float(d['leap_wall']):.1f} s" if "leap_wall" in d else "")
+            + f"; exact events {d['exact_events'].tolist()}",
+            flush=True,
+        )
+    data = [dict(np.load(paths[s])) for s in seeds if os.path.exists(paths[s])]
+    print(f"{len(data)} seeds on disk")
+    rng = np.random.default_rng(12345)
+    cont, draws, bridge = bridge_params(args.bridge, draws=200, rng=rng)
+    box = math.sqrt(args.n / args.density)
+    results = []
+    labels = ["exact"] + (["leap"] if "leap_r" in data[0] else [])
+    for label in labels:
+        for margin in (float(m) for m in args.margins.split(",")):
+            res = analyse(args, data, params, margin, label, cont, draws, box)
+            results.append(res)
+            print(
+                f"\n{label}, margin {margin:g} (window {res['window_side']:g} d0), "
+                f"{len(data)} seeds; rates in 1/h"
+            )
+            print(
+                f"{'q':>6} {'lambda':>7} {'modes':>5} {'s particle':>16} {'s from power':>16}"
+                f" {'cont s+(q)':>10} {'cont windowed':>16} {'rel diff':>8} {'P0->P1':>12}"
+            )
+            for r in res["rows"]:
+                rel = (r["rate_per_hour"] - r["continuum_windowed_per_hour"]) / abs(
+                    r["continuum_windowed_per_hour"]
+                )
+                print(
+                    f"{r['q']:6.2f} {r['wavelength']:7.2f} {r['modes_per_seed']:5d} "
+                    f"{r['rate_per_hour']:8.3f} ± {r['se_per_hour']:5.3f} "
+                    f"{r['power_rate_per_hour']:8.3f} ± {r['power_se_per_hour']:5.3f} "
+                    f"{r['continuum_per_hour']:10.3f} "
+                    f"{r['continuum_windowed_per_hour']:8.3f} ± "
+                    f"{r['continuum_windowed_se_per_hour']:5.3f} {rel:8.2f} "
+                    f"{r['power_first']:5.2f}->{r['power_last']:5.2f}"
+                )
+    # leap against exact, paired by seed (same prepared layer)
+    if "leap" in labels:
+        print("\nleap - exact (paired by seed), margin", args.margins.split(",")[0])
+        margin = float(args.margins.split(",")[0])
+        window = default_window(np.zeros((1, 2)), params, box, margin)
+        lags = tuple(float(x) for x in args.lags.split(","))
+        both = {}
+        for label in ("exact", "leap"):
+            amps = []
+            for d in data:
+                ns, q, a, _ = density_modes(d[f"{label}_r"], window, args.n_max)
+                amps.append(a)
+            both[label] = np.stack(amps)
+        t = data[0]["exact_t"]
+        diff_rows = []
+        full = [
+            mode_growth(both[lb], t, ns, q=q, t_from=args.t_from, lags=lags).rate
+            for lb in ("exact", "leap")
+        ]
+        n_s = len(data)
+        jk = []
+        for i in range(n_s):
+            keep = np.arange(n_s) != i
+            e, lp = (
+                mode_growth(both[lb][keep], t, ns, q=q, t_from=args.t_from, lags=lags).rate
+                for lb in ("exact", "leap")
+            )
+            jk.append(lp - e)
+        jk = np.asarray(jk)
+        se = np.sqrt((n_s - 1) / n_s * ((jk - jk.mean(axis=0)) ** 2).sum(axis=0))
+        g = mode_growth(both["exact"], t, ns, q=q, t_from=args.t_from, lags=lags)
+        for qk, e, lp, s in zip(g.q, full[0], full[1], se, strict=True):
+            print(
+                f"  q {qk:5.2f}: exact {6 * e:7.3f}  leap {6 * lp:7.3f}  diff {6 * (lp - e):7.3f} "
+                f"± {6 * s:5.3f} /h  ({(lp - e) / s:+.1f} s.e.)"
+            )
+            diff_rows.append(
+                {
+                    "q": float(qk),
+                    "exact_per_hour": 6 * float(e),
+                    "leap_per_hour": 6 * float(lp),
+                    "diff_per_hour": 6 * float(lp - e),
+                    "diff_se_per_hour": 6 * float(s),
+                }
+            )
+        ev = np.array([[d["exact_events"], d["leap_events"]] for d in data])  # (S, 2, 2)
+        print(
+            "  events (removals, insertions) exact",
+            ev[:, 0].mean(0),
+            "leap",
+            ev[:, 1].mean(0),
+            "per seed",
+        )
+        results.append(
+            {
+                "leap_minus_exact": diff_rows,
+                "events_exact": ev[:, 0].mean(0).tolist(),
+                "events_leap": ev[:, 1].mean(0).tolist(),
+            }
+        )
+    walls = {
+        k: float(np.median([float(d[k]) for d in data])) for k in data[0] if k.endswith("wall")
+    }
+    print("\nmedian wall per seed (s):", {k: round(v, 1) for k, v in walls.items()})
+    meta = {k: v for k, v in vars(args).items() if k not in ("json", "figure")}
+    meta.update(
+        seeds_used=len(data),
+        bridge_values={
+            k: bridge[k]["value"] for k in ("modulus", "relaxation_rate", "drag", "sigma_slope")
+        },
+        median_wall_s=walls,
+        device=str(jax.devices()[0]),
+    )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"meta": meta, "results": results}, f, indent=1)
+    if args.figure:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for res in results:
+            if "rows" not in res:
+                continue
+            q = [r["q"] for r in res["rows"]]
+            ax.errorbar(
+                q,
+                [r["rate_per_hour"] for r in res["rows"]],
+                [r["se_per_hour"] for r in res["rows"]],
+                marker="o",
+                capsize=2,
+                label=f"particle, {res['mode']}, W = {res['window_side']:g} d0",
+            )
+        qq = np.linspace(0.05, 4, 200)
+        ax.plot(
+            qq,
+            6 * np.asarray(continuum.dispersion_relation(qq, cont)[0]),
+            "k-",
+            label="continuum s+(q), measured bridge",
+        )
+        res0 = results[0]
+        ax.plot(
+            [r["q"] for r in res0["rows"]],
+            [r["continuum_windowed_per_hour"] for r in res0["rows"]],
+            "k--",
+            label=f"continuum through the taper, W = {res0['window_side']:g} d0",
+        )
+        ax.axhline(0, color="0.7", lw=0.5)
+        ax.set_xlabel("q (1/d0)")
+        ax.set_ylabel("growth rate s (1/h)")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(args.figure, dpi=150)
+
+
+if __name__ == "__main__":
+    main()
