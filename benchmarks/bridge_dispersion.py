@@ -43,6 +43,7 @@ from jaxnodule.internal import (  # noqa: E402
     grow_layer,
     mode_growth,
     prepare_layer,
+    relative_diffusivity,
     windowed_rate,
 )
 
@@ -102,7 +103,7 @@ def bridge_params(path, draws=0, rng=None):
     return make(mean), samples, b
 
 
-def analyse(args, data, params, margin, label, cont, cont_draws, side_box):
+def analyse(args, data, params, margin, label, cont, cont_draws, side_box, cont_d=None):
     window = default_window(np.zeros((1, 2)), params, side_box, margin)
     side = window[1] - window[0]
     amps, norms = [], []
@@ -130,8 +131,14 @@ def analyse(args, data, params, margin, label, cont, cont_draws, side_box):
             windowed_rate(lambda qq, p=p: sp(p, qq), n_rep, side, lags=lags, t_base=base)
             for p in cont_draws
         ]
+        s_d = (
+            windowed_rate(lambda qq: sp(cont_d, qq), n_rep, side, lags=lags, t_base=base)
+            if cont_d is not None
+            else float("nan")
+        )
         rows.append(
             {
+                "continuum_D_windowed_per_hour": s_d * per_hour,
                 "shell": int(k),
                 "q": float(qk),
                 "wavelength": float(2 * math.pi / qk),
@@ -194,11 +201,31 @@ def main():
     rng = np.random.default_rng(12345)
     cont, draws, bridge = bridge_params(args.bridge, draws=200, rng=rng)
     box = math.sqrt(args.n / args.density)
-    results = []
+    # D_rho: each seed's cells walking relative to their neighbourhood (exact runs)
+    win0 = default_window(np.zeros((1, 2)), params, box, float(args.margins.split(",")[0]))
+    d_seed = [
+        relative_diffusivity(d["exact_r"], d["exact_t"], win0, t_from=args.t_from).diffusivity
+        for d in data
+    ]
+    d_rho, d_se = float(np.mean(d_seed)), float(np.std(d_seed, ddof=1) / np.sqrt(len(d_seed)))
+    print(
+        f"D_rho (relative walk, exact) = {d_rho:.4f} ± {d_se:.4f} d0²/T "
+        f"= {6 * d_rho:.3f} ± {6 * d_se:.3f} d0²/h"
+    )
+    b = bridge
+    cont_d = continuum.MaxwellParams(
+        E=b["modulus"]["value"],
+        C=b["relaxation_rate"]["value"],
+        alpha=b["drag"]["value"],
+        rho0=1.0,
+        F_star=b["sigma_slope"]["value"],
+        D_rho=d_rho,
+    )
+    results = [{"D_rho": d_rho, "D_rho_se": d_se, "D_rho_per_seed": d_seed}]
     labels = ["exact"] + (["leap"] if "leap_r" in data[0] else [])
     for label in labels:
         for margin in (float(m) for m in args.margins.split(",")):
-            res = analyse(args, data, params, margin, label, cont, draws, box)
+            res = analyse(args, data, params, margin, label, cont, draws, box, cont_d)
             results.append(res)
             print(
                 f"\n{label}, margin {margin:g} (window {res['window_side']:g} d0), "
@@ -219,6 +246,7 @@ def main():
                     f"{r['continuum_per_hour']:10.3f} "
                     f"{r['continuum_windowed_per_hour']:8.3f} ± "
                     f"{r['continuum_windowed_se_per_hour']:5.3f} {rel:8.2f} "
+                    f"{r['continuum_D_windowed_per_hour']:7.3f} "
                     f"{r['power_first']:5.2f}->{r['power_last']:5.2f}"
                 )
     # leap against exact, paired by seed (same prepared layer)
@@ -323,7 +351,7 @@ def main():
             "k-",
             label="continuum s+(q), measured bridge",
         )
-        res0 = results[0]
+        res0 = next(res for res in results if "rows" in res)
         ax.plot(
             [r["q"] for r in res0["rows"]],
             [r["continuum_windowed_per_hour"] for r in res0["rows"]],

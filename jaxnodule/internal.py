@@ -13,6 +13,7 @@ from ._bridge import RELAXATION_MECHANISMS as RELAXATION_MECHANISMS
 from ._bridge import AffineEstimate as AffineEstimate
 from ._bridge import BridgeMeasurement as BridgeMeasurement
 from ._bridge import Coefficient as Coefficient
+from ._bridge import DiffusivityResult as DiffusivityResult
 from ._bridge import GrowthRun as GrowthRun
 from ._bridge import ModeGrowth as ModeGrowth
 from ._bridge import Moduli as Moduli
@@ -33,6 +34,7 @@ from ._bridge import mean_se as mean_se
 from ._bridge import measure_bridge as measure_bridge
 from ._bridge import mode_growth as mode_growth
 from ._bridge import prepare_layer as prepare_layer
+from ._bridge import relative_diffusivity as relative_diffusivity
 from ._bridge import segment_fraction as segment_fraction
 from ._bridge import shells as shells
 from ._bridge import steady_tension as steady_tension

@@ -17,6 +17,7 @@ import pytest
 from jaxnodule.internal import (
     density_modes,
     mode_growth,
+    relative_diffusivity,
     shells,
     taper_kernel,
     window_modes,
@@ -180,3 +181,49 @@ def test_bad_inputs_name_the_problem():
         )
     with pytest.raises(ValueError, match="too short"):
         mode_growth(np.ones((2, 5, 2), complex), np.arange(5.0), np.array([[1, 0], [0, 1]]))
+
+
+def _walkers(rng, n=400, side=20.0, frames=13, dt=0.5, d=0.02, strain_rate=0.0):
+    """Independent Brownian walkers (diffusivity d) carried by a uniform compression."""
+    r = np.empty((frames, n, 2))
+    r[0] = rng.uniform(0, side, size=(n, 2))
+    c = side / 2
+    for f in range(1, frames):
+        flow = -strain_rate * dt * (r[f - 1] - c)
+        r[f] = r[f - 1] + flow + np.sqrt(2 * d * dt) * rng.normal(size=(n, 2))
+    return r, np.arange(frames) * dt
+
+
+def test_relative_diffusivity_of_independent_walkers():
+    """D of independent walkers from their walk relative to the neighbourhood, with the
+    1 + 1/n_i correction: 8 independent layers, mean within 3 s.e. of the truth and
+    within 5 % (mutant: no 1 + 1/n_i correction gives ~ +10 % at n_i ≈ 11)."""
+    rng = np.random.default_rng(5)
+    ds = []
+    for _ in range(8):
+        r, t = _walkers(rng)
+        ds.append(relative_diffusivity(r, t, WINDOW).diffusivity)
+    ds = np.asarray(ds)
+    se = ds.std(ddof=1) / np.sqrt(ds.size)
+    assert abs(ds.mean() - 0.02) < max(3 * se, 1e-4), (ds.mean(), se)
+    assert abs(ds.mean() / 0.02 - 1) < 0.05
+
+
+def test_relative_diffusivity_ignores_a_collective_flow():
+    """A uniform compression (the collective flow the continuum describes) carries the
+    walkers 1 % closer per lag unit (it also shrinks their walks by ~εΔ, 2-4 %); the
+    relative walk removes it (mutant: no
+    neighbourhood subtraction makes D several times larger)."""
+    rng = np.random.default_rng(6)
+    r, t = _walkers(rng, strain_rate=0.01)
+    res = relative_diffusivity(r, t, WINDOW)
+    assert abs(res.diffusivity / 0.02 - 1) < 0.1, res
+    assert res.neighbours > 5
+
+
+def test_relative_diffusivity_bad_inputs():
+    r, t = _walkers(np.random.default_rng(7), frames=4)
+    with pytest.raises(ValueError, match="too few"):
+        relative_diffusivity(r, t, WINDOW, lags=(2.0,))
+    with pytest.raises(ValueError, match="radius"):
+        relative_diffusivity(r, t, WINDOW, radius=0.0)

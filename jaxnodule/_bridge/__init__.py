@@ -4,6 +4,7 @@
   ``jax.grad`` of the model's energy.
 * :mod:`._affine`: closed forms (triangular lattice, affine bound) for the elastic
   constants.
+* :mod:`._diffusion`: D_ρ, the cells' random walk relative to their neighbourhood.
 * :mod:`._growth`: the particle model's own dispersion relation: a remodelled layer,
   the drift switched on, growth rates of Hann-tapered density modes (:func:`mode_growth`).
 * :mod:`._modulus`: :func:`elastic_modulus`, the uniaxial step-strain experiment that
@@ -16,6 +17,8 @@ from ._affine import AffineEstimate as AffineEstimate
 from ._affine import Moduli as Moduli
 from ._affine import affine_moduli as affine_moduli
 from ._affine import triangular_lattice_moduli as triangular_lattice_moduli
+from ._diffusion import DiffusivityResult as DiffusivityResult
+from ._diffusion import relative_diffusivity as relative_diffusivity
 from ._drag import DRAG_MECHANISMS as DRAG_MECHANISMS
 from ._drag import DragResult as DragResult
 from ._drag import drag_predicted_rate as drag_predicted_rate
