@@ -103,7 +103,26 @@ def bridge_params(path, draws=0, rng=None):
     return make(mean), samples, b
 
 
-def analyse(args, data, params, margin, label, cont, cont_draws, side_box, cont_d=None):
+def drag_law_rate(cont, params, density):
+    """s+(q) with the measured quasi-static failure of the drag, α̃(q) = α̃(1 + Ẽq²/(ρk0))
+    (docs/bridge.md, the drag section), as an interpolant: ``dispersion_relation`` takes a
+    scalar α̃, so it is evaluated on a grid of q, one α̃(q) at a time."""
+    e, al = float(cont.E), float(cont.alpha)
+    grid = np.linspace(0.0, 12.0, 481)
+    vals = []
+    for q in grid:
+        a_q = al * (1.0 + e * q**2 / (density * float(params.k0)))
+        p = continuum.MaxwellParams(
+            E=e, C=float(cont.C), alpha=a_q, rho0=1.0, F_star=float(cont.F_star)
+        )
+        vals.append(float(continuum.dispersion_relation(np.asarray([q]), p)[0][0]))
+    vals = np.asarray(vals)
+    return lambda q: np.interp(np.asarray(q, float), grid, vals)
+
+
+def analyse(
+    args, data, params, margin, label, cont, cont_draws, side_box, cont_d=None, drag_fn=None
+):
     window = default_window(np.zeros((1, 2)), params, side_box, margin)
     side = window[1] - window[0]
     amps, norms = [], []
@@ -136,8 +155,14 @@ def analyse(args, data, params, margin, label, cont, cont_draws, side_box, cont_
             if cont_d is not None
             else float("nan")
         )
+        s_q = (
+            windowed_rate(drag_fn, n_rep, side, lags=lags, t_base=base)
+            if drag_fn is not None
+            else float("nan")
+        )
         rows.append(
             {
+                "continuum_drag_law_windowed_per_hour": s_q * per_hour,
                 "continuum_D_windowed_per_hour": s_d * per_hour,
                 "shell": int(k),
                 "q": float(qk),
@@ -221,11 +246,12 @@ def main():
         F_star=b["sigma_slope"]["value"],
         D_rho=d_rho,
     )
+    drag_fn = drag_law_rate(cont, params, args.density)
     results = [{"D_rho": d_rho, "D_rho_se": d_se, "D_rho_per_seed": d_seed}]
     labels = ["exact"] + (["leap"] if "leap_r" in data[0] else [])
     for label in labels:
         for margin in (float(m) for m in args.margins.split(",")):
-            res = analyse(args, data, params, margin, label, cont, draws, box, cont_d)
+            res = analyse(args, data, params, margin, label, cont, draws, box, cont_d, drag_fn)
             results.append(res)
             print(
                 f"\n{label}, margin {margin:g} (window {res['window_side']:g} d0), "
@@ -247,6 +273,7 @@ def main():
                     f"{r['continuum_windowed_per_hour']:8.3f} ± "
                     f"{r['continuum_windowed_se_per_hour']:5.3f} {rel:8.2f} "
                     f"{r['continuum_D_windowed_per_hour']:7.3f} "
+                    f"{r['continuum_drag_law_windowed_per_hour']:8.3f} "
                     f"{r['power_first']:5.2f}->{r['power_last']:5.2f}"
                 )
     # leap against exact, paired by seed (same prepared layer)
