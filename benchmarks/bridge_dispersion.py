@@ -47,6 +47,10 @@ from jaxnodule.internal import (  # noqa: E402
     windowed_rate,
 )
 
+#: density of which positions: the cells', or their substrate anchors' (the coarse density
+#: without the cells' fast jitter about their anchors)
+FIELDS = {"cells": "r", "anchors": "a"}
+
 
 def run_seed(args, params, seed, path):
     t0 = time.perf_counter()
@@ -74,6 +78,7 @@ def run_seed(args, params, seed, path):
             save_every=args.save_every,
         )
         out[f"{label}_r"] = g.r
+        out[f"{label}_a"] = g.r0
         out[f"{label}_t"] = g.t
         out[f"{label}_S"] = g.S
         out[f"{label}_events"] = np.array([g.removals, g.insertions])
@@ -121,13 +126,23 @@ def drag_law_rate(cont, params, density):
 
 
 def analyse(
-    args, data, params, margin, label, cont, cont_draws, side_box, cont_d=None, drag_fn=None
+    args,
+    data,
+    params,
+    margin,
+    label,
+    cont,
+    cont_draws,
+    side_box,
+    cont_d=None,
+    drag_fn=None,
+    field="cells",
 ):
     window = default_window(np.zeros((1, 2)), params, side_box, margin)
     side = window[1] - window[0]
     amps, norms = [], []
     for d in data:
-        ns, q, a, nm = density_modes(d[f"{label}_r"], window, args.n_max)
+        ns, q, a, nm = density_modes(d[f"{label}_{FIELDS[field]}"], window, args.n_max)
         amps.append(a)
         norms.append(nm)
     t = data[0][f"{label}_t"]
@@ -181,7 +196,7 @@ def analyse(
                 "power_last": float(g.power[list(g.shell).index(k)][-1]),
             }
         )
-    return {"margin": margin, "window_side": side, "mode": label, "rows": rows}
+    return {"margin": margin, "window_side": side, "mode": label, "field": field, "rows": rows}
 
 
 def main():
@@ -196,6 +211,7 @@ def main():
     ap.add_argument("--save-every", type=float, default=0.5)
     ap.add_argument("--leap-tau", type=float, default=0.5)
     ap.add_argument("--margins", default="1,3")
+    ap.add_argument("--fields", default="anchors,cells")
     ap.add_argument("--n-max", type=int, default=8)
     ap.add_argument("--t-from", type=float, default=2.0)
     ap.add_argument("--lags", default="2,3,4,5,6")
@@ -249,12 +265,15 @@ def main():
     drag_fn = drag_law_rate(cont, params, args.density)
     results = [{"D_rho": d_rho, "D_rho_se": d_se, "D_rho_per_seed": d_seed}]
     labels = ["exact"] + (["leap"] if "leap_r" in data[0] else [])
-    for label in labels:
+    fields = [f for f in args.fields.split(",") if f"exact_{FIELDS[f]}" in data[0]]
+    for field, label in ((f, lb) for f in fields for lb in labels):
         for margin in (float(m) for m in args.margins.split(",")):
-            res = analyse(args, data, params, margin, label, cont, draws, box, cont_d, drag_fn)
+            res = analyse(
+                args, data, params, margin, label, cont, draws, box, cont_d, drag_fn, field
+            )
             results.append(res)
             print(
-                f"\n{label}, margin {margin:g} (window {res['window_side']:g} d0), "
+                f"\n{field}, {label}, margin {margin:g} (window {res['window_side']:g} d0), "
                 f"{len(data)} seeds; rates in 1/h"
             )
             print(
@@ -278,7 +297,7 @@ def main():
                 )
     # leap against exact, paired by seed (same prepared layer)
     if "leap" in labels:
-        print("\nleap - exact (paired by seed), margin", args.margins.split(",")[0])
+        print(f"\nleap - exact (paired by seed), {fields[0]}, margin", args.margins.split(",")[0])
         margin = float(args.margins.split(",")[0])
         window = default_window(np.zeros((1, 2)), params, box, margin)
         lags = tuple(float(x) for x in args.lags.split(","))
@@ -286,7 +305,7 @@ def main():
         for label in ("exact", "leap"):
             amps = []
             for d in data:
-                ns, q, a, _ = density_modes(d[f"{label}_r"], window, args.n_max)
+                ns, q, a, _ = density_modes(d[f"{label}_{FIELDS[fields[0]]}"], window, args.n_max)
                 amps.append(a)
             both[label] = np.stack(amps)
         t = data[0]["exact_t"]
@@ -360,8 +379,8 @@ def main():
 
         fig, ax = plt.subplots(figsize=(6, 4))
         for res in results:
-            if "rows" not in res:
-                continue
+            if "rows" not in res or (res["mode"] == "leap" and res["field"] != "anchors"):
+                continue  # leap is shown for the anchors only (its cells follow the same way)
             q = [r["q"] for r in res["rows"]]
             ax.errorbar(
                 q,
@@ -369,7 +388,7 @@ def main():
                 [r["se_per_hour"] for r in res["rows"]],
                 marker="o",
                 capsize=2,
-                label=f"particle, {res['mode']}, W = {res['window_side']:g} d0",
+                label=f"{res['field']}, {res['mode']}, W = {res['window_side']:g} d0",
             )
         qq = np.linspace(0.05, 4, 200)
         ax.plot(
@@ -384,6 +403,9 @@ def main():
             [r["continuum_windowed_per_hour"] for r in res0["rows"]],
             "k--",
             label=f"continuum through the taper, W = {res0['window_side']:g} d0",
+        )
+        ax.plot(
+            qq, 6 * drag_fn(qq), "k-.", lw=0.8, label="continuum with the measured drag law α̃(q)"
         )
         ax.axhline(0, color="0.7", lw=0.5)
         ax.set_xlabel("q (1/d0)")

@@ -13,8 +13,10 @@ in the particle model itself, in the linear regime of a homogeneous remodelled l
    used here: only the final state matters, and its tension distribution relaxes within
    ~2/λ (λ = C k d0/F* ≈ 0.83/T) once the exact run starts; the fit skips that time.
 2. *Growth.* The clock is reset and the full model runs, drift included, in exact mode
-   (``leap_tau = 0``) or in leap mode for comparison. Positions are saved every
-   ``save_every``.
+   (``leap_tau = 0``) or in leap mode for comparison. Cell and anchor positions are saved
+   every ``save_every``. The anchors carry the cells (eq. alpha), so their density is
+   the coarse density the continuum describes. The cells add a fast jitter about their
+   anchors, driven by turnover, which decorrelates at the anchor rate αk0.
 
 **Why a tapered window and not a periodic box.** The fixed band breaks translation
 invariance. A periodic box would need minimum-image geometry in the energy, in the
@@ -64,7 +66,10 @@ class GrowthRun(NamedTuple):
 
     Attributes:
         t: (F,) times since the drift was switched on, units of 1/B.
-        r: (F, N, 2) positions, d0.
+        r: (F, N, 2) cell positions, d0.
+        r0: (F, N, 2) anchor positions, d0 (the substrate attachments that carry the cells:
+            the coarse density the continuum describes, without the cells' fast jitter
+            about their anchors).
         S: (F,) the model's coarse-grained density s.d.
         box: side L of the layer, d0.
         removals: removal events in the growth phase.
@@ -73,6 +78,7 @@ class GrowthRun(NamedTuple):
 
     t: np.ndarray
     r: np.ndarray
+    r0: np.ndarray
     S: np.ndarray
     box: float
     removals: int
@@ -152,18 +158,23 @@ def grow_layer(
     """
     if not (hours > 0 and save_every > 0):
         raise ValueError(f"hours={hours}, save_every={save_every}: both must be > 0")
+    anchors = []
+    # frames hold cell positions only; the anchors are read from the state after each
+    # frame (one chunk per frame: the callback sees the state at its frame's time)
     traj = simulate(
         params,
         state,
         seed=seed + 2**20,
         t_end_h=hours,
         config=SimConfig(box=box, leap_tau=leap_tau, save_every=float(save_every)),
-        chunk_frames=64,
+        chunk_frames=1,
+        on_chunk=lambda frames, carry: anchors.append(np.asarray(carry.state.particles.r0)),
     )
     fr = traj.frames
     return GrowthRun(
         t=np.asarray(fr.t),
         r=np.asarray(fr.r),
+        r0=np.asarray(anchors),
         S=np.asarray(fr.S),
         box=float(box),
         removals=int(traj.final.counters.removals),
