@@ -218,13 +218,29 @@ def main():
     ap.add_argument("--bridge", default="docs/results/bridge_N144/bridge.json")
     ap.add_argument("--workdir", default="/tmp/jaxnodule_dispersion")
     ap.add_argument("--analyse-only", action="store_true")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a jaxnodule.Params field (repeatable), e.g. --set g=0.1; the "
+        "continuum columns still use --bridge",
+    )
     ap.add_argument("--json")
     ap.add_argument("--figure")
     args = ap.parse_args()
-    params = jn.Params()
+    overrides = {}
+    for item in args.set:
+        name, _, value = item.partition("=")
+        if name not in jn.Params._fields or not value:
+            raise SystemExit(f"--set {item!r}: use NAME=VALUE with NAME one of {jn.Params._fields}")
+        overrides[name] = float(value)
+    params = jn.Params()._replace(**overrides)
     os.makedirs(args.workdir, exist_ok=True)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    tag = f"n{args.n}_rho{args.density:g}_p{args.prep_hours:g}_h{args.hours:g}"
+    tag = f"n{args.n}_rho{args.density:g}_p{args.prep_hours:g}_h{args.hours:g}" + "".join(
+        f"_{k}{v:g}" for k, v in sorted(overrides.items())
+    )
     paths = {s: os.path.join(args.workdir, f"{tag}_seed{s}.npz") for s in seeds}
     for s in seeds:
         if args.analyse_only or os.path.exists(paths[s]):
