@@ -5,7 +5,8 @@ anchor density at N = 400 with 32 seeds: the long-wavelength modes grow at ~0.4/
 agreement with the continuum's s+(q) at the measured bridge around λ ≈ 7–10 d0, and the
 cell-scale modes (λ ≲ 2.3 d0) *decay*, where the continuum predicts its fastest growth
 (~0.8/h). This test asserts that regime structure on a smaller layer (N = 256, window
-12 d0, 12 independent seeds, leap mode τ = 0.5 for the growth phase. At N = 400 leap grows
+12 d0, 12 independent seeds, leap mode τ = 0.5 for the growth phase, and a 3 h preparation
+that is the same loop with α = β = 0, i.e. with anchors that never move). At N = 400 leap grows
 up to 17 % slower than exact at q ≤ 1.6/d0 (3.0 paired s.e. at worst), well inside this
 test's tolerances. Seeds 100+ are not the benchmark's.
 
@@ -43,10 +44,16 @@ def growth():
     params = jn.Params()
     box = math.sqrt(N)
     window = default_window(np.zeros((1, 2)), params, box, MARGIN)
+    frozen = params._replace(alpha=0.0, beta=0.0)
     amps = []
     for s in range(SEEDS):
-        state = prepare_layer(params, n=N, seed=100 + s, prep_hours=3.0, prep_leap_tau=0.5)
-        g = grow_layer(state, params, box=box, seed=100 + s, hours=2.0, leap_tau=0.5)
+        # the preparation is the growth loop with zero drift rates (the anchors never move,
+        # checked below): one compiled loop instead of two, ~1 min less in CI. Its event
+        # stream (seed 5000 + s) is not the growth phase's (100 + s).
+        fresh = prepare_layer(params, n=N, seed=100 + s, prep_hours=0.0)
+        prep = grow_layer(fresh, frozen, box=box, seed=5000 + s, hours=3.0, leap_tau=0.5)
+        assert np.array_equal(prep.r0[0], prep.r0[-1])
+        g = grow_layer(prep.final, params, box=box, seed=100 + s, hours=2.0, leap_tau=0.5)
         ns, q, a, _ = density_modes(g.r0, window, n_max=6)
         amps.append(a)
     res = mode_growth(np.stack(amps), g.t, ns, q=q)

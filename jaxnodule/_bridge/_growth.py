@@ -74,6 +74,10 @@ class GrowthRun(NamedTuple):
         box: side L of the layer, d0.
         removals: removal events in the growth phase.
         insertions: insertion events in the growth phase.
+        final: the :class:`jaxnodule.State` at the end (its clock reset to 0), so that a
+            run with ``alpha = beta = 0`` can serve as a preparation that reuses the
+            growth phase's compiled loop (anchors that never move: the drift rule with
+            zero rates is the drift switched off).
     """
 
     t: np.ndarray
@@ -83,6 +87,7 @@ class GrowthRun(NamedTuple):
     box: float
     removals: int
     insertions: int
+    final: State
 
 
 def prepare_layer(
@@ -179,6 +184,7 @@ def grow_layer(
         box=float(box),
         removals=int(traj.final.counters.removals),
         insertions=int(traj.final.counters.insertions),
+        final=traj.final.state._replace(t=jnp.zeros((), traj.final.state.t.dtype)),
     )
 
 
