@@ -88,26 +88,29 @@ def relative_diffusivity(
     if last - int(steps.max()) < first:
         raise ValueError(f"the frames from t = {t_from} are too few for lags up to {max(lags)}")
     x0, x1, y0, y1 = window
-    msd = np.zeros(steps.size)
+    acc = np.zeros(steps.size)
+    cnt = np.zeros(steps.size)
     nbs = []
-    for li, m in enumerate(steps):
-        acc, cnt = 0.0, 0
-        for f in range(first, last - m + 1):
-            p = r[f]
+    # the neighbourhood depends only on the base frame: built once, used for every lag
+    for f in range(first, last - int(steps.min()) + 1):
+        p = r[f]
+        d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)
+        nb = d2 < radius**2
+        np.fill_diagonal(nb, False)
+        n_i = nb.sum(axis=1)
+        inside = (p[:, 0] > x0) & (p[:, 0] < x1) & (p[:, 1] > y0) & (p[:, 1] < y1)
+        ok = inside & (n_i > 0)
+        if f + int(steps[0]) <= last:
+            nbs.append(n_i[ok].mean())
+        for li, m in enumerate(steps):
+            if f + m > last:
+                continue
             u = r[f + m] - p
-            d2 = np.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1)
-            nb = d2 < radius**2
-            np.fill_diagonal(nb, False)
-            n_i = nb.sum(axis=1)
-            inside = (p[:, 0] > x0) & (p[:, 0] < x1) & (p[:, 1] > y0) & (p[:, 1] < y1)
-            ok = inside & (n_i > 0)
             ubar = (nb @ u) / np.maximum(n_i, 1)[:, None]
             rel2 = np.sum((u - ubar) ** 2, axis=1) / (1.0 + 1.0 / np.maximum(n_i, 1))
-            acc += float(rel2[ok].sum())
-            cnt += int(ok.sum())
-            if li == 0:
-                nbs.append(n_i[ok].mean())
-        msd[li] = acc / max(cnt, 1)
+            acc[li] += float(rel2[ok].sum())
+            cnt[li] += int(ok.sum())
+    msd = acc / np.maximum(cnt, 1)
     lag_t = steps * dt
     slope, icpt = np.polyfit(lag_t, msd, 1)
     return DiffusivityResult(

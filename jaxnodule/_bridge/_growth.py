@@ -55,10 +55,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
-from .._core import Params, SimConfig, State, init_state, simulate
+from .._core import PER_HOUR, Params, SimConfig, State, init_state, simulate
 from ._steady import STEADY_MECHANISMS
-
-_PER_HOUR = 6.0  # model time units (1/B = 10 min) per hour
 
 
 class GrowthRun(NamedTuple):
@@ -128,7 +126,7 @@ def prepare_layer(
                 box=box,
                 mechanisms=STEADY_MECHANISMS,
                 leap_tau=prep_leap_tau,
-                save_every=prep_hours * _PER_HOUR,
+                save_every=prep_hours * PER_HOUR,
             ),
             chunk_frames=2,
         )
@@ -260,7 +258,8 @@ class ModeGrowth(NamedTuple):
         shell: (S,) shell index k (|n| rounded); q = 2πk/W.
         q: (S,) mean |q| of the shell's modes, 1/d0.
         modes: (S,) modes per shell and seed (half plane).
-        rate: (S,) s from the lag regression, 1/T.
+        rate: (S,) s from the lag regression, 1/T; NaN where R(Δ) ≤ 0 at some lag (the
+            shell decorrelated within the lags: use shorter lags).
         se: (S,) its delete-one jackknife error over seeds.
         power_rate: (S,) half the slope of log⟨|a|²⟩ over the fit window (the naive
             estimator, 2s only once growth dominates the noise), 1/T.
