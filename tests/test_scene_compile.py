@@ -290,7 +290,9 @@ def loops(layer):
     variants = {"full": FULL, "pure": PURE, "no_geometry": M(insertion=False, repulsion=False)}
     for name in ONLY_READ_BY:
         variants[f"no_{name}"] = FULL._replace(**{name: False})
-    return {name: _loop_and_carry_size(state, params, m) for name, m in variants.items()}
+    out = {name: _loop_and_carry_size(state, params, m) for name, m in variants.items()}
+    out["full_certified"] = _loop_and_carry_size(state, params, FULL, geometry="certified")
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -308,13 +310,16 @@ def test_loop_shrinks_for_every_mechanism_switched_off(loop_counts, switch):
 def test_pure_mechanics_loop_is_far_smaller(loop_counts):
     full = sum(loop_counts["full"].values())
     pure = sum(loop_counts["pure"].values())
-    assert pure < 0.4 * full, (pure, full)
+    # measured 0.74 with the kinetic geometry (most of what remains is the equilibrium
+    # solve and the soft core's list), 0.28 against the certified geometry's loop
+    assert pure < 0.8 * full, (pure, full)
+    assert pure < 0.4 * sum(loop_counts["full_certified"].values())
     c = loop_counts["pure"]
     # no stochastic rule at all: no random bits, no exponential/normal/Gumbel sampling
     assert c["random_bits"] == 0 and c["erf_inv"] == 0
-    # no Voronoi candidates (top_k); of the atan2, only the soft core's neighbour-list
-    # sectors remain (no new-link angles)
-    assert c["top_k"] == 0
+    # no Voronoi candidates (no Qhull callback, no top_k); of the atan2, only the soft
+    # core's neighbour-list sectors remain (no new-link angles)
+    assert c["top_k"] == 0 and c["pure_callback"] == 0
     assert c["atan2"] == loop_counts["no_insertion"]["atan2"] < loop_counts["full"]["atan2"]
 
 
@@ -340,12 +345,16 @@ def test_anchor_drift_needs_and_has_its_expm1(loop_counts):
 
 def test_no_insertion_and_no_repulsion_leave_no_geometry(layer, loop_counts):
     full, off = loop_counts["full"], loop_counts["no_geometry"]
-    # neighbour list: argsort of cell ids (sort); Voronoi candidates: top_k; list
-    # rebuild/retry: cond; new link angle: atan2
-    for prim in ("sort", "top_k", "cond", "atan2"):
+    # neighbour list: argsort of cell ids (sort); Voronoi candidates: the Qhull rebuild
+    # (pure_callback) of the kinetic triangulation, or top_k in the certified search;
+    # list rebuild/retry: cond; new link angle: atan2
+    cert = loop_counts["full_certified"]
+    for prim in ("sort", "pure_callback", "cond", "atan2"):
         assert full[prim] > 0, prim
         assert off[prim] == 0, prim
-    assert sum(off.values()) < 0.3 * sum(full.values())
+    assert cert["top_k"] > 0 and full["top_k"] == 0 and cert["pure_callback"] == 0
+    assert sum(off.values()) < 0.6 * sum(full.values())
+    assert sum(off.values()) < 0.3 * sum(cert.values())
     # nor in the set-up: no grid, no neighbour list in the carry
     state, params = layer
     mech = M(insertion=False, repulsion=False)
@@ -359,7 +368,7 @@ def test_no_insertion_and_no_repulsion_leave_no_geometry(layer, loop_counts):
 
 def test_insertion_off_keeps_only_the_soft_core_neighbour_list(loop_counts):
     c, full = loop_counts["no_insertion"], loop_counts["full"]
-    assert c["top_k"] == 0  # no Voronoi candidates
+    assert c["top_k"] == 0 and c["pure_callback"] == 0  # no Voronoi candidates
     # the soft core still needs its neighbour list (argsort of cell ids, and one atan2
     # for the angular sectors); the new-link angles are gone
     assert c["sort"] > 0
@@ -402,9 +411,9 @@ def test_full_loop_reads_every_parameter_but_the_initial_condition_ones(loops):
 def test_leap_mode_pure_mechanics_has_no_event_sampling(layer):
     state, params = layer
     c = primitive_counts(loop_jaxpr(state, params, PURE, leap_tau=0.5))
-    assert c["random_bits"] == 0 and c["top_k"] == 0 and c["erf_inv"] == 0
+    assert c["random_bits"] == 0 and c["pure_callback"] == 0 and c["erf_inv"] == 0
     full = primitive_counts(loop_jaxpr(state, params, FULL, leap_tau=0.5))
-    assert full["random_bits"] > 0 and full["top_k"] > 0
+    assert full["random_bits"] > 0 and full["pure_callback"] > 0
 
 
 # ---------------------------------------------------------------------------------------

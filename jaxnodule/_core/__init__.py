@@ -20,10 +20,14 @@ from ._density import density_std as density_std
 from ._energy import Mechanisms as Mechanisms
 from ._energy import Pairs as Pairs
 from ._energy import bending_energy as bending_energy
+from ._energy import bending_local as bending_local
 from ._energy import energy_fn as energy_fn
 from ._energy import forces_and_torques as forces_and_torques
 from ._energy import hooke_energy as hooke_energy
+from ._energy import hooke_local as hooke_local
+from ._energy import link_energy as link_energy
 from ._energy import link_tension as link_tension
+from ._energy import link_trig as link_trig
 from ._energy import pack as pack
 from ._energy import repulsion_energy as repulsion_energy
 from ._energy import substrate_energy as substrate_energy
@@ -31,6 +35,10 @@ from ._energy import unpack as unpack
 from ._equilibrium import TangentSolve as TangentSolve
 from ._equilibrium import equilibrate as equilibrate
 from ._equilibrium import solve_equilibrium as solve_equilibrium
+from ._hessian import HessianBlocks as HessianBlocks
+from ._hessian import assembled_hessian as assembled_hessian
+from ._hessian import hessian_blocks as hessian_blocks
+from ._hessian import hessian_matvec as hessian_matvec
 from ._init import RSA_JAMMING_COVERAGE as RSA_JAMMING_COVERAGE
 from ._init import PackingError as PackingError
 from ._init import boundary_mask as boundary_mask

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from .._errors import RESULTS
-from .._geometry import NeighborList
+from .._geometry import NeighborList, Triangulation
 from ._config import SimConfig
 from ._density import density_std
 from ._state import State
@@ -97,8 +97,16 @@ class Status(NamedTuple):
 
 
 class Carry(NamedTuple):
+    """The loop state: the model's :class:`State` plus what the loop keeps between steps.
+
+    ``nbrs`` is the witness list (soft core, and the certified insertion geometry);
+    ``tri`` the kinetic Delaunay triangulation (``SimConfig.geometry == "kinetic"`` with
+    insertion on). Both are ``None`` where a scene does not need them.
+    """
+
     state: State
     nbrs: NeighborList | None
+    tri: Triangulation | None
     tension: jax.Array
     residual: jax.Array
     counters: Counters

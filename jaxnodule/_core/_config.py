@@ -40,6 +40,15 @@ class SimConfig(NamedTuple):
             1.6 per particle in the nodules at 8 h); the list is rebuilt, and the solve
             continued, if a particle moved more than 0.15 d0 during it. Overflow stops
             the run with a flag.
+        geometry: how the insertion candidates (Voronoi neighbours) are found each step.
+            ``"kinetic"`` (default): a Delaunay triangulation kept in the loop state and
+            repaired by Lawson edge flips after each step, rebuilt by Qhull when a
+            triangle inverts or the hull turns reflex (:mod:`jaxnodule._geometry._kinetic`).
+            ``"certified"``: the witness-list search with its exact completion, recomputed
+            every step (:func:`jaxnodule.voronoi_candidates`); slower, kept as the
+            independent check. Both give the same candidate set; their order differs, so
+            a seed gives a different (equally distributed) trajectory in each.
+        max_flips: flips per step before the kinetic repair gives up and rebuilds.
     """
 
     box: float = 20.0
@@ -54,6 +63,8 @@ class SimConfig(NamedTuple):
     skin: float = 0.2
     leap_tau: float = 0.0
     pair_capacity: int = 4
+    geometry: str = "kinetic"
+    max_flips: int = 256
 
 
 def n_frames_for(t_end: float, save_every: float) -> int:

@@ -64,7 +64,12 @@ def _safe_separation(r: jax.Array, i: jax.Array, j: jax.Array, mask: jax.Array):
     that neither the value nor the gradient of |r_j − r_i| is ever 0/0 (``safe_mask``
     pattern: substitute before the singular op, not after).
     """
-    dvec = r[j] - r[i]
+    return _separation_local(r[i], r[j], mask)
+
+
+def _separation_local(ri: jax.Array, rj: jax.Array, mask: jax.Array):
+    """:func:`_safe_separation` on gathered end positions ri, rj (L, 2)."""
+    dvec = rj - ri
     d2 = jnp.sum(dvec**2, axis=-1)
     ok = mask & (d2 > 1e-30)
     dvec = jnp.where(ok[:, None], dvec, jnp.array([1.0, 0.0], dvec.dtype))
@@ -72,28 +77,95 @@ def _safe_separation(r: jax.Array, i: jax.Array, j: jax.Array, mask: jax.Array):
     return dvec, d, ok
 
 
+def hooke_local(xi: jax.Array, xj: jax.Array, links: Links, k) -> jax.Array:
+    """(M,) Hooke energy k (|r_j − r_i| − ℓ_l)²/2 of each slot from its ends' dofs (M, 3).
+
+    The per-link form of :func:`hooke_energy`: each entry depends on its own row of
+    ``xi`` and ``xj`` only, which is what the assembled Hessian
+    (:mod:`jaxnodule._core._hessian`) relies on.
+    """
+    _, d, ok = _separation_local(xi[:, :2], xj[:, :2], links.active)
+    return 0.5 * k * jnp.where(ok, (d - links.ell) ** 2, 0.0)
+
+
 def hooke_energy(x: jax.Array, links: Links, k) -> jax.Array:
     """Σ_l k (|r_j − r_i| − ℓ_l)² / 2 over active links (eq. Hook); F0·d0."""
-    r, _ = unpack(x)
-    _, d, ok = _safe_separation(r, links.i, links.j, links.active)
-    return 0.5 * k * jnp.sum(jnp.where(ok, (d - links.ell) ** 2, 0.0))
+    return link_energy(x, links, k, None)
 
 
-def bending_energy(x: jax.Array, links: Links, g) -> jax.Array:
+def link_energy(x: jax.Array, links: Links, k, g, trig=None, hooke: bool = True) -> jax.Array:
+    """Hooke (unless ``hooke=False``) plus, if ``g`` is not None, bending energy; F0·d0.
+
+    The same sums as :func:`hooke_local` and :func:`bending_local`, arranged for speed:
+    the particles' rows (x, y, φ, and cos φ, sin φ for bending) are gathered by *one*
+    index array, both ends at once, so that the gradient scatters them back in one
+    scatter-add (XLA:CPU scatters element by element; with separate gathers per term and
+    end the gradient's scatters cost more than its arithmetic). The slots' directions
+    ``trig`` (:func:`link_trig`) are computed by the caller once per solve.
+    """
+    m = links.i.shape[0]
+    cols = [x]
+    if g is not None:
+        cols += [jnp.cos(x[:, 2:3]), jnp.sin(x[:, 2:3])]
+    z = jnp.concatenate(cols, axis=1)[jnp.concatenate([links.i, links.j])]
+    zi, zj = z[:m], z[m:]
+    dvec, d, ok = _separation_local(zi[:, :2], zj[:, :2], links.active)
+    e = 0.5 * k * (d - links.ell) ** 2 if hooke else jnp.zeros_like(d)
+    if g is not None:
+        u = dvec / d[:, None]
+        ci, si, cj, sj = link_trig(links) if trig is None else trig
+        # t = (cos θ, sin θ) rotated by φ: (cos(φ + θ), sin(φ + θ))
+        cos_i = (zi[:, 3] * ci - zi[:, 4] * si) * u[:, 0] + (zi[:, 4] * ci + zi[:, 3] * si) * u[
+            :, 1
+        ]
+        cos_j = (zj[:, 3] * cj - zj[:, 4] * sj) * u[:, 0] + (zj[:, 4] * cj + zj[:, 3] * sj) * u[
+            :, 1
+        ]
+        e = e + g * (2.0 - cos_i + cos_j)
+    return jnp.sum(jnp.where(ok, e, 0.0))
+
+
+def bending_local(xi: jax.Array, xj: jax.Array, links: Links, g) -> jax.Array:
+    """(M,) bending energy g [(1 − t_{i,l}·u_ij) + (1 − t_{j,l}·u_ji)] of each slot.
+
+    The per-link form of :func:`bending_energy` (see :func:`hooke_local`).
+    """
+    dvec, d, ok = _separation_local(xi[:, :2], xj[:, :2], links.active)
+    u = dvec / d[:, None]
+    ai = xi[:, 2] + links.theta_i
+    aj = xj[:, 2] + links.theta_j
+    cos_i = jnp.cos(ai) * u[:, 0] + jnp.sin(ai) * u[:, 1]
+    cos_j = -(jnp.cos(aj) * u[:, 0] + jnp.sin(aj) * u[:, 1])
+    return g * jnp.where(ok, 2.0 - cos_i - cos_j, 0.0)
+
+
+def link_trig(links: Links) -> tuple[jax.Array, ...]:
+    """(cos θ_i, sin θ_i, cos θ_j, sin θ_j), each (M,): the slots' preferred directions.
+
+    Constant during an equilibrium solve; :func:`jaxnodule.equilibrate` computes them once
+    and passes them to the energy (``link_trig=``), because float64 sin and cos dominate
+    the bending term's cost (measured: a bending gradient costs 148 µs with them and 34 µs
+    without, N = 400, 950 links, XLA:CPU).
+    """
+    return (
+        jnp.cos(links.theta_i),
+        jnp.sin(links.theta_i),
+        jnp.cos(links.theta_j),
+        jnp.sin(links.theta_j),
+    )
+
+
+def bending_energy(x: jax.Array, links: Links, g, trig=None) -> jax.Array:
     """Σ_l g [(1 − t_{i,l}·u_ij) + (1 − t_{j,l}·u_ji)] over active links; F0·d0.
 
     −∂/∂φ_i of g(1 − t_{i,l}·u_ij) is g (t_{i,l} × u_ij), the torque of eq. (Mbend). The
     same term depends on r_i and r_j through u_ij, which yields the shear forces that the
     torque balance of each link requires.
+
+    Args:
+        trig: optional :func:`link_trig` of ``links`` (computed here if not given).
     """
-    r, phi = unpack(x)
-    dvec, d, ok = _safe_separation(r, links.i, links.j, links.active)
-    u = dvec / d[:, None]
-    ai = phi[links.i] + links.theta_i
-    aj = phi[links.j] + links.theta_j
-    cos_i = jnp.cos(ai) * u[:, 0] + jnp.sin(ai) * u[:, 1]
-    cos_j = -(jnp.cos(aj) * u[:, 0] + jnp.sin(aj) * u[:, 1])
-    return g * jnp.sum(jnp.where(ok, 2.0 - cos_i - cos_j, 0.0))
+    return link_energy(x, links, None, g, trig, hooke=False)
 
 
 def substrate_energy(x: jax.Array, particles: Particles, k0, g0) -> jax.Array:
@@ -111,6 +183,19 @@ class Pairs(NamedTuple):
     j: jax.Array
 
 
+def pair_ends(pairs: Pairs, n: int):
+    """(i, j, valid) of a :class:`Pairs` list, padding entries pointed at particle 0."""
+    valid = (pairs.i < n) & (pairs.j < n) & (pairs.i != pairs.j)
+    return jnp.where(valid, pairs.i, 0), jnp.where(valid, pairs.j, 0), valid
+
+
+def repulsion_local(ri: jax.Array, rj: jax.Array, valid: jax.Array, k_rep, d_core):
+    """(P,) soft-core energy k_rep (d_core − d)²/2 of each pair from its ends (P, 2)."""
+    _, d, ok = _separation_local(ri, rj, valid)
+    overlap = jnp.where(ok, jnp.maximum(d_core - d, 0.0), 0.0)
+    return 0.5 * k_rep * overlap**2
+
+
 def repulsion_energy(x: jax.Array, neighbors, k_rep, d_core) -> jax.Array:
     """Soft-core volume exclusion Σ_{pairs, d < d_core} k_rep (d_core − d)²/2; F0·d0.
 
@@ -125,12 +210,8 @@ def repulsion_energy(x: jax.Array, neighbors, k_rep, d_core) -> jax.Array:
     """
     r, _ = unpack(x)
     if isinstance(neighbors, Pairs):
-        n = r.shape[0]
-        i, j = neighbors.i, neighbors.j
-        valid = (i < n) & (j < n) & (i != j)
-        _, d, ok = _safe_separation(r, jnp.where(valid, i, 0), jnp.where(valid, j, 0), valid)
-        overlap = jnp.where(ok, jnp.maximum(d_core - d, 0.0), 0.0)
-        return 0.5 * k_rep * jnp.sum(overlap**2)
+        i, j, valid = pair_ends(neighbors, r.shape[0])
+        return jnp.sum(repulsion_local(r[i], r[j], valid, k_rep, d_core))
     n, kk = neighbors.shape
     i = jnp.repeat(jnp.arange(n), kk)
     j = neighbors.reshape(-1)
@@ -145,10 +226,11 @@ def energy_fn(mechanisms: Mechanisms = Mechanisms()):
     """Compose the system energy for the given (static) mechanisms.
 
     Returns:
-        ``energy(x, particles, links, params, neighbors=None) -> scalar`` in F0·d0, where
-        ``x`` is (N, 3), ``particles`` supplies anchors, ``links`` the link slots and
-        ``neighbors`` an (N, K) neighbour list for the soft core (required when
-        ``mechanisms.repulsion`` is on).
+        ``energy(x, particles, links, params, neighbors=None, trig=None) -> scalar`` in
+        F0·d0, where ``x`` is (N, 3), ``particles`` supplies anchors, ``links`` the link
+        slots, ``neighbors`` an (N, K) neighbour list or :class:`Pairs` for the soft core
+        (required when ``mechanisms.repulsion`` is on) and ``trig`` optionally the slots'
+        :func:`link_trig` (a cache; the value does not depend on it).
     """
 
     def energy(
@@ -157,10 +239,9 @@ def energy_fn(mechanisms: Mechanisms = Mechanisms()):
         links: Links,
         params: Params,
         neighbors: jax.Array | None = None,
+        trig=None,
     ) -> jax.Array:
-        e = hooke_energy(x, links, params.k)
-        if mechanisms.bending:
-            e = e + bending_energy(x, links, params.g)
+        e = link_energy(x, links, params.k, params.g if mechanisms.bending else None, trig)
         if mechanisms.substrate:
             e = e + substrate_energy(x, particles, params.k0, params.g0)
         if mechanisms.repulsion:

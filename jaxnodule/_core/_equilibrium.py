@@ -19,7 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.sparse.linalg import cg
 
-from ._energy import Mechanisms, energy_fn, pack, unpack
+from ._energy import Mechanisms, Pairs, energy_fn, link_trig, pack, unpack
+from ._hessian import assembled_hessian
 from ._minimise import NewtonCG, SolverInfo
 from ._params import Params
 from ._precondition import diagonal_estimate
@@ -57,21 +58,34 @@ def _root_fn(energy, free, x_hold, args, z):
     return jax.grad(fun_free)(z) + (1 - mask) * (z - x_hold)
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3))
-def _equilibrium_core(energy, diag, solver, tangent, x0, free, args):
+def _restricted_hessian(hess, free, x_hold, args):
+    """The assembled Hessian of the restricted energy: P H P, at mask·y + (1 − mask)·x_hold."""
+    mask = free[:, None].astype(x_hold.dtype)
+
+    def hess_free(y):
+        mv = hess(mask * y + (1 - mask) * x_hold, *args)
+        return lambda v: mask * mv(mask * v)
+
+    return hess_free
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3, 4))
+def _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, args):
     fun_free, mask = _restricted(energy, free, x0, args)
-    diag_free = None
+    diag_free = hess_free = None
     if diag is not None:
         diag_free, _ = _restricted(diag, free, x0, args)
-    y, info = solver.minimise(fun_free, x0, diag_free)
+    if hess is not None:
+        hess_free = _restricted_hessian(hess, free, x0, args)
+    y, info = solver.minimise(fun_free, x0, diag_free, hess_free)
     return mask * y + (1 - mask) * x0, info
 
 
 @_equilibrium_core.defjvp
-def _equilibrium_core_jvp(energy, diag, solver, tangent, primals, tangents):
+def _equilibrium_core_jvp(energy, diag, hess, solver, tangent, primals, tangents):
     x0, free, args = primals
     dx0, _, dargs = tangents
-    y, info = _equilibrium_core(energy, diag, solver, tangent, x0, free, args)
+    y, info = _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, args)
     # Implicit function theorem: (∂F/∂z) dy = −(∂F/∂x0 dx0 + ∂F/∂args dargs).
     _, rhs = jax.jvp(lambda xh, a: _root_fn(energy, free, xh, a, y), (x0, args), (dx0, dargs))
 
@@ -110,6 +124,7 @@ def solve_equilibrium(
     solver=NewtonCG(),
     tangent: TangentSolve = TangentSolve(),
     diag=None,
+    hess=None,
 ) -> tuple[jax.Array, SolverInfo]:
     """Minimise ``energy(x, *args)`` over the free rows of ``x``, holding the others.
 
@@ -129,12 +144,25 @@ def solve_equilibrium(
         diag: optional ``diag(x, *args) -> (N, 3)``, a positive estimate of the Hessian
             diagonal (e.g. :func:`jaxnodule.diagonal_estimate`), used by a preconditioned
             solver; static, like ``energy``.
+        hess: optional ``hess(x, *args) -> (v -> H v)``, the assembled Hessian
+            (:func:`jaxnodule.internal.assembled_hessian`), used by :class:`NewtonCG`
+            with ``hessian="assembled"``; static. The tangent solve of implicit
+            differentiation keeps autodiff products.
 
     Returns:
         (x, info): the equilibrium (N, 3) and :class:`SolverInfo`. Non-convergence is
         reported by ``info.converged``; callers decide whether to stop.
     """
-    return _equilibrium_core(energy, diag, solver, tangent, x0, free, tuple(args))
+    return _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, tuple(args))
+
+
+def _assembled_for(mechanisms: Mechanisms, solver, neighbors):
+    """The assembled Hessian where the solver wants it and the pair list allows it."""
+    if getattr(solver, "hessian", None) != "assembled":
+        return None
+    if mechanisms.repulsion and not isinstance(neighbors, Pairs):
+        return None  # an (N, K) list: fall back to autodiff products
+    return assembled_hessian(mechanisms)
 
 
 def equilibrate(
@@ -176,9 +204,11 @@ def equilibrate(
         energy,
         pack(particles.r, particles.phi),
         free,
-        (particles, links, params, neighbors),
+        # the slots' directions once per solve, not per energy evaluation
+        (particles, links, params, neighbors, link_trig(links) if mechanisms.bending else None),
         solver,
         diag=diagonal_estimate(mechanisms) if getattr(solver, "precondition", False) else None,
+        hess=_assembled_for(mechanisms, solver, neighbors),
     )
     r, phi = unpack(x)
     return particles._replace(r=r, phi=phi), info

@@ -62,7 +62,7 @@ from ._rules import (
     waiting_time,
 )
 from ._state import Links, State
-from ._step_geometry import _build, make_grid, step_geometry
+from ._step_geometry import _build, initial_triangulation, make_grid, step_geometry
 from ._step_solve import _equilibrate
 
 
@@ -77,6 +77,7 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     nbrs = _build(state.particles.r, config, grid) if grid else None
     particles, info, pair_bad = _equilibrate(state, params, config, nbrs)
     state = state._replace(particles=particles)
+    tri = initial_triangulation(particles.r, config)
     x = pack(particles.r, particles.phi)
     zero = jnp.zeros((), jnp.int32)
     err = (
@@ -85,6 +86,7 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     return Carry(
         state=state,
         nbrs=nbrs,
+        tri=tri,
         tension=link_tension(x, state.links, params.k),
         residual=info.residual,
         counters=Counters(
@@ -144,9 +146,12 @@ def run_frames(
 
         need_geom = mech.insertion or mech.repulsion
         if need_geom:
-            nbrs, cand, geom_bad, uncertain = step_geometry(st, carry.nbrs, params, config, grid)
+            nbrs, tri, cand, geom_bad, uncertain = step_geometry(
+                st, carry.nbrs, carry.tri, params, config, grid
+            )
         else:
-            nbrs, cand, geom_bad, uncertain = None, None, jnp.array(False), jnp.array(False)
+            nbrs, tri, cand = None, None, None
+            geom_bad, uncertain = jnp.array(False), jnp.array(False)
         logs = []
         zero_rate = jnp.zeros((), r.dtype)
         r_rem, r_ins = zero_rate, zero_rate
@@ -275,7 +280,7 @@ def run_frames(
         )
         st = st._replace(overflow=st.overflow | overflow)
         ok = err == 0
-        new_carry = Carry(st, nbrs, tension, info.residual, counters, carry.status)
+        new_carry = Carry(st, nbrs, tri, tension, info.residual, counters, carry.status)
         # on failure keep the last good state, so that the report and any saved output
         # describe a valid configuration
         new_carry = jax.tree_util.tree_map(

@@ -9,12 +9,13 @@ assumed (``benchmarks/bench_equilibrium.py``):
 * :class:`FIRE` — the fast inertial relaxation engine (Bitzek et al. 2006).
 * :class:`LBFGS` — ``optax.lbfgs`` with its zoom line search.
 
-Each has ``init(fun, x0) -> state`` and ``step(fun, state, diag=None) -> state`` plus
-``minimise(fun, x0, diag=None) -> (x, SolverInfo)`` that runs the steps in a
-``lax.while_loop`` until the largest gradient component (force or torque) is at most
-``tol``. ``diag(x) -> (N, 3)``, a positive estimate of the Hessian diagonal, is used by
-:class:`NewtonCG` with ``precondition=True`` (Jacobi-preconditioned CG) and ignored
-otherwise.
+Each has ``init(fun, x0) -> state`` and ``step(fun, state, diag=None, hess=None) -> state``
+plus ``minimise(fun, x0, diag=None, hess=None) -> (x, SolverInfo)`` that runs the steps
+in a ``lax.while_loop`` until the largest gradient component (force or torque) is at
+most ``tol``. ``diag(x) -> (N, 3)``, a positive estimate of the Hessian diagonal, is used
+by :class:`NewtonCG` with ``precondition=True`` (Jacobi-preconditioned CG);
+``hess(x) -> (v -> H v)``, the assembled Hessian (:mod:`._hessian`), by :class:`NewtonCG`
+with ``hessian="assembled"``. Both are ignored otherwise.
 """
 
 from __future__ import annotations
@@ -122,6 +123,12 @@ class NewtonCG(NamedTuple):
             estimate (``diag``; :func:`jaxnodule.equilibrate` supplies
             ``diagonal_estimate``). Changes the CG path, not the result or the
             convergence test; measured in ``benchmarks/bench_equilibrium.py``.
+        hessian: ``"assembled"`` (default): CG multiplies by the Hessian assembled from
+            per-link blocks once per Newton step (the caller's ``hess``;
+            :func:`jaxnodule.equilibrate` supplies it), about ten times cheaper per
+            product than ``"autodiff"``, a forward-over-reverse product through the whole
+            energy. Same matrix to rounding (``tests/test_hessian.py``), so the same
+            steps; measured in ``benchmarks/profile_exact_step.py``.
     """
 
     tol: float = 1e-8
@@ -130,14 +137,22 @@ class NewtonCG(NamedTuple):
     forcing: float = 0.01
     max_backtracks: int = 30
     precondition: bool = True
+    hessian: str = "assembled"
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)
         return _NewtonState(x0, f, g, jnp.array(0), jnp.array(1))
 
-    def step(self, fun, s: _NewtonState, diag=None) -> _NewtonState:
-        grad = jax.grad(fun)
-        _, hvp = jax.linearize(grad, s.x)
+    def step(self, fun, s: _NewtonState, diag=None, hess=None) -> _NewtonState:
+        if self.hessian not in ("assembled", "autodiff"):
+            raise ValueError(
+                f"NewtonCG(hessian={self.hessian!r}) is not known: use 'assembled' "
+                "(default) or 'autodiff'"
+            )
+        if self.hessian == "assembled" and hess is not None:
+            hvp = hess(s.x)
+        else:
+            _, hvp = jax.linearize(jax.grad(fun), s.x)
         gnorm = jnp.sqrt(_dot(s.g, s.g))
         eta = jnp.minimum(self.forcing, jnp.sqrt(gnorm))
         psolve = None
@@ -171,8 +186,8 @@ class NewtonCG(NamedTuple):
     def residual(self, s: _NewtonState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0, diag=None):
-        return _run(self, fun, x0, diag)
+    def minimise(self, fun, x0, diag=None, hess=None):
+        return _run(self, fun, x0, diag, hess)
 
 
 class _FireState(NamedTuple):
@@ -220,7 +235,7 @@ class FIRE(NamedTuple):
             jnp.array(1),
         )
 
-    def step(self, fun, s: _FireState, diag=None) -> _FireState:
+    def step(self, fun, s: _FireState, diag=None, hess=None) -> _FireState:
         force = -s.g
         power = _dot(force, s.v)
         fnorm = jnp.sqrt(_dot(force, force))
@@ -243,7 +258,7 @@ class FIRE(NamedTuple):
     def residual(self, s: _FireState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0, diag=None):
+    def minimise(self, fun, x0, diag=None, hess=None):
         return _run(self, fun, x0)
 
 
@@ -276,7 +291,7 @@ class LBFGS(NamedTuple):
         g = jax.grad(fun)(x0)
         return _LbfgsState(x0, opt_state, g, jnp.array(0), jnp.array(1))
 
-    def step(self, fun, s: _LbfgsState, diag=None) -> _LbfgsState:
+    def step(self, fun, s: _LbfgsState, diag=None, hess=None) -> _LbfgsState:
         opt = self._opt()
         value_and_grad = optax.value_and_grad_from_state(fun)
         value, g = value_and_grad(s.x, state=s.opt)
@@ -289,11 +304,11 @@ class LBFGS(NamedTuple):
     def residual(self, s: _LbfgsState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0, diag=None):
+    def minimise(self, fun, x0, diag=None, hess=None):
         return _run(self, fun, x0)
 
 
-def _run(solver, fun, x0, diag=None):
+def _run(solver, fun, x0, diag=None, hess=None):
     """Drive ``solver.step`` in a while loop until the residual is ≤ tol or max_iter."""
     s0 = solver.init(fun, x0)
 
@@ -301,7 +316,7 @@ def _run(solver, fun, x0, diag=None):
         res = solver.residual(s)
         return (res > solver.tol) & (s.it < solver.max_iter) & jnp.isfinite(res)
 
-    s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s, diag), s0)
+    s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s, diag, hess), s0)
     res = solver.residual(s)
     info = SolverInfo(
         iterations=jnp.asarray(s.it),

@@ -47,7 +47,9 @@ def diagonal_estimate(mechanisms: Mechanisms = Mechanisms()):
         links: Links,
         params: Params,
         neighbors=None,
+        trig=None,
     ) -> jax.Array:
+        del trig  # the energy's cache of slot directions; no stiffness depends on it
         n = x.shape[0]
         dt = x.dtype
         w = links.active.astype(dt)

@@ -1,7 +1,15 @@
 """Per-step geometry of the loop: the witness list and the insertion candidates.
 
-The certified witness-list pairs (:mod:`jaxnodule._geometry`) are completed exactly by
-:func:`~jaxnodule.voronoi_candidates`; linked pairs are removed by a sorted-key lookup.
+Two ways to find the insertion candidates (``SimConfig.geometry``):
+
+* ``"kinetic"`` (default): the Delaunay triangulation carried in the loop state is
+  repaired by edge flips (:func:`~jaxnodule.internal.repair_triangulation`); its edges
+  closer than d_max are the candidates. O(N) per step.
+* ``"certified"``: the certified witness-list pairs (:mod:`jaxnodule._geometry`) are
+  completed exactly by :func:`~jaxnodule.voronoi_candidates`, every step.
+
+Either way linked pairs are removed by a sorted-key lookup. The witness list itself is
+still kept for the soft core's pair list (``_step_solve``) when repulsion is on.
 """
 
 from __future__ import annotations
@@ -11,10 +19,41 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .._geometry import CellGrid, NeighborList, cell_grid, neighbor_list, voronoi_candidates
+from .._geometry import (
+    CellGrid,
+    NeighborList,
+    Triangulation,
+    cell_grid,
+    delaunay_triangulation,
+    neighbor_list,
+    repair_triangulation,
+    triangulation_edges,
+    voronoi_candidates,
+)
 from ._config import SimConfig
 from ._params import Params
 from ._state import Links, State
+
+
+def uses_kinetic(config: SimConfig) -> bool:
+    """Whether the run keeps a triangulation (kinetic geometry with insertion on)."""
+    if config.geometry not in ("kinetic", "certified"):
+        raise ValueError(
+            f"SimConfig.geometry={config.geometry!r} is not known: use 'kinetic' (the "
+            "default, a maintained Delaunay triangulation) or 'certified'"
+        )
+    return config.mechanisms.insertion and config.geometry == "kinetic"
+
+
+def uses_witness_list(config: SimConfig) -> bool:
+    """Whether the run keeps a witness list (soft core, or certified insertion geometry)."""
+    m = config.mechanisms
+    return m.repulsion or (m.insertion and not uses_kinetic(config))
+
+
+def initial_triangulation(r, config: SimConfig) -> Triangulation | None:
+    """The run's first triangulation (``None`` unless :func:`uses_kinetic`)."""
+    return delaunay_triangulation(r) if uses_kinetic(config) else None
 
 
 def make_grid(config: SimConfig) -> CellGrid | None:
@@ -24,8 +63,7 @@ def make_grid(config: SimConfig) -> CellGrid | None:
     raises ``out_of_grid``), which certifies the empty circles of hull edges; margin cells
     that are never inside a particle's 3x3 block would be unseen space instead.
     """
-    m = config.mechanisms
-    if not (m.insertion or m.repulsion):
+    if not uses_witness_list(config):
         return None
     lo, hi = -0.5, config.box + 0.5
     return cell_grid((lo, lo), (hi, hi), config.grid_cell, config.cell_capacity)
@@ -48,23 +86,45 @@ class Candidates(NamedTuple):
     ok: jax.Array
 
 
-def step_geometry(state: State, nbrs: NeighborList, params: Params, config: SimConfig, grid):
+def step_geometry(
+    state: State,
+    nbrs: NeighborList | None,
+    tri: Triangulation | None,
+    params: Params,
+    config: SimConfig,
+    grid,
+):
     """Witness list (reused while valid) and insertion candidates at current positions.
 
-    The certified witness-list pairs are completed by :func:`voronoi_candidates`, which
-    settles uncertified rows and pairs against all particles; if even that cannot resolve
-    the step with a stale list, the list is rebuilt and the step recomputed.
+    Kinetic geometry repairs ``tri`` by flips (or rebuilds it by Qhull) and takes its
+    edges. Certified geometry completes the witness-list pairs by
+    :func:`voronoi_candidates`, which settles uncertified rows and pairs against all
+    particles; if even that cannot resolve the step with a stale list, the list is
+    rebuilt and the step recomputed.
 
     Returns:
-        (nbrs, cand, bad, uncertain): the list, :class:`Candidates` (None without
-        insertion), a capacity-problem flag and an unresolved-geometry flag.
+        (nbrs, tri, cand, bad, uncertain): the list and triangulation (each ``None``
+        where not used), :class:`Candidates` (None without insertion), a geometry-problem
+        flag (capacity, or a triangulation that could not be built) and an
+        unresolved-geometry flag (co-circular candidates, duplicate particles).
     """
     r = state.particles.r
     n = r.shape[0]
-    disp = jnp.max(jnp.abs(r - nbrs.reference))
-    nbrs = jax.lax.cond(disp > config.skin, lambda: _build(r, config, grid), lambda: nbrs)
+    bad = jnp.array(False)
+    if nbrs is not None:
+        disp = jnp.max(jnp.abs(r - nbrs.reference))
+        nbrs = jax.lax.cond(disp > config.skin, lambda: _build(r, config, grid), lambda: nbrs)
+        bad = nbrs.cell_overflow | nbrs.out_of_grid
     if not config.mechanisms.insertion:
-        return nbrs, None, nbrs.cell_overflow | nbrs.out_of_grid, jnp.array(False)
+        return nbrs, tri, None, bad, jnp.array(False)
+    if uses_kinetic(config):
+        tri, ch = repair_triangulation(r, tri, config.max_flips)
+        ij, own = triangulation_edges(tri)
+        dij = jnp.sqrt(jnp.sum((r[ij[:, 1]] - r[ij[:, 0]]) ** 2, axis=-1))
+        valid = own & (dij < params.d_max)
+        ok = valid & ~_linked(ij[:, 0], ij[:, 1], state.links, n)
+        uncertain = jnp.any(ch.near.reshape(-1) & valid) | (tri.status != 0)
+        return nbrs, tri, Candidates(ij, ok), bad | ~ch.valid, uncertain
 
     def pairs(nb):
         # Dense nodules leave many rows with > per_sector neighbours per sector (measured:
@@ -101,7 +161,7 @@ def step_geometry(state: State, nbrs: NeighborList, params: Params, config: SimC
     ok = valid & ~jnp.concatenate([linked_w, linked_x])
     ij = jnp.minimum(ij, n - 1)  # padding rows are never ok
     bad = nbrs.cell_overflow | nbrs.out_of_grid
-    return nbrs, Candidates(ij, ok), bad, vc.unresolved
+    return nbrs, tri, Candidates(ij, ok), bad, vc.unresolved
 
 
 def _linked(a, b, links: Links, n: int):

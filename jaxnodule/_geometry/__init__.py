@@ -45,11 +45,17 @@ Pipeline (all shapes static):
    degeneracy can remain, and both are flagged. The simulation calls it per event;
    :func:`delaunay_pairs` uses it by default (:func:`certified_delaunay_pairs` is the
    certified test alone, with its flags).
+8. **Kinetic triangulation** (``_kinetic``): the simulation's default. A Delaunay
+   triangulation (Qhull through ``pure_callback``) is kept in the loop state and repaired
+   by Lawson flips after each step, in O(N) per step, because between events particles
+   move by a small fraction of d0. The certified search above stays as the
+   ``SimConfig(geometry="certified")`` path and as the independent check in the tests.
 
 Modules (imports run one way, top to bottom): ``_cells`` (cell grid and candidates),
 ``_witness`` (sector witness list, stale-list bounds), ``_predicates`` (the filtered edge
 predicate and its floating-point guarantees), ``_mask`` (certified edge test),
-``_complete`` (exact completion), ``_pairs`` (public compacted pair list, flag check).
+``_complete`` (exact completion), ``_kinetic`` (the maintained triangulation; independent
+of the others), ``_pairs`` (public compacted pair list, flag check).
 
 Units: positions and distances in the simulation length unit ``d0`` (cell size).
 """
@@ -58,6 +64,11 @@ from ._cells import CellGrid as CellGrid
 from ._cells import cell_grid as cell_grid
 from ._complete import VoronoiCandidates as VoronoiCandidates
 from ._complete import voronoi_candidates as voronoi_candidates
+from ._kinetic import Triangulation as Triangulation
+from ._kinetic import check_triangulation as check_triangulation
+from ._kinetic import delaunay_triangulation as delaunay_triangulation
+from ._kinetic import repair_triangulation as repair_triangulation
+from ._kinetic import triangulation_edges as triangulation_edges
 from ._mask import DelaunayMask as DelaunayMask
 from ._mask import delaunay_mask as delaunay_mask
 from ._pairs import DelaunayPairs as DelaunayPairs
