@@ -90,11 +90,13 @@ def hooke_local(xi: jax.Array, xj: jax.Array, links: Links, k) -> jax.Array:
 
 def hooke_energy(x: jax.Array, links: Links, k) -> jax.Array:
     """Σ_l k (|r_j − r_i| − ℓ_l)² / 2 over active links (eq. Hook); F0·d0."""
-    return link_energy(x, links, k, None)
+    return link_energy(x, links, k, None, bending=False)
 
 
-def link_energy(x: jax.Array, links: Links, k, g, trig=None, hooke: bool = True) -> jax.Array:
-    """Hooke (unless ``hooke=False``) plus, if ``g`` is not None, bending energy; F0·d0.
+def link_energy(
+    x: jax.Array, links: Links, k, g, trig=None, hooke: bool = True, bending: bool = True
+) -> jax.Array:
+    """Hooke (unless ``hooke=False``) plus bending (unless ``bending=False``); F0·d0.
 
     The same sums as :func:`hooke_local` and :func:`bending_local`, arranged for speed:
     the particles' rows (x, y, φ, and cos φ, sin φ for bending) are gathered by *one*
@@ -105,13 +107,13 @@ def link_energy(x: jax.Array, links: Links, k, g, trig=None, hooke: bool = True)
     """
     m = links.i.shape[0]
     cols = [x]
-    if g is not None:
+    if bending:
         cols += [jnp.cos(x[:, 2:3]), jnp.sin(x[:, 2:3])]
     z = jnp.concatenate(cols, axis=1)[jnp.concatenate([links.i, links.j])]
     zi, zj = z[:m], z[m:]
     dvec, d, ok = _separation_local(zi[:, :2], zj[:, :2], links.active)
     e = 0.5 * k * (d - links.ell) ** 2 if hooke else jnp.zeros_like(d)
-    if g is not None:
+    if bending:
         u = dvec / d[:, None]
         ci, si, cj, sj = link_trig(links) if trig is None else trig
         # t = (cos θ, sin θ) rotated by φ: (cos(φ + θ), sin(φ + θ))
@@ -241,7 +243,10 @@ def energy_fn(mechanisms: Mechanisms = Mechanisms()):
         neighbors: jax.Array | None = None,
         trig=None,
     ) -> jax.Array:
-        e = link_energy(x, links, params.k, params.g if mechanisms.bending else None, trig)
+        if mechanisms.bending:
+            e = link_energy(x, links, params.k, params.g, trig)
+        else:
+            e = link_energy(x, links, params.k, None, bending=False)
         if mechanisms.substrate:
             e = e + substrate_energy(x, particles, params.k0, params.g0)
         if mechanisms.repulsion:
