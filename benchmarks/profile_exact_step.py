@@ -12,6 +12,7 @@ is cached in ``--workdir``). On that state each part of a step is jitted alone a
 * the witness-list build itself, and Qhull through ``pure_callback``;
 * the equilibrium solve after one noise step (all rest lengths perturbed by
   sqrt(D Δt) ξ, Δt = 0.012, the mean waiting time there), with its evaluation count,
+  with autodiff Hessian products (the default) and with the assembled block Hessian,
   and one gradient and one Hessian-vector product;
 
 then exact mode runs ``--hours`` from that state with each geometry, one after the other
@@ -139,7 +140,10 @@ def main(argv=None):
         links=st.links._replace(ell=jnp.where(st.links.active, ell, st.links.ell))
     )
     nb = build(st.particles.r)
-    solve = jax.jit(lambda s, nb: _equilibrate(s, params, kin, nb))
+    asm = SimConfig(solver=jn.NewtonCG(hessian="assembled"))
+    solve = jax.jit(lambda s, nb: _equilibrate(s, params, asm, nb))
+    auto = SimConfig(solver=jn.NewtonCG(hessian="autodiff"))  # the default
+    solve_auto = jax.jit(lambda s, nb: _equilibrate(s, params, auto, nb))
     p_after, info, _ = solve(st_noise, nb)
     st_after = st_noise._replace(particles=p_after)
     move = float(jnp.max(jnp.linalg.norm(p_after.r - st.particles.r, axis=1)))
@@ -170,7 +174,8 @@ def main(argv=None):
         "geometry certified, stale list": lambda: geo_cert(st_after, nb_stale),
         "witness-list build": lambda: build(r1),
         "Qhull via pure_callback": lambda: delaunay_triangulation(r1),
-        "equilibrium solve": lambda: solve(st_noise, nb),
+        "equilibrium solve (assembled Hessian)": lambda: solve(st_noise, nb),
+        "equilibrium solve (autodiff Hessian)": lambda: solve_auto(st_noise, nb),
         "one gradient": lambda: grad(x, st.particles, st.links, params, pairs),
         "one Hessian-vector product": lambda: hvp(x, x),
     }
@@ -189,13 +194,17 @@ def main(argv=None):
         f"{ms['geometry certified, stale list'] / ms['geometry kinetic (whole step)']:.1f}x"
     )
     runs = {}
+    solve_ratio = (
+        ms["equilibrium solve (autodiff Hessian)"] / ms["equilibrium solve (assembled Hessian)"]
+    )
+    print(f"ratio autodiff / assembled solve: {solve_ratio:.2f}x")
     if args.hours > 0:
         print(f"\nexact mode, {args.hours} h from the late layer")
         print(
             f"{'geometry':12s} {'wall s':>7s} {'events':>7s} {'ms/event':>9s} {'ms/step':>8s} "
             f"{'evals/solve':>12s} {'uncertain':>10s}"
         )
-        for name, cfg in (("kinetic", kin), ("certified", cert)):
+        for name, cfg in (("kinetic", kin), ("kinetic, assembled", asm), ("certified", cert)):
             row = run_exact(st, params, cfg, args.hours)
             runs[name] = row
             print(

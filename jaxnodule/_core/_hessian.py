@@ -15,11 +15,13 @@ each term depends only on its own row of the gathered end dofs, one product with
 one-hot direction c (the same column c in every row) yields column c of every block at
 once. Six products give all link blocks, four all pair blocks.
 
-A product H v then costs two gathers, one batched 6 x 6 product and two scatter-adds,
-about a tenth of an autodiff Hessian-vector product through the whole energy
-(``benchmarks/profile_exact_step.py``). The equilibrium solve (:class:`NewtonCG` with
-``hessian="assembled"``) assembles once per Newton step and runs its conjugate
-gradients on these products.
+A product H v then costs two gathers, one batched 6 x 6 product and two scatter-adds:
+57 µs inside a loop on the 16 h layer (N = 400, 950 links) against ~90 µs for an autodiff
+product through the whole energy, while the assembly costs ~0.7 ms. The equilibrium solve
+(:class:`NewtonCG` with ``hessian="assembled"``) assembles once per Newton step and runs
+its conjugate gradients on these products; measured a wash against autodiff products
+(``benchmarks/profile_exact_step.py``), so it is an option, not the default. The blocks
+are the input a sparse factorisation reused over many events would need.
 """
 
 from __future__ import annotations

@@ -123,12 +123,16 @@ class NewtonCG(NamedTuple):
             estimate (``diag``; :func:`jaxnodule.equilibrate` supplies
             ``diagonal_estimate``). Changes the CG path, not the result or the
             convergence test; measured in ``benchmarks/bench_equilibrium.py``.
-        hessian: ``"assembled"`` (default): CG multiplies by the Hessian assembled from
-            per-link blocks once per Newton step (the caller's ``hess``;
-            :func:`jaxnodule.equilibrate` supplies it), about ten times cheaper per
-            product than ``"autodiff"``, a forward-over-reverse product through the whole
-            energy. Same matrix to rounding (``tests/test_hessian.py``), so the same
-            steps; measured in ``benchmarks/profile_exact_step.py``.
+        hessian: ``"autodiff"`` (default): CG multiplies by forward-over-reverse
+            products through the whole energy. ``"assembled"``: by the Hessian assembled
+            from per-link and per-pair blocks once per Newton step (the caller's
+            ``hess``; :func:`jaxnodule.equilibrate` supplies it). Same matrix to rounding
+            (``tests/test_hessian.py``), so the same steps. Measured on the 16 h layer
+            (``benchmarks/profile_exact_step.py``): a product costs 57 µs assembled
+            against ~90 µs autodiff inside a loop, but the assembly costs ~0.7 ms per
+            Newton step, so a solve is 0.93x as fast in isolation and 1.05x in a run:
+            a wash, hence not the default. The blocks are what a factorised
+            preconditioner reused over many events would be built from.
     """
 
     tol: float = 1e-8
@@ -137,7 +141,7 @@ class NewtonCG(NamedTuple):
     forcing: float = 0.01
     max_backtracks: int = 30
     precondition: bool = True
-    hessian: str = "assembled"
+    hessian: str = "autodiff"
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)
@@ -146,8 +150,8 @@ class NewtonCG(NamedTuple):
     def step(self, fun, s: _NewtonState, diag=None, hess=None) -> _NewtonState:
         if self.hessian not in ("assembled", "autodiff"):
             raise ValueError(
-                f"NewtonCG(hessian={self.hessian!r}) is not known: use 'assembled' "
-                "(default) or 'autodiff'"
+                f"NewtonCG(hessian={self.hessian!r}) is not known: use 'autodiff' "
+                "(default) or 'assembled'"
             )
         if self.hessian == "assembled" and hess is not None:
             hvp = hess(s.x)

@@ -20,7 +20,7 @@ def _baseline_module():
     """The NumPy/SciPy reference implementation, shipped in the package (needs scipy)."""
     try:
         from .._bench import _baseline_numpy
-    except ImportError as exc:  # scipy is a test/bench extra, not a core dependency
+    except ImportError as exc:  # scipy is a core dependency; guard broken installs anyway
         raise RuntimeError(
             f"the NumPy/SciPy baseline needs scipy ({exc}); install it with "
             "`pip install scipy` or run `jaxnodule bench --no-baseline`"
@@ -41,6 +41,14 @@ def build_parser():
         default=None,
         help="leap windows to time (time units; repeatable; default 0.2 and 0.5)",
     )
+    ap.add_argument(
+        "--exact-geometry",
+        action="append",
+        choices=("kinetic", "certified"),
+        default=None,
+        help="insertion geometries to time exact mode with (repeatable; default kinetic, "
+        "the simulation's default; certified is the witness-list search it replaced)",
+    )
     ap.add_argument("--no-baseline", action="store_true", help="skip the NumPy/SciPy run")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     return ap
@@ -59,10 +67,12 @@ def main(argv=None) -> int:
     p = Params()
     t_end = args.hours * PER_HOUR
     taus = args.leap_tau if args.leap_tau is not None else [0.2, 0.5]
+    geoms = args.exact_geometry or ["kinetic"]
     rows = []
     state = init_state(args.seed, args.n, args.box, p)
-    for tau in [0.0, *taus]:
-        cfg = SimConfig(box=args.box, leap_tau=tau)
+    variants = [(0.0, g) for g in geoms] + [(tau, "kinetic") for tau in taus]
+    for tau, geom in variants:
+        cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom)
         t0 = time.perf_counter()
         simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg)  # compiles init + the chunk loop
         compile_s = time.perf_counter() - t0
@@ -74,7 +84,8 @@ def main(argv=None) -> int:
         solves = int(c.solves)
         rows.append(
             {
-                "variant": "jax exact" if tau == 0 else f"jax leap {tau:g}",
+                "variant": ("jax exact" if tau == 0 else f"jax leap {tau:g}")
+                + ("" if geom == "kinetic" else f" ({geom})"),
                 "compile_s": compile_s,
                 "wall_s": wall,
                 "events": ev,
@@ -89,10 +100,11 @@ def main(argv=None) -> int:
     # one energy+gradient evaluation at the final state of the exact run (median of 50)
     st = tr.final.state
     e = energy_fn(SimConfig().mechanisms)
+    nbrs = tr.final.nbrs
     from .._core import PAIR_MARGIN, repulsion_pairs
 
     cap = SimConfig().pair_capacity * args.n
-    nb, _ = repulsion_pairs(st.particles.r, tr.final.nbrs.idx, p.d_core + 2 * PAIR_MARGIN, cap)
+    nb, _ = repulsion_pairs(st.particles.r, nbrs.idx, p.d_core + 2 * PAIR_MARGIN, cap)
     g = jax.jit(jax.grad(lambda x: e(x, st.particles, st.links, p, nb)))
     x = pack(st.particles.r, st.particles.phi)
     jax.block_until_ready(g(x))
