@@ -10,11 +10,12 @@ References, none of them the code under test:
 * the certified witness-list search (``SimConfig(geometry="certified")``), a separate
   implementation, for the simulation's insertion candidates on clustered layers.
 
-Mutants these tests were run against (each fails at least one test): the ``u'``
-neighbour row in the wrong order (a bug met while writing the flip; the Qhull fallback
-hid it from a plain edge-set comparison, so the rebuild count and the table check are
-asserted too), no flips at all (only rebuilds), the in-circle sign reversed, and the
-hull-convexity check dropped.
+Mutants run against these tests (``/tmp`` copy of the package, the tests below except
+the two slow ones), each failing at least one: the ``u'`` neighbour row in the wrong
+order (a bug met while writing the flip; the Qhull fallback hid it from a plain edge-set
+comparison, 103 rebuilds in 200 steps, so the rebuild count and the table check are
+asserted too), no flips at all (only rebuilds), the in-circle sign reversed, the
+hull-convexity check dropped, and the orientation check dropped.
 """
 
 from __future__ import annotations
@@ -125,13 +126,21 @@ def test_an_inverted_triangle_or_a_reflex_hull_is_rebuilt():
     t1, ch = repair(jnp.asarray(r1), t, 256)
     assert int(t1.rebuilds) == 2 and bool(ch.valid)
     assert_delaunay(r1, t1)
-    # a hull particle moves inwards: the hull turns reflex there
+    # a hull particle moves inwards just past the chord of its two hull neighbours: the
+    # hull turns reflex there, yet no triangle inverts (the flattest hull corner, so the
+    # move is tiny); only the hull-convexity check can see that a triangle is missing
     hull = ConvexHull(r).vertices
+    prev, nxt = np.roll(hull, 1), np.roll(hull, -1)
+    chord = r[nxt] - r[prev]
+    normal = np.stack([chord[:, 1], -chord[:, 0]], 1) / np.linalg.norm(chord, axis=1)[:, None]
+    depth = np.sum((r[hull] - r[prev]) * normal, axis=1)  # > 0: outside the chord (CCW hull)
+    k = int(np.argmin(np.where(depth > 1e-6, depth, np.inf)))
     r2 = r.copy()
-    centre = r.mean(0)
-    r2[hull[0]] += 0.3 * (centre - r2[hull[0]]) / np.linalg.norm(centre - r2[hull[0]])
+    r2[hull[k]] -= 1.05 * depth[k] * normal[k]
+    assert not bool(check_triangulation(jnp.asarray(r2), t).valid)
     t2, ch = repair(jnp.asarray(r2), t, 256)
     assert bool(ch.valid)
+    assert int(t2.rebuilds) == 2
     assert_delaunay(r2, t2)
 
 
