@@ -91,8 +91,10 @@ def run_exact(state, params, config, hours):
         wall_s=wall,
         events=events,
         ms_per_event=1e3 * wall / max(events, 1),
+        ms_per_step=1e3 * wall / max(solves, 1),
         evals_per_solve=int(b.solver_evaluations - a.solver_evaluations) / max(solves, 1),
         rebuilds=int(b.refreshes - a.refreshes),
+        uncertain=int(b.geometry_uncertain - a.geometry_uncertain),
     )
 
 

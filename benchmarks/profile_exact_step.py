@@ -36,6 +36,8 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
+from exact_late_layer import run_exact  # noqa: E402  (this folder, run as a script)
+
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
     PAIR_MARGIN,
@@ -45,7 +47,6 @@ from jaxnodule.internal import (  # noqa: E402
     _linked,
     delaunay_triangulation,
     energy_fn,
-    initial_carry,
     make_grid,
     pack,
     repair_triangulation,
@@ -79,40 +80,6 @@ def timed(parts: dict, repeats: int) -> dict:
             jax.block_until_ready(fn())
             times[k].append(time.perf_counter() - t0)
     return {k: 1e3 * statistics.median(v) for k, v in times.items()}
-
-
-def run_exact(state, params, config, hours):
-    """Exact mode for ``hours`` from ``state`` (after a compiling first frame)."""
-    frame0 = int(round(float(state.t)))
-    c0 = initial_carry(state, params, config)
-    tr = jn.simulate(
-        params,
-        t_end_h=(frame0 + 1) / jn.PER_HOUR,
-        config=config,
-        chunk_frames=1,
-        resume=(c0, frame0),
-    )
-    c1 = tr.final
-    t0 = time.perf_counter()
-    tr = jn.simulate(
-        params,
-        t_end_h=(frame0 + 1 + 6 * hours) / jn.PER_HOUR,
-        config=config,
-        chunk_frames=1,
-        resume=(c1, frame0 + 1),
-    )
-    wall = time.perf_counter() - t0
-    a, b = c1.counters, tr.final.counters
-    events = int(b.removals + b.insertions - a.removals - a.insertions)
-    solves = int(b.solves - a.solves)
-    return dict(
-        wall_s=wall,
-        events=events,
-        ms_per_event=1e3 * wall / max(events, 1),
-        ms_per_step=1e3 * wall / max(solves, 1),
-        evals_per_solve=int(b.solver_evaluations - a.solver_evaluations) / max(solves, 1),
-        uncertain=int(b.geometry_uncertain - a.geometry_uncertain),
-    )
 
 
 def main(argv=None):

@@ -353,8 +353,9 @@ def test_no_insertion_and_no_repulsion_leave_no_geometry(layer, loop_counts):
         assert full[prim] > 0, prim
         assert off[prim] == 0, prim
     assert cert["top_k"] > 0 and full["top_k"] == 0 and cert["pure_callback"] == 0
-    assert sum(off.values()) < 0.6 * sum(full.values())
-    assert sum(off.values()) < 0.3 * sum(cert.values())
+    # measured 0.31 of the kinetic loop's equations and 0.14 of the certified loop's
+    assert sum(off.values()) < 0.4 * sum(full.values())
+    assert sum(off.values()) < 0.2 * sum(cert.values())
     # nor in the set-up: no grid, no neighbour list in the carry
     state, params = layer
     mech = M(insertion=False, repulsion=False)

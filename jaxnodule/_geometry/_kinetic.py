@@ -282,9 +282,8 @@ def triangulation_edges(t: Triangulation):
     """Each edge of the triangulation once.
 
     Returns:
-        (ij, valid, near): (3T, 2) int32 pairs (i < j), their (3T,) mask, and (3T,) bool
-        for edges within the in-circle error bound (set by the caller from a
-        :class:`Check`; here all False).
+        (ij, valid): (3T, 2) int32 pairs (i < j) and their (3T,) mask; row 3t + k is
+        the edge opposite vertex k of triangle t, the layout of :class:`Check`'s fields.
     """
     v1, v2 = jnp.roll(t.tri, -1, axis=1), jnp.roll(t.tri, -2, axis=1)
     own = t.ok[:, None] & ((t.nbr < 0) | (jnp.arange(t.tri.shape[0])[:, None] < t.nbr))
