@@ -39,7 +39,14 @@ ROOT = Path(__file__).resolve().parents[1]
 # against independent formulas; they run without jit compilation caches between mutants.
 MODULES = {
     "rules": ("jaxnodule/_core/_rules.py", "tests/test_rule_kernels.py"),
-    "energy": ("jaxnodule/_core/_energy.py", "tests/test_mechanics.py"),
+    # the paper's forces written out (test_mechanics) and the per-link forms that the
+    # assembled Hessian uses, held against the one energy (the two fast test_hessian tests)
+    "energy": (
+        "jaxnodule/_core/_energy.py",
+        "tests/test_mechanics.py "
+        "tests/test_hessian.py::test_fused_link_energy_equals_the_per_link_sums "
+        "'tests/test_hessian.py::test_assembled_product_equals_the_dense_hessian[no-substrate]'",
+    ),
     "dispersion": ("continuum/_dispersion.py", "tests/test_continuum_dispersion.py"),
     "rate": ("jaxnodule/_observables/_rate.py", "tests/test_rate.py"),
 }
@@ -62,7 +69,30 @@ def _config(module: str, tests: str, timeout: float) -> str:
     )
 
 
-def _prepare(key: str, workdir: Path, timeout: float) -> Path:
+def _sample(db: Path, k: int, seed: int) -> None:
+    """Keep a uniform random sample of ``k`` of the mutants (the rest are deleted).
+
+    For modules whose full run would take many hours: the score of a simple random sample
+    is an unbiased estimate of the full score, reported with its binomial interval.
+    """
+    import sqlite3
+
+    import numpy as np
+
+    con = sqlite3.connect(db)
+    done = {r[0] for r in con.execute("select job_id from work_results")}
+    ids = sorted(r[0] for r in con.execute("select job_id from work_items") if r[0] not in done)
+    if len(ids) <= k:
+        return
+    keep = set(np.random.default_rng(seed).choice(ids, size=k, replace=False).tolist())
+    drop = [(i,) for i in ids if i not in keep]
+    con.executemany("delete from mutation_specs where job_id = ?", drop)
+    con.executemany("delete from work_items where job_id = ?", drop)
+    con.commit()
+    con.close()
+
+
+def _prepare(key: str, workdir: Path, timeout: float, sample: int | None = None) -> Path:
     module, tests = MODULES[key]
     tree = workdir / key
     if not tree.exists():
@@ -74,7 +104,17 @@ def _prepare(key: str, workdir: Path, timeout: float) -> Path:
     if not db.exists():
         subprocess.run(["cosmic-ray", "init", "cr.toml", "session.sqlite"], cwd=tree, check=True)
         subprocess.run(["cr-filter-operators", "session.sqlite", "cr.toml"], cwd=tree, check=True)
+        if sample is not None:
+            _sample(db, sample, seed=0)
     return tree
+
+
+def _wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion k/n (for a sampled run's score)."""
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z / (1 + z * z / n) * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return (c - h, c + h)
 
 
 def _summary(key: str, tree: Path) -> dict:
@@ -109,6 +149,7 @@ def _summary(key: str, tree: Path) -> dict:
         "tests": MODULES[key][1],
         **counts,
         "score": counts["killed"] / done if done else None,
+        "score_95": _wilson(counts["killed"], done) if done else None,
         "survivors": sorted(survivors, key=lambda s: s["line"]),
     }
 
@@ -120,21 +161,28 @@ def main(argv=None) -> int:
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant")
     ap.add_argument("--report", action="store_true", help="only print the table")
     ap.add_argument("--json", type=Path, help="write the summaries (with survivors) here")
+    ap.add_argument(
+        "--sample",
+        type=int,
+        help="on the first call, keep a random sample of this many mutants (seed 0)",
+    )
     args = ap.parse_args(argv)
     keys = list(MODULES) if args.module == "all" else [args.module]
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out = []
     for key in keys:
-        tree = _prepare(key, args.workdir, args.timeout)
+        tree = _prepare(key, args.workdir, args.timeout, args.sample)
         if not args.report:
             subprocess.run(["cosmic-ray", "exec", "cr.toml", "session.sqlite"], cwd=tree)
         out.append(_summary(key, tree))
     print(
         f"{'module':36s} {'killed':>6s} {'surv.':>6s} {'incomp.':>7s} {'skip':>5s} "
-        f"{'pend.':>5s} {'score':>6s}"
+        f"{'pend.':>5s} {'score [95 %]':>6s}"
     )
     for s in out:
         score = "-" if s["score"] is None else f"{100 * s['score']:.1f}%"
+        if s["score_95"] is not None:
+            score += " [{:.0f}, {:.0f}]".format(*(100 * v for v in s["score_95"]))
         print(
             f"{s['module']:36s} {s['killed']:6d} {s['survived']:6d} {s['incompetent']:7d} "
             f"{s['skipped']:5d} {s['pending']:5d} {score:>6s}"
