@@ -92,13 +92,18 @@ def _sample(db: Path, k: int, seed: int) -> None:
     con.close()
 
 
-def _prepare(key: str, workdir: Path, timeout: float, sample: int | None = None) -> Path:
+def _prepare(
+    key: str, workdir: Path, timeout: float, sample: int | None = None, report: bool = False
+) -> Path:
     module, tests = MODULES[key]
     tree = workdir / key
     if not tree.exists():
         subprocess.run(["git", "clone", "-q", str(ROOT), str(tree)], check=True)
-    # a run killed mid-mutant leaves that mutant in the file: restore it before resuming
-    subprocess.run(["git", "checkout", "--", module], cwd=tree, check=True)
+    if not report:
+        # a run killed mid-mutant leaves that mutant in the file: restore it before
+        # resuming (never in --report, which may run beside an exec: it would undo the
+        # mutant under test and record it as a survivor)
+        subprocess.run(["git", "checkout", "--", module], cwd=tree, check=True)
     (tree / "cr.toml").write_text(_config(module, tests, timeout))
     db = tree / "session.sqlite"
     if not db.exists():
@@ -171,7 +176,7 @@ def main(argv=None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out = []
     for key in keys:
-        tree = _prepare(key, args.workdir, args.timeout, args.sample)
+        tree = _prepare(key, args.workdir, args.timeout, args.sample, args.report)
         if not args.report:
             subprocess.run(["cosmic-ray", "exec", "cr.toml", "session.sqlite"], cwd=tree)
         out.append(_summary(key, tree))

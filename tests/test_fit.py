@@ -261,22 +261,85 @@ def test_laplace_hessian_matches_finite_differences(recovered, synthetic):
     assert np.all(top * np.sign(top[0]) > 0.1)
 
 
-def test_laplace_errors_match_spread_of_noisy_fits(synthetic, true_rates, recovered):
-    # 4 replicate data sets with Gaussian noise of the stated errors; z-scores of the
-    # fitted log-parameters against the Laplace standard errors. Loose tolerance: the RMS
-    # z-score over 4 × 3 (correlated) values must lie in [0.4, 2.5] (ideal 1).
+def _rate_jacobian(values, h=1e-5):
+    """(M, 3) ∂ rate / ∂ log θ by central differences of :func:`continuum_rates` (not the
+    fit's own derivative code)."""
+    cols = []
+    for n in TRUE:
+        up = {**values, n: values[n] * math.exp(h)}
+        dn = {**values, n: values[n] * math.exp(-h)}
+        r_up = np.asarray(F.continuum_rates(up, list(CONDITIONS.values()), SETUP))
+        r_dn = np.asarray(F.continuum_rates(dn, list(CONDITIONS.values()), SETUP))
+        cols.append((r_up - r_dn) / (2 * h))
+    return np.stack(cols, axis=1)
+
+
+def test_laplace_hessian_is_the_full_hessian_where_residuals_are_large(synthetic, true_rates):
+    """At a poor optimum the reported Hessian must include the residual-curvature term.
+
+    Data: the true rates plus 8× the stated 2 % errors of Gaussian noise (fixed seed), as
+    when the errors are underestimated; residuals are ~5 σ. There the Gauss–Newton JᵀWJ
+    differs from the full Hessian by the term Σ wᵢ rᵢ ∇²mᵢ (measured: by 2.7 % of the
+    largest entry). Reference: central differences of the loss gradient at the fit's
+    optimum, step 1e-5 in log θ. The step must be that small: the loss is smooth only
+    piecewise (at 1e-3 the differences were off by 48 % in the C column, at 1e-4 by 6 %;
+    at 3e-6 to 3e-5 they agree with the Hessian to 2e-9). Mutant it catches: a
+    Gauss–Newton-only Hessian (asserted > 100× the tolerance away, so it cannot pass); the
+    old check sat at the noise-free optimum, where the two are equal, with atol 2e-2.
+    """
+    noise = np.random.default_rng(1).normal(size=true_rates.shape)
+    d = synthetic._replace(rate=true_rates + 8.0 * synthetic.error * noise)
+    res = F.fit(d, init=TRUE, setup=SETUP, progress=False)
+    assert res.converged, res.message
+    assert res.chi2 > 20 * res.dof  # the residuals are large, as intended
+    vg, _ = F._continuum_fns(SETUP, (0, 1, 2))
+    tab = F._table_arrays(F._cond_table(d.overrides, SETUP))
+    u = jnp.log(jnp.asarray([res.values[n] for n in F.MODEL_NAMES]))
+    args = (u, tab, jnp.asarray(d.rate), jnp.asarray(d.error))
+    h = 1e-5
+    cols = []
+    for i in range(3):
+        e = jnp.zeros(3).at[i].set(h)
+        g_up = np.asarray(vg(u[:3] + e, *args)[1])
+        g_dn = np.asarray(vg(u[:3] - e, *args)[1])
+        cols.append((g_up - g_dn) / (2 * h))
+    H_fd = np.stack(cols, axis=1)
+    J = _rate_jacobian(res.values)
+    H_gn = J.T @ (J / np.square(d.error)[:, None])
+    scale = np.sqrt(np.outer(np.diag(H_fd), np.diag(H_fd)))
+    tol = 1e-6
+    np.testing.assert_allclose(res.hessian / scale, H_fd / scale, atol=tol)
+    assert np.abs(H_gn - H_fd).max() / scale.max() > 100 * tol
+
+
+def test_laplace_covariance_matches_the_spread_of_noisy_fits(synthetic, true_rates):
+    """Eight replicate data sets with Gaussian noise of the stated errors, each fitted.
+
+    Statistic: Q = Σ_r δ_rᵀ Σ⁻¹ δ_r over replicates, δ_r the fitted minus true
+    log-parameters and Σ the *reported* covariance (``cov_log``). If Σ is right, Q ~
+    χ²(8 × 3) (the correlations between parameters are in Σ, so the 24 terms are
+    independent). Acceptance: the two-sided 1e-4 quantiles of χ²(24). Mutant it catches:
+    standard errors half their true size (Q ≈ 4 χ²(24), mean 96 against the bound 56,
+    never passes); the old check, an RMS z-score in [0.4, 2.5] over 4 replicates, let
+    errors be 2.5× off either way.
+    """
+    from scipy.stats import chi2
+
     rng = np.random.default_rng(0)
-    z_scores = []
-    for _ in range(4):
+    u_true = np.log([TRUE[n] for n in TRUE])
+    q = 0.0
+    n_rep = 8
+    for _ in range(n_rep):
         noisy = true_rates + rng.normal(0.0, 1.0, true_rates.shape) * synthetic.error
         d = synthetic._replace(rate=noisy)
         # gtol 1e-2: the remaining offset |H⁻¹g| < 1e-4 in log is far below the s.e.
         res = F.fit(d, init=TRUE, setup=SETUP, gtol=1e-2, progress=False)
         assert res.converged, res.message
-        for n, v in TRUE.items():
-            z_scores.append((math.log(res.values[n]) - math.log(v)) / res.stderr_log[n])
-    rms = float(np.sqrt(np.mean(np.square(z_scores))))
-    assert 0.4 < rms < 2.5, (rms, z_scores)
+        delta = np.log([res.values[n] for n in TRUE]) - u_true
+        q += float(delta @ np.linalg.solve(res.cov_log, delta))
+    dof = 3 * n_rep
+    lo, hi = chi2.ppf(1e-4, dof), chi2.ppf(1 - 1e-4, dof)
+    assert lo < q < hi, (q, lo, hi)
 
 
 def test_adam_runs_reduces_the_loss_and_reports_progress(synthetic, capsys):
@@ -334,7 +397,16 @@ def test_custom_model_callable():
     assert res.route == "custom"
     assert res.values["a"] == pytest.approx(3.0, rel=1e-3)
     assert res.values["p"] == pytest.approx(0.7, rel=1e-3)
-    assert np.all(np.isfinite(list(res.stderr_log.values())))
+    # Standard errors against the Fisher matrix written out by hand: exact data, so the
+    # Hessian of chi²/2 is JᵀJ/σ² with ∂m/∂log a = m and ∂m/∂log p = p m ln(F*·factor).
+    x = np.array([2.0 * c.get("F_star_factor", 1.0) for c in conds])
+    m = truth["a"] * x ** truth["p"]
+    J = np.stack([m, truth["p"] * m * np.log(x)], axis=1)
+    cov = np.linalg.inv(J.T @ J / 0.05**2)
+    se = [res.stderr_log[n] for n in ("a", "p")]
+    np.testing.assert_allclose(se, np.sqrt(np.diag(cov)), rtol=1e-3)
+    rho = cov[0, 1] / np.sqrt(cov[0, 0] * cov[1, 1])
+    np.testing.assert_allclose(res.corr[0, 1], rho, rtol=1e-3)
 
 
 def test_laplace_of_singular_hessian_reports_unidentified():

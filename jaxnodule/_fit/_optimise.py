@@ -9,8 +9,10 @@ decrement).
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
+import threading
 import time
 from collections.abc import Callable
 
@@ -109,7 +111,51 @@ def _callback_loss(host_vg: Callable, dtype) -> Callable:
     return f
 
 
-def _run_optimizer(host_vg, z0, *, optimizer, steps, lr, gtol, progress, names, label):
+# The host value-and-gradient of the fit now running. The compiled L-BFGS step calls it
+# through this slot instead of closing over it, so that one compiled step serves every fit
+# with the same optimiser settings (measured: compiling the step cost 2.1 s of a 6.5 s
+# continuum fit; a bootstrap or a replicate study runs many fits). The lock keeps two
+# threads' fits from sharing the slot; a fit nested in another (same thread) restores it.
+_HOST: list = [None]
+_HOST_LOCK = threading.RLock()
+
+
+def _current_host(z):
+    return _HOST[0](z)
+
+
+@functools.lru_cache(maxsize=16)
+def _lbfgs(lr, dtype: str):
+    """(optimiser, compiled step) for L-BFGS with a zoom line search on :data:`_HOST`."""
+    import optax
+
+    opt = optax.lbfgs(
+        learning_rate=lr,
+        linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=30),
+    )
+    f = _callback_loss(_current_host, np.dtype(dtype))
+    value_and_grad = optax.value_and_grad_from_state(f)
+
+    @jax.jit
+    def step(z, state):
+        value, grad = value_and_grad(z, state=state)
+        updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=f)
+        return optax.apply_updates(z, updates), state, value, grad
+
+    return opt, step
+
+
+def _run_optimizer(host_vg, z0, **kwargs):
+    """:func:`_optimizer_loop` with ``host_vg`` in the slot the compiled step calls."""
+    with _HOST_LOCK:
+        previous, _HOST[0] = _HOST[0], host_vg
+        try:
+            return _optimizer_loop(host_vg, z0, **kwargs)
+        finally:
+            _HOST[0] = previous
+
+
+def _optimizer_loop(host_vg, z0, *, optimizer, steps, lr, gtol, progress, names, label):
     """Minimises a loss given by ``host_vg(z) -> (value, grad)`` from ``z0``.
 
     Returns (z, history, n_steps, message, converged). Stops when max |grad| < gtol, when
@@ -120,19 +166,7 @@ def _run_optimizer(host_vg, z0, *, optimizer, steps, lr, gtol, progress, names, 
 
     dtype = np.asarray(z0).dtype
     if optimizer == "lbfgs":
-        opt = optax.lbfgs(
-            learning_rate=lr,
-            linesearch=optax.scale_by_zoom_linesearch(max_linesearch_steps=30),
-        )
-        f = _callback_loss(host_vg, dtype)
-        value_and_grad = optax.value_and_grad_from_state(f)
-
-        @jax.jit
-        def step(z, state):
-            value, grad = value_and_grad(z, state=state)
-            updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=f)
-            return optax.apply_updates(z, updates), state, value, grad
-
+        opt, step = _lbfgs(lr, dtype.str)
     elif optimizer == "adam":
         opt = optax.adam(learning_rate=0.05 if lr is None else lr)
         update = jax.jit(opt.update)
