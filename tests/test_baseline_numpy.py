@@ -1,5 +1,16 @@
 """The plain NumPy/SciPy baseline (jaxnodule.internal.baseline_numpy) implements the same model.
 
+What these tests are for: ``jaxnodule bench`` quotes exact mode's speed against this
+baseline, and a speed ratio means something only if both run the same model. So the
+rules are compared with their JAX twins on purpose. Agreement here is *not* evidence that
+either is the paper's model: the baseline was written from the same reading of the paper,
+so a misreading would be in both. That evidence comes from the tests that hold the code
+against the paper's equations typed out independently (``test_rule_kernels.py``,
+``test_mechanics.py::test_forces_and_torques_match_the_papers_formulas_on_a_random_layer``,
+``test_rules.py``'s counts against rates from the saved frames; docs/testing.md). The one
+independent part is the mechanics: the baseline's gradient is written out by hand, not
+differentiated, and it is checked against central differences of its own energy.
+
 Checks: the hand-written gradient against central finite differences and against
 ``jax.grad`` of :func:`jaxnodule.energy_fn`; the equilibrium residual; the rules against
 their JAX twins; the initial links against the Delaunay candidates; and event bookkeeping

@@ -8,6 +8,7 @@ import pytest
 from jaxnodule.internal import (
     Links,
     Mechanisms,
+    Pairs,
     Params,
     Particles,
     energy_fn,
@@ -220,6 +221,84 @@ def test_soft_core_repels_only_inside_core():
     np.testing.assert_allclose(f[0], [-4.0 * 0.2, 0.0], rtol=1e-12)  # pushed apart
     np.testing.assert_allclose(f[1], [4.0 * 0.2, 0.0], rtol=1e-12)
     np.testing.assert_allclose(f[2], 0.0, atol=0)
+
+
+def _soft_core_reference(r, pairs, k_rep, d_core):
+    """Energy and forces of k_rep (d_core − d)²/2 over the listed unordered pairs (NumPy):
+    the pair pushes j away from i with k_rep (d_core − d) along (r_j − r_i)/d when
+    d < d_core, and nothing otherwise."""
+    e, f = 0.0, np.zeros_like(r)
+    for i, j in pairs:
+        dr = r[j] - r[i]
+        d = np.hypot(*dr)
+        if d < d_core:
+            e += 0.5 * k_rep * (d_core - d) ** 2
+            f[j] += k_rep * (d_core - d) * dr / d
+            f[i] -= k_rep * (d_core - d) * dr / d
+    return e, f
+
+
+def test_soft_core_matches_the_formula_in_both_neighbour_forms():
+    """Soft-core energy and forces against :func:`_soft_core_reference`, for the compact
+    :class:`Pairs` list (what the simulation uses) and the (N, K) witness rows.
+
+    The layer is built so that each wrong variant shows: listed pairs between d_core and
+    d_core + 0.4 (a core that acts beyond d_core), padding in both forms (a padded slot
+    that counts, or a constant added per masked entry), and a last particle that
+    overlaps particle 0 without being listed (padding index N clamped onto particle
+    N − 1 by the gather). Mutants it catches (from the cosmic-ray run): the Pairs form's
+    0.5 → 1.5, overlap² → overlap·2 and overlap¹; the witness form's max(·, −1), masked
+    placeholder −1, valid = (j < n) + (j ≠ i) and (j ≤ n).
+    """
+    rng = np.random.default_rng(3)
+    n, k_rep, d_core = 7, 4.0, 0.8
+    r = rng.uniform(0.0, 1.6, (n, 2))
+    r[-1] = r[0] + np.array([0.3, 0.1])  # overlaps particle 0, but the pair is not listed
+    dist = np.hypot(*(r[:, None] - r[None]).transpose(2, 0, 1))
+    listed = [(i, j) for i in range(n) for j in range(i + 1, n) if dist[i, j] < 1.2]
+    listed = [p for p in listed if p != (0, n - 1)]
+    assert any(d_core < dist[p] < 1.2 for p in listed)  # beyond-core pairs are listed
+    assert any(dist[p] < d_core for p in listed)  # and overlapping ones
+    want_e, want_f = _soft_core_reference(r, listed, k_rep, d_core)
+    assert abs(want_e) > 0.05
+
+    p = Params(k_rep=k_rep, d_core=d_core)
+    rj, phi = jnp.asarray(r), jnp.zeros(n)
+    particles = Particles(rj, phi, rj, phi, jnp.zeros(n, bool))
+    links = Links(*(jnp.zeros((1,), jnp.int32),) * 2, *(jnp.zeros(1),) * 3, jnp.zeros(1, bool))
+    energy = energy_fn(Mechanisms(bending=False, substrate=False, repulsion=True))
+    pad = 5
+    pairs = Pairs(
+        jnp.asarray([i for i, _ in listed] + [n] * pad),
+        jnp.asarray([j for _, j in listed] + [n] * pad),
+    )
+    rows = [[b for a, b in listed if a == i] + [a for a, b in listed if b == i] for i in range(n)]
+    kk = max(map(len, rows)) + 2
+    witness = jnp.asarray([row + [n] * (kk - len(row)) for row in rows])
+    x = pack(rj, phi)
+    for nbrs in (pairs, witness):
+        assert float(energy(x, particles, links, p, nbrs)) == pytest.approx(want_e, rel=1e-12)
+        f, _ = forces_and_torques(energy, x, particles, links, p, nbrs)
+        np.testing.assert_allclose(np.asarray(f), want_f, rtol=1e-10, atol=1e-12)
+
+
+def test_a_linked_pair_at_one_point_stays_finite():
+    """Two linked particles at the same position (a collapse the soft core should prevent,
+    but a user's initial state can contain): energy and gradient stay finite, so no NaN
+    reaches the solver. Mutant it catches: the separation's zero test on Σ(Δ + 2) instead
+    of Σ Δ² (the guard never fires, √0 and 0/0 enter the gradient)."""
+    particles, links = two_particles([0.5, 0.5], [0.5, 0.5], ell=1.0)
+    x = pack(particles.r, particles.phi)
+    energy = energy_fn(Mechanisms(repulsion=False))
+    p = Params()
+    assert np.isfinite(float(energy(x, particles, links, p)))
+    assert bool(jnp.all(jnp.isfinite(jax.grad(energy)(x, particles, links, p))))
+
+
+def test_the_default_mechanisms_are_the_papers_whole_model():
+    """``Mechanisms()`` switches on every rule and force of the paper (and the soft core):
+    a default scene that silently drops one (anchor drift, say) would still run."""
+    assert all(Mechanisms()), Mechanisms()
 
 
 def test_substrate_spring_forces():

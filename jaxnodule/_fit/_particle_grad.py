@@ -389,6 +389,7 @@ def finite_difference_gradient(
     setup: PatchSetup = PatchSetup(),
     base: Params = Params(),
     h: float = 0.1,
+    per_seed: bool = False,
 ):
     """Central differences of the ensemble mean rate in log θ with common random numbers.
 
@@ -397,7 +398,9 @@ def finite_difference_gradient(
     E[rate(θ e^h)] − E[rate(θ e^{−h})] with much less variance than independent runs.
 
     Returns:
-        ``(grad, grad_se)``: (P,) arrays, µm/h per unit log θ.
+        ``(grad, grad_se)``: (P,) arrays, µm/h per unit log θ; with ``per_seed=True`` the
+        (len(seeds), P) per-seed differences instead (for Richardson extrapolation over
+        two steps on the same seeds, ``benchmarks/particle_gradient_reference.py``).
     """
     names = tuple(theta)
     grad = _compiled(setup)  # its primal output is the plain width series (no extra compile)
@@ -413,5 +416,7 @@ def finite_difference_gradient(
             _check(cm, s)
             wt = window_weights(t, setup.window_h)
             diffs[a, k] = float(wt @ (wp - wm)) / (2 * h)
+    if per_seed:
+        return diffs
     m = len(seeds)
     return diffs.mean(0), diffs.std(0, ddof=1) / np.sqrt(m)
