@@ -22,6 +22,14 @@ Usage (``pip install cosmic-ray``; nice it on a shared machine)::
     python benchmarks/mutation.py rules            # jaxnodule/_core/_rules.py
     python benchmarks/mutation.py energy --report  # print the table of a finished run
     python benchmarks/mutation.py all --json docs/results/mutation.json
+    python benchmarks/mutation.py energy --sample 150   # a seeded random 150 of the mutants
+    python benchmarks/mutation.py energy --recheck      # survivors against today's tests
+
+``--sample K`` (first call only) keeps a uniform random sample of K mutants, for modules
+whose full run takes many hours; the score is then an estimate, printed with its Wilson
+95 % interval. ``--recheck`` applies each recorded survivor again, alone, to a copy of
+this checkout and runs this checkout's test subset on it: how a stronger test is shown
+to kill what the old one let pass.
 """
 
 from __future__ import annotations
@@ -29,8 +37,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -159,12 +170,46 @@ def _summary(key: str, tree: Path) -> dict:
     }
 
 
+def _recheck(key: str, summary: dict) -> list[dict]:
+    """Each recorded survivor applied again, alone, to a copy of *this* checkout's package
+    and run against *this* checkout's test subset: killed now, or still surviving."""
+    tests = [str(ROOT / t) for t in shlex.split(MODULES[key][1])]
+    out = []
+    for v in summary["survivors"]:
+        diff = v["diff"].split("--- mutation diff ---\n", 1)[-1]
+        with tempfile.TemporaryDirectory() as tmp:
+            for pkg in ("jaxnodule", "continuum"):
+                shutil.copytree(ROOT / pkg, Path(tmp) / pkg)
+            applied = subprocess.run(
+                ["patch", "-p1", "-s", "-d", tmp], input=diff, text=True, capture_output=True
+            )
+            if applied.returncode != 0:
+                out.append({**v, "recheck": "diff does not apply"})
+                continue
+            # cwd = the copy: `python -m pytest` puts it first on sys.path
+            run = subprocess.run(
+                [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                cwd=tmp,
+                capture_output=True,
+                text=True,
+            )
+        verdict = "killed" if run.returncode != 0 else "survived"
+        print(f"    line {v['line']:4d} {v['operator']:55s} {verdict}", flush=True)
+        out.append({**v, "recheck": verdict})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("module", choices=[*MODULES, "all"])
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/jaxnodule-mutation"))
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant")
     ap.add_argument("--report", action="store_true", help="only print the table")
+    ap.add_argument(
+        "--recheck",
+        action="store_true",
+        help="rerun each survivor against the current tests (implies --report)",
+    )
     ap.add_argument("--json", type=Path, help="write the summaries (with survivors) here")
     ap.add_argument(
         "--sample",
@@ -173,6 +218,7 @@ def main(argv=None) -> int:
     )
     args = ap.parse_args(argv)
     keys = list(MODULES) if args.module == "all" else [args.module]
+    args.report = args.report or args.recheck
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     out = []
     for key in keys:
@@ -194,6 +240,12 @@ def main(argv=None) -> int:
         )
         for v in s["survivors"]:
             print(f"    survivor line {v['line']}: {v['operator']}")
+    if args.recheck:
+        for key, s in zip(keys, out, strict=True):
+            print(f"recheck of {s['module']}'s survivors against the current tests:")
+            s["survivors"] = _recheck(key, s)
+            n_killed = sum(v["recheck"] == "killed" for v in s["survivors"])
+            print(f"    {n_killed} of {len(s['survivors'])} now killed")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1) + "\n")
     return 0
