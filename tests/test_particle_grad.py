@@ -5,9 +5,10 @@ Checks, on a tiny free patch (N = 36 cells, 6 × 6 d0, 1.5 h, leap τ = 0.5):
 * with link removal and insertion off the model is deterministic given its noise, so the
   pathwise forward derivative must equal per-seed central differences (no statistics);
 * the score identity E[∂θ log P(events)] = 0, a DSMTS-style mean check over seeds;
-* the estimator (pathwise + score) agrees with ensemble central differences with common
-  random numbers within their combined standard errors, while the pathwise term alone
-  is biased for the event-driven model.
+* the estimator (pathwise + score) agrees with one large fixed reference (Richardson-
+  extrapolated central differences with common random numbers over 512 other seeds)
+  within the combined standard errors, while the pathwise term alone fails that check:
+  it is biased for the event-driven model.
 """
 
 import numpy as np
@@ -107,19 +108,42 @@ def test_pathwise_derivative_equals_finite_differences_without_events():
     assert est.grad[0] > 0 and est.grad[1] > 0
 
 
+# One large fixed reference for ∂E[rate]/∂log(F*, α, C) at THETA on SETUP (µm/h):
+# Richardson-extrapolated CRN central differences, (4 D(0.1) − D(0.2))/3, over 512 seeds
+# (20000-20511, disjoint from the estimator's seeds here), from
+# `python benchmarks/particle_gradient_reference.py --seeds 512` (2026-12-18,
+# docs/results/particle_gradient_reference.json). D(0.1) and D(0.2) agreed within their
+# errors (7.48/7.44, 7.62/7.54, 3.53/3.59), so the truncation error is below the noise.
+# A property of the model, not of a random stream: regenerate it when the model changes.
+REF_GRAD = np.array([7.489, 7.643, 3.508])
+REF_SE = np.array([0.109, 0.083, 0.115])
+
+
 @pytest.mark.slow
-def test_score_has_mean_zero_and_estimator_matches_crn_differences():
-    seeds = list(range(16))
+def test_estimator_matches_a_large_fixed_reference_and_the_pathwise_term_alone_does_not():
+    """The estimator (pathwise + score) against :data:`REF_GRAD`, on 32 other seeds.
+
+    * score identity E[∂ log P] = 0 for each parameter (mean check, |Z| < 4);
+    * the full estimator agrees with the reference: |Z| < 4 in every component, Z over
+      the combined standard error (measured: Z = −1.06, −1.76, −1.08);
+    * the pathwise term alone, the known-biased estimator that misses how θ changes
+      which links break, fails the same check (measured: Z = +5.97, −6.11, +3.89). The
+      old test compared with noisier differences over the estimator's own 16 seeds. At
+      16 seeds, against this reference, the pathwise term's largest |Z| is 4.8: too close
+      to the bound, hence 32.
+    """
+    seeds = list(range(32))
     est = rate_and_gradient(THETA, seeds, SETUP)
-    # score identity: E[∂ log P] = 0 for each parameter (mean check, |Z| < 4)
     sc = est.d_log_p
     z_score = sc.mean(0) / (sc.std(0, ddof=1) / np.sqrt(len(seeds)))
     assert np.all(np.abs(z_score) < Z), z_score
     assert np.all(sc.std(0) > 0)  # the events do depend on every parameter
-    fd, fd_se = finite_difference_gradient(THETA, seeds, SETUP, h=0.15)
-    z = (est.grad - fd) / np.sqrt(est.grad_se**2 + fd_se**2)
-    assert np.all(np.abs(z) < Z), (est.grad, est.grad_se, fd, fd_se)
-    assert np.all(np.isfinite(est.grad))
+    z = (est.grad - REF_GRAD) / np.sqrt(est.grad_se**2 + REF_SE**2)
+    assert np.all(np.abs(z) < Z), (est.grad, est.grad_se, z)
+    path = est.d_rate
+    path_se = path.std(0, ddof=1) / np.sqrt(len(seeds))
+    z_path = (path.mean(0) - REF_GRAD) / np.sqrt(path_se**2 + REF_SE**2)
+    assert np.max(np.abs(z_path)) > Z, z_path
 
 
 def test_particle_route_fit_moves_a_far_start_toward_the_truth():
