@@ -203,6 +203,10 @@ def test_inactive_slots_contribute_nothing_and_stay_nan_free():
     e2 = energy(x, particles, dead, p)
     assert float(e1) == float(e2)
     assert bool(jnp.all(jnp.isfinite(g1)))
+    # free slots report zero tension (observables and the Bell rule read this array)
+    tension = np.asarray(link_tension(x, links, p.k))
+    assert np.all(tension[~np.asarray(links.active)] == 0.0)
+    assert np.all(tension[np.asarray(links.active)] != 0.0)
 
 
 def test_soft_core_repels_only_inside_core():
