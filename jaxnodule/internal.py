@@ -213,6 +213,7 @@ from ._scenes import validate_scene as validate_scene
 from .cli import main as cli_main
 from .cli._dispersion import main as dispersion_main
 from .cli._fit import main as fit_main
+from .cli._fit import patch_setup as fit_patch_setup
 from .cli._rate import main as rate_main
 from .cli._run import main as run_main
 

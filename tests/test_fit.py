@@ -462,3 +462,35 @@ def test_cli_text_and_errors(tmp_path, synthetic, capsys):
         fit_main([str(p), "--init", "F_star"])
     with pytest.raises(F.FitError, match="does not exist"):
         fit_main([str(tmp_path / "none.csv")])
+
+
+def test_cli_route_options_are_checked_and_the_particle_run_covers_every_window(tmp_path):
+    """An option of the other route is an error that names it (it used to be ignored), and
+    the particle route simulates long enough for the data's latest window (a window past
+    2 h used to fail with "lengthen the simulation", with no option to do so)."""
+    import argparse
+
+    from jaxnodule.internal import fit_patch_setup
+
+    p = tmp_path / "rates.csv"
+    p.write_text("condition,rate,error,t0_h,t1_h\na,10,1,0,4\nb,12,1,1,6.5\n", encoding="utf-8")
+    with pytest.raises(F.FitError, match=r"--n-cells, --cfl set\(s\) the continuum model.*"):
+        fit_main([str(p), "--route", "particle", "--n-cells", "32", "--cfl", "2"])
+    with pytest.raises(F.FitError, match="--linear-stress .*--route is particle"):
+        fit_main([str(p), "--route", "particle", "--linear-stress"])
+    with pytest.raises(F.FitError, match="--hours set.* the particle model.*--route particle"):
+        fit_main([str(p), "--hours", "5"])
+    data = F.read_rates_csv(p)
+
+    def args(**kw):
+        base = dict(window=None, hours=None, leap_tau=None, patch_cells=None, patch_size=None)
+        return argparse.Namespace(**{**base, **kw})
+
+    assert fit_patch_setup(args(), data).hours == 6.5  # the latest t1_h
+    assert fit_patch_setup(args(window=[0.0, 8.0]), data).hours == 8.0
+    su = fit_patch_setup(args(hours=7.0, leap_tau=0.0, patch_cells=49, patch_size=7.0), data)
+    assert (su.hours, su.leap_tau, su.n, su.patch, su.box) == (7.0, 0.0, 49, 7.0, 13.0)
+    few = F.rate_data(["a"], [1.0], [0.1])
+    assert fit_patch_setup(args(), few).hours == 2.0  # the default, when it is longer
+    with pytest.raises(F.FitError, match=r"PatchSetup.hours = nan"):
+        fit_patch_setup(args(hours=float("nan")), data)

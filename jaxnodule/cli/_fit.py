@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import sys
 from pathlib import Path
 
 from .._fit import FitError
@@ -98,6 +100,17 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the paper's sigma* = F* rho instead of the saturating law (see docs/fitting.md)",
     )
+    par = ap.add_argument_group("particle model (PatchSetup; --route particle)")
+    par.add_argument(
+        "--hours",
+        type=float,
+        default=None,
+        help="simulated time, h (default: 2, or the longest rate window of the data and "
+        "--window, whichever is longer)",
+    )
+    par.add_argument("--leap-tau", type=float, default=None, help="leap window (0 = exact)")
+    par.add_argument("--patch-cells", type=int, default=None, help="cells in the patch (36)")
+    par.add_argument("--patch-size", type=float, default=None, help="patch side, d0 (6)")
     add_executor_args(
         ap,
         "--route particle only: where each iteration's seed ensemble runs (docs/distributed.md): "
@@ -154,6 +167,57 @@ def _setup(args):
     return ContinuumSetup(**kw).validate()
 
 
+# options that only one route reads: given with the other route they would be ignored
+_CONTINUUM_ONLY = ("n_cells", "n_frames", "domain_um", "width_um", "cfl")
+_PARTICLE_ONLY = ("hours", "leap_tau", "patch_cells", "patch_size")
+
+
+def _check_route_options(args) -> None:
+    """A route-specific option given with the other route is an error, not ignored."""
+    other = _PARTICLE_ONLY if args.route == "continuum" else _CONTINUUM_ONLY
+    given = [n for n in other if getattr(args, n) is not None]
+    if args.route == "particle" and args.linear_stress:
+        given.append("linear_stress")
+    if given:
+        opts = ", ".join("--" + n.replace("_", "-") for n in given)
+        want = "continuum" if args.route == "particle" else "particle"
+        raise FitError(
+            f"{opts} set(s) the {want} model, but --route is {args.route}; drop "
+            f"{'it' if len(given) == 1 else 'them'} or use --route {want}"
+        )
+
+
+def patch_setup(args, data):
+    """The particle route's :class:`PatchSetup` from the options and the data.
+
+    The simulation must cover every condition's rate window, so without ``--hours`` it
+    lasts the default 2 h or up to the latest ``t1_h`` of the data and ``--window``,
+    whichever is longer (before, a window past 2 h failed with "lengthen the simulation"
+    and there was no option to do so).
+    """
+    from .._fit import PatchSetup
+
+    base = PatchSetup()
+    kw = {}
+    window = tuple(args.window) if args.window is not None else base.window_h
+    kw["window_h"] = window
+    t1 = [float(o["t1_h"]) for o in data.overrides if "t1_h" in o]
+    kw["hours"] = float(args.hours) if args.hours is not None else max([base.hours, window[1], *t1])
+    if args.leap_tau is not None:
+        kw["leap_tau"] = float(args.leap_tau)
+    if args.patch_cells is not None:
+        kw["n"] = int(args.patch_cells)
+    if args.patch_size is not None:
+        kw["patch"] = float(args.patch_size)
+        kw["box"] = float(args.patch_size) + 6.0
+    for name in ("hours", "patch"):
+        if name in kw and not (math.isfinite(kw[name]) and kw[name] > 0):
+            raise FitError(f"PatchSetup.{name} = {kw[name]} must be a finite number > 0")
+    if kw.get("leap_tau", 0.0) < 0 or kw.get("n", 4) < 4:
+        raise FitError("--leap-tau must be >= 0 and --patch-cells >= 4")
+    return base._replace(**kw)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs ``jaxnodule fit``; returns the exit status.
 
@@ -169,6 +233,7 @@ def main(argv: list[str] | None = None) -> int:
 
     init = parse_assignments(args.init, option="--init", **_FIT_VALUES)
     fixed = parse_assignments(args.fix, option="--fix", **_FIT_VALUES)
+    _check_route_options(args)
     setup = _setup(args) if args.route == "continuum" else None
     remote = args.executor == "dask" or args.scheduler or args.scheduler_file or args.jobqueue
     if remote and args.route != "particle":
@@ -184,6 +249,14 @@ def main(argv: list[str] | None = None) -> int:
         frame_interval_min=args.frame_interval,
         dark=args.dark,
     )
+    if args.route == "particle":
+        setup = patch_setup(args, data)
+        if not args.quiet:
+            print(
+                f"jaxnodule fit: particle route on a {setup.n}-cell patch, {setup.hours:g} h "
+                f"simulated, leap tau {setup.leap_tau:g}",
+                file=sys.stderr,
+            )
     res = fit(
         data,
         route=args.route,
