@@ -92,6 +92,14 @@ def _draw(ax, rf, k, box, title):
     )
 
 
+def _mean_over_seeds(a):
+    """Mean over axis 0 ignoring NaN, NaN where every seed is NaN (no cluster yet, e.g.
+    before patterning): the value nanmean gives, without its empty-slice warning."""
+    a = np.asarray(a, float)
+    n = np.sum(~np.isnan(a), axis=0)
+    return np.where(n > 0, np.nansum(a, axis=0) / np.maximum(n, 1), np.nan)
+
+
 def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
     """Write ``summary.json`` and figures for the runs of a scene.
 
@@ -223,15 +231,15 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
             rho90 = np.array([[float(np.percentile(c.density, 90)) for c in run] for run in cs])
             spread[label or "run"] = {
                 "t_h": t_h[ks].tolist(),
-                "mean_rg": np.nanmean(rg, 0).tolist(),
-                "mean_area": np.nanmean(area, 0).tolist(),
+                "mean_rg": _mean_over_seeds(rg).tolist(),
+                "mean_area": _mean_over_seeds(area).tolist(),
                 "hole_fraction": holes.mean(0).tolist(),
                 "hole_fraction_per_seed": holes.tolist(),
                 "rho90": rho90.mean(0).tolist(),
                 "rho90_per_seed": rho90.tolist(),
             }
-            ax[0].plot(t_h[ks], np.nanmean(rg, 0), label=label or "run")
-            ax[1].plot(t_h[ks], np.nanmean(area, 0), label=label or "run")
+            ax[0].plot(t_h[ks], _mean_over_seeds(rg), label=label or "run")
+            ax[1].plot(t_h[ks], _mean_over_seeds(area), label=label or "run")
             ax[2].plot(t_h[ks], holes.mean(0), label=label or "run")
         for step_ in scene.schedule:
             for a in ax:
