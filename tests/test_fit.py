@@ -492,5 +492,14 @@ def test_cli_route_options_are_checked_and_the_particle_run_covers_every_window(
     assert (su.hours, su.leap_tau, su.n, su.patch, su.box) == (7.0, 0.0, 49, 7.0, 13.0)
     few = F.rate_data(["a"], [1.0], [0.1])
     assert fit_patch_setup(args(), few).hours == 2.0  # the default, when it is longer
-    with pytest.raises(F.FitError, match=r"PatchSetup.hours = nan"):
+    with pytest.raises(F.FitError, match=r"--hours nan must be a finite number > 0"):
         fit_patch_setup(args(hours=float("nan")), data)
+    # NaN passed the old `leap_tau < 0` check
+    with pytest.raises(F.FitError, match=r"--leap-tau nan must be a finite number >= 0"):
+        fit_patch_setup(args(leap_tau=float("nan")), data)
+    with pytest.raises(F.FitError, match=r"--patch-size -1.0 must be a finite number > 0"):
+        fit_patch_setup(args(patch_size=-1.0), data)
+    # --patch-size alone keeps the density 1/d0² (n = side²) and the 6 d0 margin, the rule
+    # a condition's width_um uses
+    su = fit_patch_setup(args(patch_size=5.0), data)
+    assert (su.n, su.patch, su.box) == (25, 5.0, 11.0)

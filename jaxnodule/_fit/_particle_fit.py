@@ -159,9 +159,7 @@ def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
         elif key == "t1_h":
             window[1] = v
         elif key == "width_um":
-            side = v / 10.0
-            n = max(4, int(round(side * side)))
-            setup = setup._replace(n=n, patch=side, box=side + 6.0)
+            setup = setup.with_patch(v / 10.0)
         else:  # pragma: no cover - the data readers validate keys
             raise FitError(f"override {key!r} does not enter the particle route")
     if not (0 <= window[0] < window[1] <= setup.hours):

@@ -105,6 +105,16 @@ class PatchSetup(NamedTuple):
     def n_frames(self) -> int:
         return int(round(self.hours * PER_HOUR)) + 1
 
+    def with_patch(self, side: float, n: int | None = None) -> PatchSetup:
+        """This setup with a patch of side ``side`` d0 and ``n`` cells (default: the
+        paper's density 1/d0², at least 4), in a box 6 d0 wider: 3 d0 of free substrate
+        on each side, room for the edge cells to move out while the patch compacts. The
+        one place this rule lives (the CLI's ``--patch-size`` and a condition's
+        ``width_um`` both use it)."""
+        if n is None:
+            n = max(4, int(round(side * side)))
+        return self._replace(n=int(n), patch=float(side), box=float(side) + 6.0)
+
 
 class GradientEstimate(NamedTuple):
     """Ensemble estimate of E[rate] and its gradient with respect to log θ.

@@ -109,8 +109,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--window, whichever is longer)",
     )
     par.add_argument("--leap-tau", type=float, default=None, help="leap window (0 = exact)")
-    par.add_argument("--patch-cells", type=int, default=None, help="cells in the patch (36)")
-    par.add_argument("--patch-size", type=float, default=None, help="patch side, d0 (6)")
+    par.add_argument(
+        "--patch-cells",
+        type=int,
+        default=None,
+        help="cells in the patch (36; with --patch-size alone: side², density 1/d0²)",
+    )
+    par.add_argument(
+        "--patch-size", type=float, default=None, help="patch side, d0 (6); the box is 6 d0 wider"
+    )
     add_executor_args(
         ap,
         "--route particle only: where each iteration's seed ensemble runs (docs/distributed.md): "
@@ -207,15 +214,18 @@ def patch_setup(args, data):
         kw["leap_tau"] = float(args.leap_tau)
     if args.patch_cells is not None:
         kw["n"] = int(args.patch_cells)
+    for name, value in (("hours", kw["hours"]), ("patch_size", args.patch_size)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise FitError(f"--{name.replace('_', '-')} {value} must be a finite number > 0")
+    tau = kw.get("leap_tau", 0.0)
+    if not (math.isfinite(tau) and tau >= 0):  # NaN fails this, as it must
+        raise FitError(f"--leap-tau {tau} must be a finite number >= 0 (0 = exact mode)")
+    if kw.get("n", 4) < 4:
+        raise FitError(f"--patch-cells {kw['n']} must be >= 4")
+    setup = base._replace(**kw)
     if args.patch_size is not None:
-        kw["patch"] = float(args.patch_size)
-        kw["box"] = float(args.patch_size) + 6.0
-    for name in ("hours", "patch"):
-        if name in kw and not (math.isfinite(kw[name]) and kw[name] > 0):
-            raise FitError(f"PatchSetup.{name} = {kw[name]} must be a finite number > 0")
-    if kw.get("leap_tau", 0.0) < 0 or kw.get("n", 4) < 4:
-        raise FitError("--leap-tau must be >= 0 and --patch-cells >= 4")
-    return base._replace(**kw)
+        setup = setup.with_patch(float(args.patch_size), n=kw.get("n"))
+    return setup
 
 
 def main(argv: list[str] | None = None) -> int:
