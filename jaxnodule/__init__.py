@@ -90,6 +90,7 @@ from ._observables import ClusterStats as ClusterStats
 from ._observables import Kymograph as Kymograph
 from ._observables import RateResult as RateResult
 from ._observables import RimStats as RimStats
+from ._observables import TopologyEvent as TopologyEvent
 from ._observables import characteristic_spacing as characteristic_spacing
 from ._observables import clusters as clusters
 from ._observables import continuum_kymograph as continuum_kymograph

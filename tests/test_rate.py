@@ -32,14 +32,16 @@ X_PIX = 250
 def _bands(widths_and_centres, *, blur_px=3.0, noise=0.03, bg=0.1, fg=0.8, seed=0, t=T_H):
     """(T, X) kymograph of bright bands (exact area coverage per pixel of width PX_UM),
     Gaussian-blurred along x and with additive Gaussian noise. Pixel j sits at j·PX_UM,
-    as read_kymograph_image places it."""
+    as read_kymograph_image places it. A centre may be a function of t (a moving band);
+    where bands overlap, the coverage is capped at one (their union)."""
     e = (np.arange(X_PIX + 1) - 0.5) * PX_UM
-    img = np.full((t.size, X_PIX), bg)
+    cover = np.zeros((t.size, X_PIX))
     for centre, width in widths_and_centres:
         w = np.broadcast_to(width(t), t.shape)
-        lo, hi = centre - w / 2, centre + w / 2
-        cover = np.minimum(e[1:], hi[:, None]) - np.maximum(e[:-1], lo[:, None])
-        img += (fg - bg) * np.clip(cover, 0, None) / PX_UM
+        c = centre(t) if callable(centre) else centre
+        lo, hi = c - w / 2, c + w / 2
+        cover += np.clip(np.minimum(e[1:], hi[:, None]) - np.maximum(e[:-1], lo[:, None]), 0, None)
+    img = bg + (fg - bg) * np.minimum(cover / PX_UM, 1.0)
     if blur_px > 0:
         rad = int(4 * blur_px)
         k = np.exp(-0.5 * (np.arange(-rad, rad + 1) / blur_px) ** 2)
@@ -372,6 +374,79 @@ def test_fuzz_small_arrays_raise_only_kymograph_error(tmp_path, shape, data, as_
         pass
 
 
+# ---------------------------------------------------------------- fusion and fission
+
+
+def _max_step(res, a):
+    """Largest change of aggregate a's extent between consecutive segmented frames, µm."""
+    e = res.extent_um[a][np.isfinite(res.extent_um[a])]
+    return float(np.max(np.abs(np.diff(e))))
+
+
+def test_fusing_aggregates_end_and_the_fused_one_is_measured_on_its_own():
+    """Two bands 100 − 2t µm wide (2 µm/h each) approach at 10 µm/h each and touch at
+    t ≈ 5.6 h; their union then shrinks at 2·10 + 2 = 22 µm/h. Before splitting tracks,
+    the fused run continued one of the two tracks: its extent jumped from ~90 to ~180 µm
+    and its fitted slope mixed both regimes (the mutant this catches). Per-frame change of
+    a true extent here: at most 22 µm/h × 0.2 h = 4.4 µm."""
+    w = _linear(100.0, 80.0)
+    bands = [(lambda t: 150.0 + 10.0 * t, w), (lambda t: 350.0 - 10.0 * t, w)]
+    res = contraction_rate(Kymograph(_bands(bands), T_H, np.arange(X_PIX) * PX_UM))
+    assert res.n_aggregates == 3
+    for a in range(3):
+        assert _max_step(res, a) < 4.4 + 2 * PX_UM, (a, _max_step(res, a))
+    pre = [a for a in range(3) if res.fate[a] == "fusion"]
+    (post,) = [a for a in range(3) if res.origin[a] == "fusion"]
+    np.testing.assert_allclose(res.rates_um_per_h[pre], [2.0, 2.0], atol=0.5)
+    assert res.rates_um_per_h[post] == pytest.approx(22.0, rel=0.03)
+    (ev,) = res.events
+    assert ev.kind == "fusion" and sorted(ev.parents) == pre and ev.children == (post,)
+    # the union closes the gap between the bands' blurred edges a little before 5.6 h
+    assert 5.0 <= ev.t_h <= 5.6 and ev.t_h == T_H[ev.frame]
+    assert res.used[post, : ev.frame].sum() == 0 and res.used[pre][:, ev.frame :].sum() == 0
+
+
+def test_a_splitting_aggregate_ends_and_each_piece_is_measured():
+    """Two overlapping bands 80 − 2t µm wide move apart at 6 µm/h each: their union
+    spreads at −10 µm/h until a gap opens at t ≈ 5.7 h; then each piece shrinks at 2 µm/h.
+    Before, the parent track went on spanning both pieces and the gap, so the one rate
+    reported was the spreading −10 µm/h, and the pieces were never measured (the mutant)."""
+    w = _linear(80.0, 60.0)
+    bands = [(lambda t: 250.0 - 6.0 * t, w), (lambda t: 250.0 + 6.0 * t, w)]
+    res = contraction_rate(Kymograph(_bands(bands), T_H, np.arange(X_PIX) * PX_UM))
+    assert res.n_aggregates == 3
+    (parent,) = [a for a in range(3) if res.fate[a] == "fission"]
+    kids = [a for a in range(3) if res.origin[a] == "fission"]
+    np.testing.assert_allclose(res.rates_um_per_h[kids], [2.0, 2.0], atol=0.6)
+    assert res.rates_um_per_h[parent] == pytest.approx(-10.0, rel=0.05)
+    assert all(_max_step(res, a) < 2.0 + 2 * PX_UM for a in range(3))
+    (ev,) = res.events
+    assert ev.kind == "fission" and ev.parents == (parent,) and sorted(ev.children) == kids
+    assert 5.6 <= ev.t_h <= 6.6
+    rows = res.aggregates()
+    assert [r["origin"] for r in rows] == list(res.origin) and rows[parent]["fate"] == "fission"
+    assert rows[kids[0]]["t0_h"] == pytest.approx(ev.t_h)
+
+
+def test_a_noisy_dip_inside_an_aggregate_is_bridged_not_split():
+    """A 300 → 100 µm band with a one-pixel notch below the threshold in every fourth
+    frame: with the default merge_gap_px = 2 it is one aggregate, one rate; without
+    bridging each of the 13 notches is a fission and then a fusion, and the aggregate is
+    lost in 3-frame fragments."""
+    img = _bands(ONE_BAND, noise=0.0)
+    img[::4, 125] = 0.1  # the notch, at the band's centre
+    kymo = Kymograph(img, T_H, np.arange(X_PIX) * PX_UM)
+    res = contraction_rate(kymo, smooth_px=0.0)
+    assert res.n_aggregates == 1 and res.events == ()
+    assert res.rate_um_per_h == pytest.approx(20.0, rel=0.02)
+    raw = contraction_rate(kymo, smooth_px=0.0, merge_gap_px=0, min_frames=3)
+    kinds = {e.kind for e in raw.events}
+    assert kinds == {"fusion", "fission"} and len(raw.events) == 25  # 13 notches, the
+    assert raw.n_aggregates == 12  # first in frame 0; 12 unnotched 3-frame stretches
+    with pytest.raises(KymographError, match="merge_gap_px=-1 must be an integer >= 0"):
+        contraction_rate(kymo, merge_gap_px=-1)
+
+
 # ---------------------------------------------------------------- CLI
 
 
@@ -396,6 +471,42 @@ def test_cli_json_and_text(tmp_path, capsys):
         == 0
     )
     assert json.loads(capsys.readouterr().out)["rate_um_per_h"] == pytest.approx(20, rel=0.02)
+
+
+def test_cli_writes_the_aggregate_table_and_the_edges(tmp_path, capsys):
+    """--csv and --extents-csv hold what contraction_rate measured (read back and compared
+    with the Python result), and the events are printed and in the JSON."""
+    import csv
+
+    w = _linear(100.0, 80.0)
+    bands = [(lambda t: 150.0 + 10.0 * t, w), (lambda t: 350.0 - 10.0 * t, w)]
+    img = _bands(bands)
+    path = _write(tmp_path / "fuse.tif", img, 16)
+    kymo = read_kymograph_image(path, pixel_size_um=PX_UM, frame_interval_min=DT_MIN)
+    ref = contraction_rate(kymo)
+    args = [str(path), "--pixel-size", str(PX_UM), "--frame-interval", str(DT_MIN)]
+    agg, ext = tmp_path / "agg.csv", tmp_path / "ext.csv"
+    assert rate_main([*args, "--csv", str(agg), "--extents-csv", str(ext), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert [e["kind"] for e in out["events"]] == ["fusion"]
+    (post,) = [r for r in out["aggregates"] if r["origin"] == "fusion"]
+    assert out["events"][0]["children"] == [post["aggregate"]]
+    rows = list(csv.DictReader(agg.open(encoding="utf-8")))
+    assert len(rows) == ref.n_aggregates == 3
+    for r, a in zip(rows, range(3), strict=True):
+        assert float(r["rate_um_per_h"]) == pytest.approx(ref.rates_um_per_h[a], rel=1e-12)
+        assert int(r["n_frames"]) == ref.used[a].sum() and r["fate"] == ref.fate[a]
+    edges = list(csv.DictReader(ext.open(encoding="utf-8")))
+    assert len(edges) == int(np.isfinite(ref.extent_um).sum())
+    e0 = [e for e in edges if e["aggregate"] == str(post["aggregate"])]
+    i = np.flatnonzero(np.isfinite(ref.extent_um[post["aggregate"] - 1]))
+    np.testing.assert_allclose([float(e["t_h"]) for e in e0], ref.t_h[i], rtol=1e-15)
+    np.testing.assert_allclose(
+        [float(e["extent_um"]) for e in e0], ref.extent_um[post["aggregate"] - 1, i], rtol=1e-15
+    )
+    assert rate_main(args) == 0
+    text = capsys.readouterr().out
+    assert "fusion at 5" in text and "(fusion to last frame)" in text
 
 
 def test_cli_errors_are_value_errors(tmp_path):

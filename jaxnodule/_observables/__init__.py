@@ -17,6 +17,8 @@ Modules, each on the ones before it:
 * :mod:`._summary`: all scalar pattern observables as JSON-ready dicts.
 * :mod:`._kymograph`: :class:`Kymograph`, line densities, particle and continuum
   kymographs (JAX, differentiable with smoothing).
+* :mod:`._tracks`: kymograph rows cut into aggregates, tracks split at fusion and fission
+  (:class:`TopologyEvent`).
 * :mod:`._rate`: contraction rate of aggregates from kymographs (:class:`RateResult`,
   Otsu threshold) and its differentiable counterpart (soft extent and rate).
 
@@ -50,3 +52,4 @@ from ._spectrum import characteristic_spacing as characteristic_spacing
 from ._spectrum import structure_factor as structure_factor
 from ._summary import summarize as summarize
 from ._summary import summarize_series as summarize_series
+from ._tracks import TopologyEvent as TopologyEvent

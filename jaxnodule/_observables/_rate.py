@@ -15,10 +15,12 @@ Algorithm of :func:`contraction_rate`:
    contraction.
 3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
    ``min_width_px`` are noise and dropped.
-4. Tracking: a run continues the aggregate whose previous-frame run it overlaps. If one
-   aggregate overlaps several runs (a noisy dip inside it), its extent spans all of them;
-   if several aggregates overlap one run (fusion), the one with the largest overlap
-   continues and the others end. Unmatched runs start new aggregates.
+4. Tracking (:mod:`._tracks`): a run continues the aggregate whose previous-frame run it
+   overlaps. Gaps of at most ``merge_gap_px`` pixels inside a run are bridged (a noisy
+   dip is not a split). At a fusion (several aggregates overlap one run) or a fission
+   (one aggregate overlaps several runs) every aggregate involved ends and every run
+   starts a new one, so an extent never jumps; the events are reported
+   (:class:`TopologyEvent`). Unmatched runs start new aggregates.
 5. Edges: sub-pixel, by linear interpolation of the threshold crossing between the two
    pixels that straddle it. A run touching the image border has an unknown extent: such
    frames are never fitted.
@@ -52,6 +54,7 @@ import numpy as np
 
 from .._errors import KymographError
 from ._kymograph import Kymograph
+from ._tracks import TopologyEvent, track
 
 
 class RateResult(NamedTuple):
@@ -71,6 +74,11 @@ class RateResult(NamedTuple):
         t_h: (T,) frame times, hours.
         threshold: threshold applied to the smoothed data (units of ``kymo.data``).
         n_frames: number of distinct frames fitted (over all aggregates).
+        origin, fate: (A,) how each aggregate began (``"first frame"``, ``"appeared"``,
+            ``"fusion"``, ``"fission"``, ``"rearrangement"``) and ended (``"last frame"``,
+            ``"vanished"`` or one of the three events).
+        events: the fusions, fissions and rearrangements, in time order
+            (:class:`TopologyEvent`; aggregate indices as in the arrays above).
     """
 
     rate_um_per_h: float
@@ -86,6 +94,36 @@ class RateResult(NamedTuple):
     t_h: np.ndarray
     threshold: float
     n_frames: int
+    origin: tuple[str, ...] = ()
+    fate: tuple[str, ...] = ()
+    events: tuple[TopologyEvent, ...] = ()
+
+    def aggregates(self) -> list[dict]:
+        """One JSON-ready dict per aggregate (the rows of ``jaxnodule rate --csv``):
+        index (1-based, by mean position), mean centre, rate and error, frames fitted and
+        their time span, origin and fate. Non-finite numbers become ``None``."""
+
+        def num(v):
+            v = float(v)
+            return v if math.isfinite(v) else None
+
+        rows = []
+        for a in range(self.n_aggregates):
+            u = self.used[a]
+            rows.append(
+                {
+                    "aggregate": a + 1,
+                    "centre_um": num(np.nanmean(0.5 * (self.left_um[a] + self.right_um[a]))),
+                    "rate_um_per_h": num(self.rates_um_per_h[a]),
+                    "stderr_um_per_h": num(self.stderrs_um_per_h[a]),
+                    "n_frames": int(u.sum()),
+                    "t0_h": float(self.t_h[u][0]),
+                    "t1_h": float(self.t_h[u][-1]),
+                    "origin": self.origin[a] if self.origin else "",
+                    "fate": self.fate[a] if self.fate else "",
+                }
+            )
+        return rows
 
 
 # --------------------------------------------------------------------------------------
@@ -139,34 +177,6 @@ def _smooth_rows(data: np.ndarray, sigma_px: float) -> np.ndarray:
     for i, w in enumerate(k):
         out += w * pad[:, i : i + X]
     return out
-
-
-def _runs(mask_row: np.ndarray, min_width: int):
-    m = np.concatenate([[False], mask_row, [False]]).astype(np.int8)
-    d = np.diff(m)
-    starts = np.flatnonzero(d == 1)
-    ends = np.flatnonzero(d == -1)  # exclusive
-    keep = (ends - starts) >= min_width
-    return list(zip(starts[keep].tolist(), ends[keep].tolist(), strict=True))
-
-
-def _edges(row: np.ndarray, x: np.ndarray, thr: float, a: int, b: int):
-    """Sub-pixel left/right threshold crossings of the run [a, b); touches border flag."""
-    X = row.size
-    touch = a == 0 or b == X
-    if a == 0:
-        left = x[0]
-    else:
-        v0, v1 = row[a - 1], row[a]
-        f = (thr - v0) / (v1 - v0) if v1 != v0 else 0.5
-        left = x[a - 1] + min(max(f, 0.0), 1.0) * (x[a] - x[a - 1])
-    if b == X:
-        right = x[-1]
-    else:
-        v0, v1 = row[b - 1], row[b]
-        f = (v0 - thr) / (v0 - v1) if v1 != v0 else 0.5
-        right = x[b - 1] + min(max(f, 0.0), 1.0) * (x[b] - x[b - 1])
-    return float(left), float(right), touch
 
 
 def _check_size(T: int, X: int, what: str) -> None:
@@ -223,76 +233,6 @@ def _validate_kymograph(kymo):
             f"kymo.data has no contrast (every value equals {data.min():g}); nothing to segment."
         )
     return data, t, x
-
-
-class _Track:
-    __slots__ = ("frames", "left", "right", "touch", "last", "alive")
-
-    def __init__(self):
-        self.frames, self.left, self.right, self.touch = [], [], [], []
-        self.last = None
-        self.alive = True
-
-
-def _track(sm, x, thr, min_width):
-    T = sm.shape[0]
-    tracks: list[_Track] = []
-    for i in range(T):
-        runs = _runs(sm[i] > thr, min_width)
-        live = [tr for tr in tracks if tr.alive]
-        # overlaps between live tracks' previous runs and this row's runs (pixel intervals)
-        ov = np.zeros((len(live), len(runs)))
-        for a, tr in enumerate(live):
-            la, lb = tr.last
-            for b, (ra, rb) in enumerate(runs):
-                ov[a, b] = max(0, min(lb, rb) - max(la, ra))
-        # connected components of the bipartite overlap graph
-        seen_t, seen_r = set(), set()
-        groups = []
-        for b0 in range(len(runs)):
-            if b0 in seen_r:
-                continue
-            ts, rs, stack = set(), {b0}, [("r", b0)]
-            while stack:
-                kind, k = stack.pop()
-                if kind == "r":
-                    for a in np.flatnonzero(ov[:, k] > 0):
-                        if a not in ts:
-                            ts.add(int(a))
-                            stack.append(("t", int(a)))
-                else:
-                    for b in np.flatnonzero(ov[k] > 0):
-                        if b not in rs:
-                            rs.add(int(b))
-                            stack.append(("r", int(b)))
-            seen_t |= ts
-            seen_r |= rs
-            groups.append((sorted(ts), sorted(rs)))
-        for a, tr in enumerate(live):
-            if a not in seen_t:
-                tr.alive = False
-        for ts, rs in groups:
-            if ts:
-                best = max(ts, key=lambda a: ov[a, rs].sum())
-                tr = live[best]
-                for a in ts:
-                    if a != best:
-                        live[a].alive = False
-            else:
-                tr = _Track()
-                tracks.append(tr)
-            lefts, rights, touch = [], [], False
-            for b in rs:
-                lft, rgt, tch = _edges(sm[i], x, thr, *runs[b])
-                lefts.append(lft)
-                rights.append(rgt)
-                touch |= tch
-            tr.frames.append(i)
-            tr.left.append(min(lefts))
-            tr.right.append(max(rights))
-            tr.touch.append(touch)
-            tr.last = (runs[rs[0]][0], runs[rs[-1]][1])
-    return tracks
 
 
 def _bleach_corrected(sm: np.ndarray) -> np.ndarray:
@@ -366,6 +306,7 @@ def contraction_rate(
     smooth_px: float = 1.0,
     min_width_px: int = 2,
     bleach_correction: bool = False,
+    merge_gap_px: int = 2,
 ) -> RateResult:
     """Contraction rate of the bright aggregate(s) of a kymograph (see module docstring).
 
@@ -380,6 +321,9 @@ def contraction_rate(
             for its error).
         smooth_px: Gaussian sigma of the smoothing along x, pixels (0 = none).
         min_width_px: runs narrower than this (pixels) are ignored as noise.
+        merge_gap_px: gaps of at most this many pixels below the threshold inside one
+            aggregate are bridged (a noisy dip, not a fission). A fission is recorded
+            once the gap between the pieces is wider. 0 = no bridging.
         bleach_correction: correct each frame (row) for photobleaching and illumination
             drift before thresholding, as Fiji's "Simple Ratio": subtract the row's 5th
             percentile (background) and scale its mean signal to the median over rows
@@ -410,6 +354,14 @@ def contraction_rate(
         raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
     if min_width_px < 1:
         raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
+    if (
+        isinstance(merge_gap_px, bool)
+        or not isinstance(merge_gap_px, (int, np.integer))
+        or merge_gap_px < 0
+    ):
+        raise KymographError(
+            f"merge_gap_px={merge_gap_px!r} must be an integer >= 0 (pixels; 0 = no bridging)."
+        )
     try:
         smooth_px = float(smooth_px)
     except (TypeError, ValueError):
@@ -453,15 +405,15 @@ def contraction_rate(
                 f"threshold={thr:g} lies outside the (smoothed) data range [{lo:g}, {hi:g}); "
                 "nothing or everything would be foreground. For images the range is 0-1."
             )
-    tracks = _track(sm, x, thr, int(min_width_px))
+    tracks, raw_events = track(sm, x, thr, int(min_width_px), int(merge_gap_px))
     T = t.size
     kept = []
     any_touch_only = False
-    for tr in tracks:
+    for k, tr in enumerate(tracks):
         f = np.asarray(tr.frames)
         ok = ~np.asarray(tr.touch) & in_win[f]
         if ok.sum() >= min_frames:
-            kept.append((tr, f, ok))
+            kept.append((tr, f, ok, k))
         elif np.asarray(tr.touch).sum() >= min_frames:
             any_touch_only = True
     if not kept:
@@ -484,7 +436,18 @@ def contraction_rate(
     right = np.full((A, T), np.nan)
     used = np.zeros((A, T), bool)
     rates, ses = np.empty(A), np.empty(A)
-    for a, (tr, f, ok) in enumerate(kept):
+    index = {k: a for a, (*_, k) in enumerate(kept)}  # track -> aggregate
+    events = tuple(
+        TopologyEvent(
+            i,
+            float(t[i]),
+            kind,
+            tuple(index.get(k, -1) for k in ps),
+            tuple(index.get(k, -1) for k in cs),
+        )
+        for i, kind, ps, cs in raw_events
+    )
+    for a, (tr, f, ok, _) in enumerate(kept):
         left[a, f] = tr.left
         right[a, f] = tr.right
         used[a, f[ok]] = True
@@ -506,6 +469,9 @@ def contraction_rate(
         t_h=t,
         threshold=thr,
         n_frames=int(frames_used.size),
+        origin=tuple(k[0].origin for k in kept),
+        fate=tuple(k[0].fate for k in kept),
+        events=events,
     )
 
 

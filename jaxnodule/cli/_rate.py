@@ -65,8 +65,56 @@ def build_parser() -> argparse.ArgumentParser:
         help="correct each frame for photobleaching first (Fiji's simple ratio: the "
         "signal along the line is taken as conserved); off by default",
     )
+    ap.add_argument(
+        "--merge-gap",
+        type=int,
+        default=2,
+        metavar="PX",
+        help="gaps of at most PX pixels inside an aggregate are bridged (a noisy dip, not a "
+        "fission; default 2, 0 = none)",
+    )
+    ap.add_argument(
+        "--csv",
+        metavar="FILE",
+        help="write one row per aggregate: centre, rate, error, frames, time span, origin "
+        "and fate (first frame, appeared, fusion, fission, ...)",
+    )
+    ap.add_argument(
+        "--extents-csv",
+        metavar="FILE",
+        help="write one row per aggregate and frame: time, left and right edge, extent (µm) "
+        "and whether the frame was fitted",
+    )
     add_movie_args(ap, required=False)
     return ap
+
+
+def write_csvs(res, aggregates_path=None, extents_path=None) -> None:
+    """The per-aggregate table and the per-frame edges of a :class:`RateResult` as CSV."""
+    import csv
+
+    if aggregates_path is not None:
+        rows = res.aggregates()
+        with open(aggregates_path, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows({k: ("" if v is None else v) for k, v in r.items()} for r in rows)
+    if extents_path is not None:
+        with open(extents_path, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["aggregate", "t_h", "left_um", "right_um", "extent_um", "fitted"])
+            for a in range(res.n_aggregates):
+                for i in np.flatnonzero(np.isfinite(res.extent_um[a])):
+                    w.writerow(
+                        [
+                            a + 1,
+                            repr(float(res.t_h[i])),
+                            repr(float(res.left_um[a, i])),
+                            repr(float(res.right_um[a, i])),
+                            repr(float(res.extent_um[a, i])),
+                            int(res.used[a, i]),
+                        ]
+                    )
 
 
 def _num(v: float):
@@ -99,7 +147,18 @@ def main(argv: list[str] | None = None) -> int:
         window=None if args.window is None else tuple(args.window),
         min_frames=args.min_frames,
         bleach_correction=args.bleach_correction,
+        merge_gap_px=args.merge_gap,
     )
+    write_csvs(res, args.csv, args.extents_csv)
+    events = [
+        {
+            "t_h": e.t_h,
+            "kind": e.kind,
+            "parents": [p + 1 if p >= 0 else None for p in e.parents],
+            "children": [c + 1 if c >= 0 else None for c in e.children],
+        }
+        for e in res.events
+    ]
     if args.json:
         out = {
             "rate_um_per_h": res.rate_um_per_h,
@@ -108,19 +167,8 @@ def main(argv: list[str] | None = None) -> int:
             "n_frames": res.n_frames,
             "n_aggregates": res.n_aggregates,
             "threshold": res.threshold,
-            "aggregates": [
-                {
-                    "track": a + 1,
-                    "centre_um": _num(float(np.nanmean(0.5 * (res.left_um[a] + res.right_um[a])))),
-                    "rate_um_per_h": float(r),
-                    "stderr_um_per_h": _num(float(s)),
-                    "n_frames": int(u.sum()),
-                    "window_h": [float(res.t_h[u][0]), float(res.t_h[u][-1])],
-                }
-                for a, (r, s, u) in enumerate(
-                    zip(res.rates_um_per_h, res.stderrs_um_per_h, res.used, strict=True)
-                )
-            ],
+            "aggregates": res.aggregates(),
+            "events": events,
         }
         print(json.dumps(out, indent=2))
         return 0
@@ -134,12 +182,18 @@ def main(argv: list[str] | None = None) -> int:
         f"aggregate{'s' if res.n_aggregates != 1 else ''}, threshold {res.threshold:.3g}"
     )
     if res.n_aggregates > 1:
-        for a, (r, s, u) in enumerate(
-            zip(res.rates_um_per_h, res.stderrs_um_per_h, res.used, strict=True)
-        ):
-            x = float(np.nanmean(0.5 * (res.left_um[a] + res.right_um[a])))
+        for r in res.aggregates():
+            se = r["stderr_um_per_h"]
             print(
-                f"  aggregate {a + 1} (centre ~{x:.4g} µm): {r:.4g} ± {s:.2g} µm/h, "
-                f"{int(u.sum())} frames"
+                f"  aggregate {r['aggregate']} (centre ~{r['centre_um']:.4g} µm): "
+                f"{r['rate_um_per_h']:.4g} ± {'inf' if se is None else f'{se:.2g}'} µm/h, "
+                f"{r['n_frames']} frames, {r['t0_h']:.3g}-{r['t1_h']:.3g} h "
+                f"({r['origin']} to {r['fate']})"
             )
+    for e in events:
+        name = lambda v: "-" if v is None else str(v)  # noqa: E731 (a track too short to fit)
+        print(
+            f"  {e['kind']} at {e['t_h']:.3g} h: {', '.join(map(name, e['parents']))} -> "
+            f"{', '.join(map(name, e['children']))}"
+        )
     return 0
