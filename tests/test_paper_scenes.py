@@ -48,22 +48,33 @@ def test_paper_target_force_patterns_faster_for_larger_target_tension(tmp_path):
 
 
 @pytest.mark.slow
-def test_paper_adhesion_smaller_alpha_gives_smaller_closer_clusters(tmp_path):
-    s, out = _run("paper_adhesion", tmp_path, "--t-end", "6", args=SMALL4)
-    lab = s["labels"]
-    end = {k.split(",")[0]: v["end"] for k, v in lab.items()}
-    # Fig. param b / adhAdj: smaller α → smaller clusters at a shorter spacing
-    size_hi = end["alpha=0.3"]["cluster_mean_size"]
-    size_lo = end["alpha=0.03"]["cluster_mean_size"]
-    assert size_hi[0] is not None and size_lo[0] is not None
-    assert size_hi[0] > size_lo[0], (size_hi, size_lo)  # cluster statistics are noisy
-    # The spacing half of the claim is not asserted at this size. In a 10 d0 box the
-    # spacing window is 2-5 d0, and at 6 h the four seeds do not separate it: alpha = 0.3
-    # gave 4.30 +- 0.40 d0 (mean +- sd) against 4.08 +- 1.26 for alpha = 0.01. With seeds
-    # 0 and 1 only, the earlier check (difference > 2 s.e.) passed or failed with the
-    # sample paths. The paper compares at equal S (Fig. adhAdj); that comparison is at
-    # N = 400 in benchmarks/equal_s_morphology.py (docs/scenes.md).
-    assert (out / "S_t.png").stat().st_size > 5_000
+def test_paper_adhesion_smaller_alpha_gives_smaller_closer_clusters_at_equal_s(tmp_path):
+    """Fig. adhAdj compares the α values at the same stage (S ≈ 3.5), not the same time:
+    smaller α gives smaller clusters at a shorter spacing. At paper size (N = 400, L = 20:
+    19 % of the cells in the fixed band, where the reduced N = 100 layers fixed 36-56 %),
+    α = 0.3 against 0.01, four seeds, leap 0.5, 24 h, compared at the scene's equal-S level
+    (80 % of the lowest maximum S of any run). Measured to 30 h (level S = 2.59, reached
+    at 4.1 h and 16.5 h): mean cluster size 13.0 ± 1.1 against 9.0 ± 1.5 cells (z = 4.4),
+    characteristic spacing 8.5 ± 1.7 against 4.3 ± 0.4 d0 (z = 4.8). The old check, at a
+    fixed 6 h in a 10 d0 box, compared α = 0.01 layers that had not patterned yet with
+    patterned α = 0.3 ones: the speed of patterning, not its scale."""
+    from jaxnodule.internal import _scene_dir
+
+    text = _scene_dir().joinpath("paper_adhesion.toml").read_text(encoding="utf-8")
+    assert "alpha = [0.3, 0.1, 0.03, 0.01]" in text
+    toml = tmp_path / "paper_adhesion.toml"
+    toml.write_text(text.replace("alpha = [0.3, 0.1, 0.03, 0.01]", "alpha = [0.3, 0.01]"))
+    out = tmp_path / "adh"
+    args = ["--seeds", "0,1,2,3", "--leap-tau", "0.5", "--quiet", "--t-end", "24"]
+    assert run_main([str(toml), *args, "--out", str(out)]) == 0
+    eq = json.loads((out / "summary.json").read_text())["equal_S"]
+    hi, lo = eq["alpha=0.3,beta=0.3"], eq["alpha=0.01,beta=0.01"]
+    assert hi["S_level"] > 2.0  # both patterned (the initial layer has S ≈ 0.8)
+    assert hi["t_h"][0] < lo["t_h"][0]  # the same stage, reached at different times
+    size = _diff_z(hi["cluster_mean_size"], lo["cluster_mean_size"], 4)
+    spacing = _diff_z(hi["characteristic_spacing"], lo["characteristic_spacing"], 4)
+    assert size > 2 and spacing > 2, (size, spacing, hi, lo)
+    assert (out / "morphology_equal_S.png").stat().st_size > 5_000
 
 
 @pytest.mark.slow

@@ -13,7 +13,8 @@ follows the scene's purpose (its name), each in the spirit of one of the paper's
   :func:`jaxnodule.rim_stats` there: the interior fraction (cells far from every hole)
   and the CV of the local density (low when "the density is more uniformly high").
 * ``paper_adhesion`` (Figs. param b, adhAdj): per α, cluster count, mean cluster size,
-  centroid spacing and the characteristic spacing of the density field at the end.
+  centroid spacing and the characteristic spacing of the density field at the end, and
+  the same at equal S (the paper's comparison), with the morphologies drawn there.
 * ``rock_inhibitor`` (Fig. dev_ROCK): cluster radius of gyration, footprint area and count
   against time, with the inhibitor period marked; S(t).
 * anything else: S(t) and link count per label.
@@ -175,10 +176,10 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
             )
         summary["snapshots"] = per
         figs.append(("time_course.png", fig))
-    if kind == "paper_target_force":
-        # morphologies at equal S: a level every run reaches (80 % of the lowest maximum S
-        # of any run; the mean over seeds could hide a seed that never gets there), drawn
-        # from the first seed's run
+    if kind in ("paper_target_force", "paper_adhesion"):
+        # morphologies at equal S (Figs. Ftgt and adhAdj compare stages, not times): a
+        # level every run reaches (80 % of the lowest maximum S of any run; the mean over
+        # seeds could hide a seed that never gets there), drawn from the first seed's run
         finals = [float(np.max(np.asarray(rf.frames.S))) for rfs in groups.values() for rf in rfs]
         level = 0.8 * min(finals)
         fig, axes = plt.subplots(1, len(groups), figsize=(3.2 * len(groups), 3.4))
@@ -186,21 +187,27 @@ def summarize_scene(scene, runs, folder: str, prefix: str = "") -> dict:
         for ax, (label, rfs) in zip(np.atleast_1d(axes), groups.items(), strict=True):
             ks = [int(np.argmax(np.asarray(rf.frames.S) >= level)) for rf in rfs]
             confs = [np.asarray(rf.frames.r[k], float) for rf, k in zip(rfs, ks, strict=True)]
-            contrast = [edge_contrast(r, box) for r in confs]
-            rims = [rim_stats(r, box) for r in confs]
-            eq[label] = {
-                "S_level": level,
-                "t_h": _mean_sd(
-                    [float(rf.frames.t[k]) / PER_HOUR for rf, k in zip(rfs, ks, strict=True)]
-                ),
-                "edge_contrast": _mean_sd(contrast),
-                "edge_contrast_per_seed": contrast,
-                "rim_enrichment": _mean_sd([x.rim_enrichment for x in rims]),
-                "interior_fraction": _mean_sd([x.interior_fraction for x in rims]),
-                "interior_fraction_per_seed": [x.interior_fraction for x in rims],
-                "density_cv": _mean_sd([x.density_cv for x in rims]),
-                "density_cv_per_seed": [x.density_cv for x in rims],
-            }
+            t_eq = [float(rf.frames.t[k]) / PER_HOUR for rf, k in zip(rfs, ks, strict=True)]
+            eq[label] = {"S_level": level, "t_h": _mean_sd(t_eq), "t_h_per_seed": t_eq}
+            if kind == "paper_target_force":
+                rims = [rim_stats(r, box) for r in confs]
+                per_seed = {
+                    "edge_contrast": [edge_contrast(r, box) for r in confs],
+                    "rim_enrichment": [x.rim_enrichment for x in rims],
+                    "interior_fraction": [x.interior_fraction for x in rims],
+                    "density_cv": [x.density_cv for x in rims],
+                }
+            else:  # cluster size and spacing, Fig. adhAdj's measures
+                cl = [clusters(r, box) for r in confs]
+                per_seed = {
+                    "cluster_count": [c.count for c in cl],
+                    "cluster_mean_size": [c.mean_size for c in cl],
+                    "cluster_spacing": [c.spacing for c in cl],
+                    "characteristic_spacing": [characteristic_spacing(r, box) for r in confs],
+                }
+            for name, vals in per_seed.items():
+                eq[label][name] = _mean_sd(vals)
+                eq[label][name + "_per_seed"] = [float(v) for v in vals]
             _draw(ax, rfs[0], ks[0], box, f"{label}: S = {float(rfs[0].frames.S[ks[0]]):.2f}")
         summary["equal_S"] = eq
         figs.append(("morphology_equal_S.png", fig))
