@@ -78,7 +78,9 @@ def test_known_rate_recovered_from_png_and_tiff(tmp_path, name, bits):
     assert 0 < res.stderr_um_per_h < 0.2
     assert abs(res.rate_um_per_h - 20.0) < 4 * res.stderr_um_per_h
     # the edges are where they were drawn (to a pixel), both moving at 10 µm/h
-    assert res.extent_um[0, 0] == pytest.approx(300.0, abs=PX_UM)
+    # half height of the blurred step is the step; the edge's plateau is taken within 8 px
+    # of the detected start, where the 3 px blur is not quite at the plateau: 1.2 µm out
+    assert res.extent_um[0, 0] == pytest.approx(300.0, abs=2 * PX_UM)
     assert res.left_um[0, -1] == pytest.approx(200.0, abs=PX_UM)
     assert res.right_um[0, -1] == pytest.approx(300.0, abs=PX_UM)
 
@@ -126,7 +128,8 @@ def test_two_aggregates_reported_each_and_mean(tmp_path):
     assert birge > 10
     assert res.rate_um_per_h == pytest.approx(mean, rel=1e-12)
     assert res.stderr_um_per_h == pytest.approx(birge / math.sqrt(float(np.sum(w))), rel=1e-12)
-    assert 8.0 < res.rate_um_per_h < 16.0 and res.stderr_um_per_h > 2.0
+    assert 8.0 < res.rate_um_per_h < 16.0
+    assert res.stderr_um_per_h > 10 / math.sqrt(float(np.sum(w)))  # the spread counts
     assert res.extent_um.shape == (2, 51) and res.used.all()
 
 
@@ -401,14 +404,17 @@ def test_fusing_aggregates_end_and_the_fused_one_is_measured_on_its_own():
     assert res.rates_um_per_h[post] == pytest.approx(22.0, rel=0.03)
     (ev,) = res.events
     assert ev.kind == "fusion" and sorted(ev.parents) == pre and ev.children == (post,)
-    # the union closes the gap between the bands' blurred edges a little before 5.6 h
-    assert 5.0 <= ev.t_h <= 5.6 and ev.t_h == T_H[ev.frame]
+    # Recorded before the bands touch (5.6 h): once their blurred tails (σ = 6 µm) add up
+    # to the detection level between them, bg + 5 noise widths ≈ 12 % of the step after
+    # the 1 px smoothing: 2 Φ(−g/12 µm) · 0.7 > 0.085 at a gap g < 18.6 µm, t > 4.5 h
+    assert 4.0 <= ev.t_h <= 5.0 and ev.t_h == T_H[ev.frame]
     assert res.used[post, : ev.frame].sum() == 0 and res.used[pre][:, ev.frame :].sum() == 0
 
 
 def test_a_splitting_aggregate_ends_and_each_piece_is_measured():
     """Two overlapping bands 80 − 2t µm wide move apart at 6 µm/h each: their union
-    spreads at −10 µm/h until a gap opens at t ≈ 5.7 h; then each piece shrinks at 2 µm/h.
+    spreads at −10 µm/h until a gap opens at t ≈ 5.7 h (seen in the image later, once it
+    is clear of the blur); then each piece shrinks at 2 µm/h.
     Before, the parent track went on spanning both pieces and the gap, so the one rate
     reported was the spreading −10 µm/h, and the pieces were never measured (the mutant)."""
     w = _linear(80.0, 60.0)
@@ -422,7 +428,9 @@ def test_a_splitting_aggregate_ends_and_each_piece_is_measured():
     assert all(_max_step(res, a) < 2.0 + 2 * PX_UM for a in range(3))
     (ev,) = res.events
     assert ev.kind == "fission" and ev.parents == (parent,) and sorted(ev.children) == kids
-    assert 5.6 <= ev.t_h <= 6.6
+    # the gap 14 t − 80 µm must exceed the 18.6 µm that blurred tails bridge at the
+    # detection level (see the fusion test) plus the 2 px (4 µm) merge gap: t ≈ 7.3 h
+    assert 6.8 <= ev.t_h <= 7.8
     rows = res.aggregates()
     assert [r["origin"] for r in rows] == list(res.origin) and rows[parent]["fate"] == "fission"
     assert rows[kids[0]]["t0_h"] == pytest.approx(ev.t_h)
@@ -506,7 +514,7 @@ def test_cli_writes_the_aggregate_table_and_the_edges(tmp_path, capsys):
     )
     assert rate_main(args) == 0
     text = capsys.readouterr().out
-    assert "fusion at 5" in text and "(fusion to last frame)" in text
+    assert "fusion at 4.4 h: 1, 3 -> 2" in text and "(fusion to last frame)" in text
 
 
 def test_cli_errors_are_value_errors(tmp_path):
@@ -566,18 +574,31 @@ def test_photobleaching_does_not_read_as_contraction():
     steady = Kymograph(faded([(250.0, lambda t: 200.0 + 0 * t)], 0), T_H, x, kind="image")
     res = contraction_rate(steady, bleach_correction=True)
     assert abs(res.rate_um_per_h) < 4 * res.stderr_um_per_h, res.rate_um_per_h  # 0.07 ± 0.05
-    naive = contraction_rate(steady)  # the default: one global threshold
+    naive = contraction_rate(steady, threshold="otsu", edge_window_px=0)  # one threshold
     assert naive.rate_um_per_h > 5.0  # what a fading movie did before
+    # The default, a detection threshold per frame and half-height edges, is fooled far
+    # less: measured 0.65 ± 0.06 µm/h against 14.9. Not 0: the detection threshold is a
+    # fixed number of noise widths, so as the band fades its detected start moves up the
+    # blurred ramp (3 px), and with it the 8 px window that gives the edge's plateau.
+    plain = contraction_rate(steady)
+    assert abs(plain.rate_um_per_h) < 1.0, plain.rate_um_per_h
     width = _linear(300.0, 100.0)
     clean = _bands(ONE_BAND, noise=0.0, bg=0.0, fg=1.0)
     compact = 0.1 + 0.7 * clean * (300.0 / width(T_H))[:, None]  # conserved signal
     rng = np.random.default_rng(1)
     noise = 0.01 * rng.standard_normal(compact.shape)
-    # the reference: the same movie without fading, measured plainly (a brightening band
-    # with blurred edges reads somewhat below 20 µm/h with any one global threshold)
+    # the reference: the same movie without fading, measured plainly
     unfaded = contraction_rate(Kymograph(0.05 + compact + noise, T_H, x, kind="image"))
     faded_ = Kymograph(0.05 + fade * compact + noise, T_H, x, kind="image")
     corrected = contraction_rate(faded_, bleach_correction=True)
     both = math.hypot(corrected.stderr_um_per_h, unfaded.stderr_um_per_h)
-    assert abs(corrected.rate_um_per_h - unfaded.rate_um_per_h) < 4 * both  # 0.05 < 0.10
-    assert abs(contraction_rate(faded_).rate_um_per_h - unfaded.rate_um_per_h) > 2.0
+    assert abs(corrected.rate_um_per_h - unfaded.rate_um_per_h) < 4 * both
+    # Half-height edges read the brightening band right, faded or not (measured 19.99 and
+    # 19.91 µm/h); one threshold for all frames with edges at it reads it slow (below 20
+    # with any one level: the blurred edges move out as the band brightens) and the
+    # faded one far off: the old method, the mutant
+    for kymo in (faded_, Kymograph(0.05 + compact + noise, T_H, x, kind="image")):
+        res = contraction_rate(kymo)
+        assert abs(res.rate_um_per_h - 20.0) < max(4 * res.stderr_um_per_h, 0.2)
+    old = contraction_rate(faded_, threshold="otsu", edge_window_px=0)
+    assert abs(old.rate_um_per_h - unfaded.rate_um_per_h) > 2.0

@@ -8,11 +8,17 @@ Algorithm of :func:`contraction_rate`:
 
 1. Light smoothing: a Gaussian of ``smooth_px`` pixels along x in each row (rows are
    never mixed, so every frame's edges are measured from that frame only).
-2. Threshold: Otsu's between-class-variance maximum over a 256-bin histogram of all
-   pixels (:func:`otsu_threshold`), or the caller's ``threshold``. With
-   ``bleach_correction`` every frame is first corrected as by Fiji's simple ratio, so
-   photobleaching or illumination drift, which scale a whole frame, do not read as
-   contraction.
+2. Threshold, which only *finds* the aggregates (step 5 places the edges). Default
+   ``"background"``: per frame, the background level plus 5 noise widths (median and
+   1.4826 × MAD of the pixels at or below Otsu's threshold of all pixels,
+   :func:`otsu_threshold`), and at least 5 % of the data's range above the background:
+   everything clearly above background is aggregate, however
+   dim, so an aggregate that is dim early and bright once compacted is found whole in
+   every frame. ``"otsu"``: Otsu's threshold of all pixels, one for all frames (the
+   method before; on movies rendered from patch runs it cut the dim early frames and
+   read 10-40 % slow, benchmarks/rendered_movies.py). ``"frame"``: Otsu per frame. Or
+   the caller's number. With ``bleach_correction`` every frame is first corrected as by
+   Fiji's simple ratio.
 3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
    ``min_width_px`` are noise and dropped.
 4. Tracking (:mod:`._tracks`): a run continues the aggregate whose previous-frame run it
@@ -21,9 +27,12 @@ Algorithm of :func:`contraction_rate`:
    (one aggregate overlaps several runs) every aggregate involved ends and every run
    starts a new one, so an extent never jumps; the events are reported
    (:class:`TopologyEvent`). Unmatched runs start new aggregates.
-5. Edges: sub-pixel, by linear interpolation of the threshold crossing between the two
-   pixels that straddle it. A run touching the image border has an unknown extent: such
-   frames are never fitted.
+5. Edges: at half height between the local background and the local plateau, each
+   edge on its own (``edge_window_px`` = 8, :func:`._tracks.local_edges`), so uneven
+   illumination, a slow background, bleaching and brightening do not move them; with
+   ``edge_window_px=0`` at the threshold crossing. Sub-pixel, by linear interpolation
+   between the two pixels that straddle the level. A run touching the image border has
+   an unknown extent: such frames are never fitted.
 6. Fit: ordinary least squares of extent against time over the window, per aggregate;
    the standard error of the slope is sqrt(SSR / (n − 2) / Σ(t − t̄)²), inflated by
    sqrt((1 + ρ)/(1 − ρ)) for the residuals' lag-1 correlation ρ (frames are not
@@ -72,7 +81,8 @@ class RateResult(NamedTuple):
         rates_um_per_h, stderrs_um_per_h: (A,) per aggregate, ordered by mean position.
         used: (A, T) bool, frames entering each fit.
         t_h: (T,) frame times, hours.
-        threshold: threshold applied to the smoothed data (units of ``kymo.data``).
+        threshold: threshold applied to the smoothed data (units of ``kymo.data``); a
+            (T,) array with ``threshold="frame"``.
         n_frames: number of distinct frames fitted (over all aggregates).
         origin, fate: (A,) how each aggregate began (``"first frame"``, ``"appeared"``,
             ``"fusion"``, ``"fission"``, ``"rearrangement"``) and ended (``"last frame"``,
@@ -92,7 +102,7 @@ class RateResult(NamedTuple):
     stderrs_um_per_h: np.ndarray
     used: np.ndarray
     t_h: np.ndarray
-    threshold: float
+    threshold: float | np.ndarray
     n_frames: int
     origin: tuple[str, ...] = ()
     fate: tuple[str, ...] = ()
@@ -252,6 +262,51 @@ def _bleach_corrected(sm: np.ndarray) -> np.ndarray:
     return sig * scale
 
 
+def _background_thresholds(
+    sm: np.ndarray, global_thr: float, k: float = 5.0, floor: float = 0.05
+) -> np.ndarray:
+    """Per frame: the background level plus k noise widths, and at least ``floor`` of
+    the data's range above it (noise-free model kymographs have no noise width, and their
+    smooth tails would otherwise all count), (T,). The background pixels are those at or
+    below the global Otsu threshold; level = their median, noise width = 1.4826 × their
+    median absolute deviation. Never above the global threshold."""
+    out = np.full(sm.shape[0], float(global_thr))
+    span = float(sm.max() - sm.min())
+    for i, row in enumerate(sm):
+        low = row[row <= global_thr]
+        if low.size < 3:
+            continue
+        med = float(np.median(low))
+        noise = 1.4826 * float(np.median(np.abs(low - med)))
+        out[i] = min(med + max(k * noise, floor * span), float(global_thr))
+    return out
+
+
+def _frame_thresholds(sm: np.ndarray, global_thr: float) -> np.ndarray:
+    """Otsu's threshold of each frame (row) on its own, (T,).
+
+    An aggregate that compacts gets brighter (the same cells in less length), and one
+    threshold over all frames then falls between the dim early and the bright late
+    aggregate: early frames are cut into pieces. Measured on movies rendered from patch
+    runs (benchmarks/rendered_movies.py): with one threshold, up to 3 fragments and rates
+    half the truth. A row whose two Otsu classes are not separated by 5 noise widths of
+    the lower class (1.4826 × its median absolute deviation) holds no aggregate; it
+    keeps the global threshold, so that noise is not segmented.
+    """
+    out = np.full(sm.shape[0], float(global_thr))
+    for i, row in enumerate(sm):
+        if not row.max() > row.min():
+            continue
+        t = otsu_threshold(row)
+        low, high = row[row <= t], row[row > t]
+        if low.size == 0 or high.size == 0:
+            continue
+        noise = 1.4826 * float(np.median(np.abs(low - np.median(low))))
+        if float(np.median(high) - np.median(low)) > 5 * noise:
+            out[i] = t
+    return out
+
+
 def _combine(rates: np.ndarray, ses: np.ndarray) -> tuple[float, float]:
     """Inverse-variance weighted mean of per-aggregate rates and its (Birge-scaled) error.
 
@@ -300,21 +355,25 @@ def _ols(t: np.ndarray, y: np.ndarray):
 def contraction_rate(
     kymo: Kymograph,
     *,
-    threshold=None,
+    threshold="background",
     window=None,
     min_frames: int = 3,
     smooth_px: float = 1.0,
     min_width_px: int = 2,
     bleach_correction: bool = False,
     merge_gap_px: int = 2,
+    edge_window_px: int = 8,
 ) -> RateResult:
     """Contraction rate of the bright aggregate(s) of a kymograph (see module docstring).
 
     Args:
         kymo: (T, X) kymograph, aggregate bright (``read_kymograph_image`` inverts dark
             images), ``t_h`` in hours and ``x_um`` in µm, both increasing.
-        threshold: foreground threshold in units of ``kymo.data`` (for images: the
-            fraction of the intensity range, 0–1); default Otsu's.
+        threshold: how aggregates are found (module docstring, step 2):
+            ``"background"`` (default; ``None`` means the same), ``"otsu"`` (one Otsu
+            threshold for all frames), ``"frame"`` (Otsu per frame,
+            :func:`_frame_thresholds`), or a number in units of ``kymo.data`` (for
+            images: the fraction of the intensity range, 0–1).
         window: ``(t0_h, t1_h)``, only frames with t0 <= t <= t1 are fitted. Default: all
             frames where the aggregate is segmented and clear of the image border.
         min_frames: fewest fitted frames per aggregate (>= 3: two for a line, one more
@@ -324,6 +383,10 @@ def contraction_rate(
         merge_gap_px: gaps of at most this many pixels below the threshold inside one
             aggregate are bridged (a noisy dip, not a fission). A fission is recorded
             once the gap between the pieces is wider. 0 = no bridging.
+        edge_window_px: > 0 (default 8): each edge at half height between the local
+            background and the local plateau, medians of this many pixels taken this
+            far outside and inside the edge (:func:`._tracks.local_edges`); 0: edges
+            where the row crosses the threshold.
         bleach_correction: correct each frame (row) for photobleaching and illumination
             drift before thresholding, as Fiji's "Simple Ratio": subtract the row's 5th
             percentile (background) and scale its mean signal to the median over rows
@@ -354,6 +417,15 @@ def contraction_rate(
         raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
     if min_width_px < 1:
         raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
+    if (
+        isinstance(edge_window_px, bool)
+        or not isinstance(edge_window_px, (int, np.integer))
+        or edge_window_px < 0
+    ):
+        raise KymographError(
+            f"edge_window_px={edge_window_px!r} must be an integer >= 0 (pixels; 0 = edges at "
+            "the global threshold)."
+        )
     if (
         isinstance(merge_gap_px, bool)
         or not isinstance(merge_gap_px, (int, np.integer))
@@ -392,12 +464,25 @@ def contraction_rate(
         sm = _bleach_corrected(sm)
     lo, hi = float(sm.min()), float(sm.max())
     if threshold is None:
+        threshold = "background"
+    if isinstance(threshold, str):
+        if threshold not in ("otsu", "frame", "background"):
+            raise KymographError(
+                f"threshold={threshold!r}: use 'background' (the default), 'otsu', 'frame' "
+                "or a number."
+            )
         thr = otsu_threshold(sm)
+        if threshold == "frame":
+            thr = _frame_thresholds(sm, thr)
+        elif threshold == "background":
+            thr = _background_thresholds(sm, thr)
     else:
         try:
             thr = float(threshold)
         except (TypeError, ValueError):
-            raise KymographError(f"threshold={threshold!r} must be a number.") from None
+            raise KymographError(
+                f"threshold={threshold!r} must be a number or one of 'background', 'otsu', 'frame'."
+            ) from None
         if not math.isfinite(thr):
             raise KymographError(f"threshold={threshold!r} must be finite.")
         if not lo <= thr < hi:
@@ -405,7 +490,9 @@ def contraction_rate(
                 f"threshold={thr:g} lies outside the (smoothed) data range [{lo:g}, {hi:g}); "
                 "nothing or everything would be foreground. For images the range is 0-1."
             )
-    tracks, raw_events = track(sm, x, thr, int(min_width_px), int(merge_gap_px))
+    tracks, raw_events = track(
+        sm, x, thr, int(min_width_px), int(merge_gap_px), int(edge_window_px)
+    )
     T = t.size
     kept = []
     any_touch_only = False
@@ -427,8 +514,8 @@ def contraction_rate(
         raise KymographError(
             f"no aggregate is segmented in at least min_frames={min_frames} frames"
             + ("" if window is None else f" within window={window!r}")
-            + f" (threshold {thr:g}); pass a threshold (0-1 for images), widen the window or "
-            "check the polarity (dark=)."
+            + f" (threshold {float(np.median(thr)):g}); pass a threshold (0-1 for images), "
+            "widen the window or check the polarity (dark=)."
         )
     kept.sort(key=lambda k: float(np.mean(np.add(k[0].left, k[0].right))))
     A = len(kept)

@@ -85,6 +85,87 @@ def edges(row: np.ndarray, x: np.ndarray, thr: float, a: int, b: int):
     return float(left), float(right), touch
 
 
+def _crossing(row, x, thr, k_out, k_in):
+    """Sub-pixel position where the row crosses thr between neighbours k_out, k_in."""
+    v0, v1 = row[k_out], row[k_in]
+    f = (thr - v0) / (v1 - v0) if v1 != v0 else 0.5
+    return x[k_out] + min(max(f, 0.0), 1.0) * (x[k_in] - x[k_out])
+
+
+def _outermost(row, a, e, lim, lv):
+    """Index k of the outermost pixel of the run [a, e) region at or above lv, walking
+    out from its first such pixel (not before ``lim``); None if none is."""
+    above = row[a:e] >= lv
+    if not above.any():
+        return None
+    k = a + int(np.argmax(above))
+    while k - 1 >= lim and row[k - 1] >= lv:
+        k -= 1
+    return k
+
+
+def _half_height_edge(row, x, a, e, lim, w, fallback):
+    """Left edge of the run [a, e) at half height between the local background and the
+    brightness of the aggregate's edge itself (its first cells, not its interior).
+
+    Background: the median of the ``w`` pixels before the run (not before ``lim``, the
+    neighbour's end). The edge's brightness: the 90th percentile of the ``w`` pixels
+    from an anchor inwards, the anchor being where the row first reaches 20 % of the
+    run's own brightness (its 90th percentile) above the background. The anchor scales
+    with the signal, so fading or a noisier frame does not move it up the blurred ramp,
+    as a start found at a fixed number of noise widths would (measured: a steady band
+    fading as exp(−t/4 h) read 0.65 µm/h with that start, tests/test_rate.py).
+    """
+    b0 = max(lim, a - w)
+    if a <= b0:
+        return fallback
+    bg = float(np.median(row[b0:a]))
+    k0 = _outermost(row, a, e, lim, bg + 0.2 * (float(np.percentile(row[a:e], 90)) - bg))
+    if k0 is None:
+        return fallback
+    lv = 0.5 * (bg + float(np.percentile(row[k0 : min(e, k0 + w)], 90)))
+    k = _outermost(row, a, e, lim, lv)
+    if k is None or k - 1 < 0:
+        return fallback
+    return float(_crossing(row, x, lv, k - 1, k))
+
+
+def local_edges(row, x, thr, rr, b, window: int):
+    """Edges of run ``rr[b]`` at half height between the local background and the local
+    plateau, each edge on its own.
+
+    With one global threshold, an aggregate's edge moves with its brightness: where the
+    illumination is dimmer, or before it has compacted (brightened), the global level
+    cuts into it (measured on rendered movies: the right edge of a patch in a field 30 %
+    dimmer on that side sat 17 µm inside its outermost cells). Here the level of each edge
+    is half-way between the local background, the median of the pixels from ``window`` to
+    ``2 window`` outside the run (stopping at the neighbouring run), and the local
+    plateau, the median of as many pixels as far inside: both past the blurred ramp of
+    the edge. That is a half-height edge, which a slow multiplicative or additive change
+    leaves in place; for a blurred step it is the step. The threshold only finds the
+    runs. An edge at the image border falls back to the threshold crossing
+    (:func:`edges`).
+    """
+    X = row.size
+    a, e = rr[b]
+    left, right, touch = edges(row, x, thr, a, e)
+    lo_lim = rr[b - 1][1] if b > 0 else 0
+    hi_lim = rr[b + 1][0] if b + 1 < len(rr) else X
+    if a > lo_lim:
+        left = _half_height_edge(row, x, a, e, lo_lim, window, left)
+    if e < hi_lim:
+        # the right edge is the left edge of the mirrored row
+        xr = x[-1] + x[0] - x[::-1]
+        right = (
+            x[-1]
+            + x[0]
+            - _half_height_edge(
+                row[::-1], xr, X - e, X - a, X - hi_lim, window, x[-1] + x[0] - right
+            )
+        )
+    return left, right, touch
+
+
 class Track:
     """One aggregate followed over frames (host-side bookkeeping of :func:`track`).
 
@@ -130,24 +211,28 @@ def _components(ov: np.ndarray):
     return groups
 
 
-def track(sm: np.ndarray, x: np.ndarray, thr: float, min_width: int, merge_gap: int):
+def track(sm: np.ndarray, x: np.ndarray, thr, min_width: int, merge_gap: int, local: int = 0):
     """Tracks of the above-threshold runs of every row of ``sm`` (see module docstring).
 
     Args:
         sm: (T, X) smoothed kymograph.
         x: (X,) pixel positions, µm.
-        thr: threshold (pixels > thr are foreground).
+        thr: threshold (pixels > thr are foreground), one for all rows or (T,) per row.
         min_width: narrowest run kept, pixels.
         merge_gap: widest gap bridged inside one run, pixels.
+        local: 0 = edges at the global threshold (:func:`edges`); > 0 = half-height edges
+            with windows of this many pixels (:func:`local_edges`).
 
     Returns:
         ``(tracks, events)``: the :class:`Track` list in order of creation, and the
         topology events as ``(frame, kind, parent track indices, child track indices)``.
     """
     T = sm.shape[0]
+    thr_rows = np.broadcast_to(np.asarray(thr, float), (T,))
     tracks: list[Track] = []
     events = []
     for i in range(T):
+        thr = float(thr_rows[i])
         rr = runs(sm[i] > thr, min_width, merge_gap)
         live = [k for k, tr in enumerate(tracks) if tr.alive]
         ov = np.zeros((len(live), len(rr)))
@@ -182,7 +267,10 @@ def track(sm: np.ndarray, x: np.ndarray, thr: float, min_width: int, merge_gap: 
                     events.append((i, kind, parents, [k for k, _ in targets]))
             for k, b in targets:
                 tr = tracks[k]
-                lft, rgt, tch = edges(sm[i], x, thr, *rr[b])
+                if local > 0:
+                    lft, rgt, tch = local_edges(sm[i], x, thr, rr, b, local)
+                else:
+                    lft, rgt, tch = edges(sm[i], x, thr, *rr[b])
                 tr.frames.append(i)
                 tr.left.append(lft)
                 tr.right.append(rgt)

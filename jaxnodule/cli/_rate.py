@@ -52,9 +52,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--threshold",
-        type=float,
+        type=_threshold,
+        default="background",
         metavar="X",
-        help="foreground threshold as a fraction 0-1 of the intensity range (default: Otsu)",
+        help="how aggregates are found: background (default: everything 5 noise widths "
+        "above each frame's background), otsu (one Otsu threshold for all frames), frame "
+        "(Otsu per frame), or a fraction 0-1 of the intensity range",
+    )
+    ap.add_argument(
+        "--edge-window",
+        type=int,
+        default=8,
+        metavar="PX",
+        help="edges at half height between the background and the plateau, each taken "
+        "PX to 2 PX pixels from the edge (default 8); 0 = edges at the threshold",
     )
     ap.add_argument(
         "--min-frames", type=int, default=3, help="fewest frames per fitted aggregate (>= 3)"
@@ -117,6 +128,17 @@ def write_csvs(res, aggregates_path=None, extents_path=None) -> None:
                     )
 
 
+def _threshold(text: str):
+    if text in ("background", "otsu", "frame"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: use background, otsu, frame or a number 0-1"
+        ) from None
+
+
 def _num(v: float):
     return v if math.isfinite(v) else None
 
@@ -148,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
         min_frames=args.min_frames,
         bleach_correction=args.bleach_correction,
         merge_gap_px=args.merge_gap,
+        edge_window_px=args.edge_window,
     )
     write_csvs(res, args.csv, args.extents_csv)
     events = [
@@ -166,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
             "window_h": list(res.t_window_h),
             "n_frames": res.n_frames,
             "n_aggregates": res.n_aggregates,
-            "threshold": res.threshold,
+            "threshold": np.asarray(res.threshold).tolist(),
             "aggregates": res.aggregates(),
             "events": events,
         }
@@ -179,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(
         f"window: {t0:.4g}-{t1:.4g} h, {res.n_frames} frames, {res.n_aggregates} "
-        f"aggregate{'s' if res.n_aggregates != 1 else ''}, threshold {res.threshold:.3g}"
+        f"aggregate{'s' if res.n_aggregates != 1 else ''}, "
+        f"threshold {float(np.median(res.threshold)):.3g}"
     )
     if res.n_aggregates > 1:
         for r in res.aggregates():
