@@ -82,10 +82,14 @@ from ._geometry import delaunay_pairs as delaunay_pairs
 from ._geometry import neighbor_list as neighbor_list
 from ._geometry import raise_on_overflow as raise_on_overflow
 from ._geometry import voronoi_candidates as voronoi_candidates
+from ._io import Microscope as Microscope
 from ._io import Movie as Movie
 from ._io import movie_kymograph as movie_kymograph
+from ._io import particle_extent as particle_extent
 from ._io import read_kymograph_image as read_kymograph_image
 from ._io import read_movie as read_movie
+from ._io import render_movie as render_movie
+from ._io import write_movie as write_movie
 from ._observables import ClusterStats as ClusterStats
 from ._observables import Kymograph as Kymograph
 from ._observables import RateResult as RateResult

@@ -138,20 +138,15 @@ def _cells_image(p_um: np.ndarray, shape, px: float, reach: float, sub: int = 2)
     return val.reshape(Y, sub, X, sub).mean(axis=(1, 3)) * px * px
 
 
-def render_movie(
-    r, t, box: float, microscope: Microscope = Microscope(), *, seed: int = 0
-) -> np.ndarray:
-    """A fluorescence time-lapse movie of the cells, as a camera records it.
+def expected_movie(r, t, box: float, microscope: Microscope = Microscope()) -> np.ndarray:
+    """The noise-free image the camera would record on average, photo-electrons per
+    pixel (steps 1-5 of the module docstring), (T, Y, X) float64.
 
     Args:
         r: (T, N, 2) positions, d0 (e.g. ``trajectory.frames.r`` or a run file's frames).
         t: (T,) frame times, model time units (10 min).
         box: side of the field of view, d0 (the run's box).
         microscope: the imaging model.
-        seed: seed of the shot and read noise.
-
-    Returns:
-        (T, Y, X) uint16 movie, Y = X = ceil(box · d0 / pixel size).
 
     Raises:
         KymographError: invalid imaging parameters or positions.
@@ -167,26 +162,60 @@ def render_movie(
         )
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(t))):
         raise KymographError("render_movie: positions and times must be finite.")
+    if not (math.isfinite(float(box)) and box > 0):
+        raise KymographError(f"render_movie: box={box!r} must be a finite number > 0 (d0).")
     px = float(m.pixel_size_um)
     n_px = int(math.ceil(box * D0_UM / px))
     p = positions_um(r, t, m)
     t_h = (t - t[0]) / PER_HOUR
-    span = max(float(t_h[-1]), 1e-12)
-    k = -math.log(1.0 - m.bleach) / span
+    span = float(t_h[-1])
+    k = -math.log(1.0 - m.bleach) / span if span > 0 else 0.0
     x = (np.arange(n_px) + 0.5) * px
     illum = 1.0 - m.gradient * x / (n_px * px)
-    rng = np.random.default_rng(seed)
-    out = np.empty((r.shape[0], n_px, n_px), np.uint16)
+    out = np.empty((r.shape[0], n_px, n_px))
     sigma = m.psf_sigma_um / px
     for f in range(r.shape[0]):
         # cells per pixel -> density in cells/d0² (1 in the paper's layer)
         cells = _cells_image(p[f], (n_px, n_px), px, m.reach_um) * (D0_UM / px) ** 2
         if sigma > 0:
             cells = gaussian_filter(cells, sigma, mode="constant")
-        mean = m.photons * (cells * math.exp(-k * t_h[f]) + m.background) * illum[None, :]
-        electrons = rng.poisson(mean) + m.read_noise * rng.standard_normal(mean.shape)
-        out[f] = np.clip(np.rint(m.offset + electrons), 0, 65535).astype(np.uint16)
+        out[f] = m.photons * (cells * math.exp(-k * t_h[f]) + m.background) * illum[None, :]
     return out
+
+
+def render_movie(
+    r, t, box: float, microscope: Microscope = Microscope(), *, seed: int = 0
+) -> np.ndarray:
+    """A fluorescence time-lapse movie of the cells, as a camera records it.
+
+    :func:`expected_movie` with shot noise (Poisson), read noise (Gaussian, electrons)
+    and the camera offset added, rounded and clipped to uint16 (gain 1 ADU per electron).
+
+    Args:
+        r: (T, N, 2) positions, d0 (e.g. ``trajectory.frames.r`` or a run file's frames).
+        t: (T,) frame times, model time units (10 min).
+        box: side of the field of view, d0 (the run's box).
+        microscope: the imaging model.
+        seed: seed of the shot and read noise.
+
+    Returns:
+        (T, Y, X) uint16 movie, Y = X = ceil(box · d0 / pixel size).
+
+    Raises:
+        KymographError: invalid imaging parameters or positions, or a movie that
+            saturates the camera (fewer photons, a smaller offset).
+    """
+    m = microscope.validate()
+    mean = expected_movie(r, t, box, m)
+    if float(mean.max()) + m.offset > 0.9 * 65535:
+        raise KymographError(
+            f"render_movie: the brightest pixel expects {float(mean.max()):.0f} electrons "
+            f"over the offset {m.offset:g}, near the uint16 limit 65535; lower "
+            "Microscope.photons."
+        )
+    rng = np.random.default_rng(seed)
+    electrons = rng.poisson(mean) + m.read_noise * rng.standard_normal(mean.shape)
+    return np.clip(np.rint(m.offset + electrons), 0, 65535).astype(np.uint16)
 
 
 def particle_extent(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM):
@@ -219,6 +248,62 @@ def particle_extent(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM)
     hi = np.where(band, s, -np.inf).max(axis=1)
     ext = hi - lo + 2 * reach_um
     return np.where(band.any(axis=1), ext, np.nan)
+
+
+def particle_segments(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM):
+    """The truth along a line through several aggregates: per frame, the runs of cells.
+
+    The cells of the line's band (as in :func:`particle_extent`) are sorted by their
+    projection onto the line and cut where two neighbours are more than two reaches
+    apart: there the footprints leave a gap of free substrate, which the image shows as
+    background. Each run spans its projections plus one reach on each side.
+
+    Args:
+        p_um: (T, N, 2) positions in image µm (:func:`positions_um`).
+        line: ((x0, y0), (x1, y1)), µm; arc length along it is the kymograph's x.
+        width_um: width of the kymograph's band, µm.
+        reach_um: footprint reach, µm (:attr:`Microscope.reach_um`).
+
+    Returns:
+        A list of T arrays (K_t, 2): [start, end] of each run along the line, µm, in order.
+    """
+    p = np.asarray(p_um, float)
+    a, b = (np.asarray(v, float) for v in line)
+    length = float(np.hypot(*(b - a)))
+    if length == 0:
+        raise KymographError("particle_segments: the line has zero length.")
+    u = (b - a) / length
+    s = (p - a) @ u
+    d = np.abs((p - a) @ np.array([-u[1], u[0]]))
+    band = (d <= 0.5 * width_um + reach_um) & (s >= 0) & (s <= length)
+    out = []
+    for f in range(p.shape[0]):
+        proj = np.sort(s[f][band[f]])
+        if proj.size == 0:
+            out.append(np.zeros((0, 2)))
+            continue
+        cut = np.flatnonzero(np.diff(proj) > 2 * reach_um)
+        starts = np.concatenate([[0], cut + 1])
+        ends = np.concatenate([cut, [proj.size - 1]])
+        out.append(np.stack([proj[starts] - reach_um, proj[ends] + reach_um], axis=1))
+    return out
+
+
+def segment_truth(segments, left, right, t_h, used) -> float:
+    """The particle truth of one image aggregate: per used frame, the union of the cell
+    runs (:func:`particle_segments`) that overlap the aggregate's image extent [left,
+    right]; minus the least-squares slope of that extent against time, µm/h. The image
+    only says which cells make up the aggregate; the extent is theirs."""
+    ext, tt = [], []
+    for f in np.flatnonzero(used):
+        seg = segments[f]
+        hit = (seg[:, 1] > left[f]) & (seg[:, 0] < right[f]) if seg.size else np.zeros(0, bool)
+        if hit.any():
+            ext.append(seg[hit, 1].max() - seg[hit, 0].min())
+            tt.append(t_h[f])
+    if len(tt) < 3:
+        return float("nan")
+    return -float(np.polyfit(np.asarray(tt), np.asarray(ext), 1)[0])
 
 
 def write_movie(path, movie: np.ndarray, pixel_size_um: float, frame_interval_min: float):

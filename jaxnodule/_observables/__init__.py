@@ -17,6 +17,8 @@ Modules, each on the ones before it:
 * :mod:`._summary`: all scalar pattern observables as JSON-ready dicts.
 * :mod:`._kymograph`: :class:`Kymograph`, line densities, particle and continuum
   kymographs (JAX, differentiable with smoothing).
+* :mod:`._threshold`: levels that separate aggregates from background (Otsu, per-frame
+  detection threshold) and frame corrections (smoothing, bleach correction).
 * :mod:`._tracks`: kymograph rows cut into aggregates, tracks split at fusion and fission
   (:class:`TopologyEvent`).
 * :mod:`._rate`: contraction rate of aggregates from kymographs (:class:`RateResult`,
@@ -40,7 +42,6 @@ from ._kymograph import line_density as line_density
 from ._kymograph import particle_kymograph as particle_kymograph
 from ._rate import RateResult as RateResult
 from ._rate import contraction_rate as contraction_rate
-from ._rate import otsu_threshold as otsu_threshold
 from ._rate import soft_contraction_rate as soft_contraction_rate
 from ._rate import soft_extent as soft_extent
 from ._rim import RimStats as RimStats
@@ -52,4 +53,5 @@ from ._spectrum import characteristic_spacing as characteristic_spacing
 from ._spectrum import structure_factor as structure_factor
 from ._summary import summarize as summarize
 from ._summary import summarize_series as summarize_series
+from ._threshold import otsu_threshold as otsu_threshold
 from ._tracks import TopologyEvent as TopologyEvent

@@ -1,0 +1,205 @@
+"""Rates measured on rendered time-lapse movies against the particle truth (issue 17, pt 5).
+
+Each movie is rendered from a particle run (``jaxnodule.render_movie``: cells as their
+density through a PSF, shot and read noise, bleaching, an illumination gradient, stage
+drift), written as OME-TIFF, read back with ``read_movie``, cut along a line through
+the aggregate(s) with ``movie_kymograph`` and measured with ``contraction_rate``, as a
+user's movie would be. The truth is the extent of the cells along the same line
+(``jaxnodule.particle_extent``), fitted over the frames the image fit used.
+
+Movies:
+
+* ``patch-K``: a free square patch of 64 cells (8 d0 = 80 µm) contracting for 3 h,
+  seeds and imaging settings varied (bleaching 20-50 %, gradient 20-40 %, photons
+  150-600 per pixel, drift);
+* ``layer-yY``: the default layer (N = 400, L = 20 d0, 16 h), where nodules form and
+  fuse, along the lines y = 40 and 80 px; every aggregate with >= 6 fitted frames is
+  held against the runs of cells that make it up (``segment_truth``), the fusing ones
+  and the fused one included. (Two free patches 1-3 d0 apart, with or without a bridge
+  of cells, did not fuse in 6-8 h: each contracts towards its own centre.)
+
+Each movie is measured twice: with the default method (a detection threshold per frame
+and half-height edges) and with the method before it (one Otsu threshold for all frames,
+edges at the threshold), as the comparison.
+
+Usage::
+
+    python benchmarks/rendered_movies.py --json docs/results/rendered_movies.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+import jaxnodule as jn  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
+    particle_segments,
+    patch_state,
+    positions_um,
+    segment_truth,
+)
+
+PATCHES = [  # seed, microscope overrides
+    (0, {}),
+    (1, {"bleach": 0.5, "gradient": 0.4}),
+    (2, {"bleach": 0.2, "gradient": 0.2, "photons": 150.0}),
+    (3, {"photons": 600.0, "drift_um_per_h": (-3.0, 2.0)}),
+    (4, {"bleach": 0.4, "psf_sigma_um": 3.0}),
+    (5, {"gradient": 0.4, "background": 0.3}),
+]
+WIDTH_PX = 5
+METHODS = {"default": {}, "before": {"threshold": "otsu", "edge_window_px": 0}}
+
+
+def measure(movie_path, line, frames_r, t, microscope):
+    """Image rates (both methods) and the particle truth on the frames each used."""
+    movie = jn.read_movie(movie_path)
+    ky = jn.movie_kymograph(movie, line, width=WIDTH_PX)
+    p = positions_um(frames_r, t, microscope)
+    # pixel centres sit at integer coordinates: µm = (pixel + ½) · pixel size
+    line_um = (np.asarray(line) + 0.5) * microscope.pixel_size_um
+    th = np.asarray(t) / jn.PER_HOUR
+    out = {}
+    for name, kw in METHODS.items():
+        res = jn.contraction_rate(ky, **kw)
+        aggs = []
+        for a in range(res.n_aggregates):
+            u = res.used[a]
+            ext = jn.particle_extent(p, line_um, float(WIDTH_PX), microscope.reach_um)
+            truth = -float(np.polyfit(th[u], ext[u], 1)[0])
+            aggs.append(
+                {
+                    "rate": float(res.rates_um_per_h[a]),
+                    "se": float(res.stderrs_um_per_h[a]),
+                    "truth": truth,
+                    "n_frames": int(u.sum()),
+                    "t0_h": float(th[u][0]),
+                    "t1_h": float(th[u][-1]),
+                    "origin": res.origin[a],
+                    "fate": res.fate[a],
+                }
+            )
+        out[name] = {
+            "n_aggregates": res.n_aggregates,
+            "events": [[e.t_h, e.kind] for e in res.events],
+            "aggregates": aggs,
+        }
+    return out
+
+
+def measure_layer(movie_path, line, frames_r, t, microscope, min_frames: int = 6):
+    """Every aggregate on a line through a layer, each against the runs of cells that
+    make it up (``segment_truth``); the fusion events as the image records them."""
+    movie = jn.read_movie(movie_path)
+    ky = jn.movie_kymograph(movie, line, width=WIDTH_PX)
+    line_um = (np.asarray(line) + 0.5) * microscope.pixel_size_um
+    segs = particle_segments(
+        positions_um(frames_r, t, microscope), line_um, float(WIDTH_PX), microscope.reach_um
+    )
+    th = np.asarray(t) / jn.PER_HOUR
+    out = {}
+    for name, kw in METHODS.items():
+        res = jn.contraction_rate(ky, **kw)
+        aggs = []
+        for a in range(res.n_aggregates):
+            u = res.used[a]
+            if u.sum() < min_frames:
+                continue
+            truth = segment_truth(segs, res.left_um[a], res.right_um[a], th, u)
+            aggs.append(
+                {
+                    "rate": float(res.rates_um_per_h[a]),
+                    "se": float(res.stderrs_um_per_h[a]),
+                    "truth": truth,
+                    "n_frames": int(u.sum()),
+                    "t0_h": float(th[u][0]),
+                    "t1_h": float(th[u][-1]),
+                    "origin": res.origin[a],
+                    "fate": res.fate[a],
+                }
+            )
+        out[name] = {
+            "n_aggregates": res.n_aggregates,
+            "events": [[e.t_h, e.kind, list(e.parents), list(e.children)] for e in res.events],
+            "aggregates": aggs,
+        }
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--leap-tau", type=float, default=0.5)
+    args = ap.parse_args(argv)
+    rows = []
+    tmp = Path(tempfile.mkdtemp())
+    setup = jn.PatchSetup(n=64, patch=8.0, box=14.0, hours=3.0, leap_tau=args.leap_tau)
+    for seed, over in PATCHES:
+        t0 = time.perf_counter()
+        traj = jn.simulate(
+            jn.Params(), patch_state(seed, setup), t_end_h=setup.hours, config=setup.config()
+        )
+        r, t = np.asarray(traj.frames.r), np.asarray(traj.frames.t)
+        m = jn.Microscope()._replace(**over)
+        path = tmp / f"patch{seed}.ome.tif"
+        jn.write_movie(path, jn.render_movie(r, t, setup.box, m, seed=seed), m.pixel_size_um, 10)
+        y = 0.5 * setup.box * jn.D0_UM
+        line = np.array([[3.0, y], [setup.box * jn.D0_UM - 3.0, y]])
+        res = measure(path, line, r, t, m)
+        rows.append({"movie": f"patch-{seed}", "imaging": over, **res})
+        print(f"patch-{seed} done in {time.perf_counter() - t0:.0f} s", flush=True)
+    # the fusion movie: the default layer (N = 400, L = 20 d0, 16 h), where nodules form
+    # and fuse; lines through it at y = 40 and 80 px, each crossing a fusion
+    t0 = time.perf_counter()
+    traj = jn.simulate(
+        jn.Params(), seed=0, n=400, t_end_h=16.0, config=jn.SimConfig(leap_tau=args.leap_tau)
+    )
+    r, t = np.asarray(traj.frames.r), np.asarray(traj.frames.t)
+    m = jn.Microscope()
+    path = tmp / "layer.ome.tif"
+    jn.write_movie(path, jn.render_movie(r, t, 20.0, m, seed=0), m.pixel_size_um, 10)
+    for y in (40, 80):
+        line = np.array([[3.0, y], [196.0, y]])
+        rows.append({"movie": f"layer-y{y}", "imaging": {}, **measure_layer(path, line, r, t, m)})
+    print(f"layer done in {time.perf_counter() - t0:.0f} s", flush=True)
+
+    print(
+        f"\n{'movie':10s} {'method':8s} {'agg':>3s} {'origin→fate':24s} "
+        f"{'image':>14s} {'truth':>6s} {'ratio':>6s} {'z':>6s}"
+    )
+    ratios = {k: [] for k in METHODS}
+    for row in rows:
+        for name in METHODS:
+            for a, g in enumerate(row[name]["aggregates"]):
+                ratio = g["rate"] / g["truth"] if g["truth"] else math.nan
+                z = (g["rate"] - g["truth"]) / g["se"] if g["se"] > 0 else math.nan
+                if g["n_frames"] >= 6:
+                    ratios[name].append(ratio)
+                print(
+                    f"{row['movie']:10s} {name:8s} {a + 1:3d} "
+                    f"{g['origin'] + '→' + g['fate']:24s} {g['rate']:7.2f} ± {g['se']:4.2f} "
+                    f"{g['truth']:6.2f} {ratio:6.3f} {z:6.2f}"
+                )
+    for name, rs in ratios.items():
+        rs = np.asarray(rs)
+        print(
+            f"{name}: image/truth over {rs.size} aggregates (>= 6 frames): median "
+            f"{np.median(rs):.3f}, mean {rs.mean():.3f} ± {rs.std(ddof=1) / math.sqrt(rs.size):.3f}"
+        )
+    if args.json:
+        args.json.write_text(json.dumps({"rows": rows}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
