@@ -12,11 +12,11 @@ Movies:
 * ``patch-K``: a free square patch of 64 cells (8 d0 = 80 µm) contracting for 3 h,
   seeds and imaging settings varied (bleaching 20-50 %, gradient 20-40 %, photons
   150-600 per pixel, drift);
-* ``layer-yY``: the default layer (N = 400, L = 20 d0, 16 h), where nodules form and
-  fuse, along the lines y = 40 and 80 px; every aggregate with >= 6 fitted frames is
-  held against the runs of cells that make it up (``segment_truth``), the fusing ones
-  and the fused one included. (Two free patches 1-3 d0 apart, with or without a bridge
-  of cells, did not fuse in 6-8 h: each contracts towards its own centre.)
+Not here: a movie where two aggregates fuse. Two free patches 1-3 d0 apart, with or
+without a bridge of cells, did not fuse in 6-8 h (each contracts towards its own
+centre), and in a layer (the default scene) the cells' runs along a 5 µm band change as
+single cells enter and leave it, so they give no usable truth per aggregate. Fusion and
+fission are tested on synthetic kymographs (tests/test_rate.py).
 
 Each movie is measured twice: with the default method (a detection threshold per frame
 and half-height edges) and with the method before it (one Otsu threshold for all frames,
@@ -43,10 +43,8 @@ jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
-    particle_segments,
     patch_state,
     positions_um,
-    segment_truth,
 )
 
 PATCHES = [  # seed, microscope overrides
@@ -97,45 +95,6 @@ def measure(movie_path, line, frames_r, t, microscope):
     return out
 
 
-def measure_layer(movie_path, line, frames_r, t, microscope, min_frames: int = 6):
-    """Every aggregate on a line through a layer, each against the runs of cells that
-    make it up (``segment_truth``); the fusion events as the image records them."""
-    movie = jn.read_movie(movie_path)
-    ky = jn.movie_kymograph(movie, line, width=WIDTH_PX)
-    line_um = (np.asarray(line) + 0.5) * microscope.pixel_size_um
-    segs = particle_segments(
-        positions_um(frames_r, t, microscope), line_um, float(WIDTH_PX), microscope.reach_um
-    )
-    th = np.asarray(t) / jn.PER_HOUR
-    out = {}
-    for name, kw in METHODS.items():
-        res = jn.contraction_rate(ky, **kw)
-        aggs = []
-        for a in range(res.n_aggregates):
-            u = res.used[a]
-            if u.sum() < min_frames:
-                continue
-            truth = segment_truth(segs, res.left_um[a], res.right_um[a], th, u)
-            aggs.append(
-                {
-                    "rate": float(res.rates_um_per_h[a]),
-                    "se": float(res.stderrs_um_per_h[a]),
-                    "truth": truth,
-                    "n_frames": int(u.sum()),
-                    "t0_h": float(th[u][0]),
-                    "t1_h": float(th[u][-1]),
-                    "origin": res.origin[a],
-                    "fate": res.fate[a],
-                }
-            )
-        out[name] = {
-            "n_aggregates": res.n_aggregates,
-            "events": [[e.t_h, e.kind, list(e.parents), list(e.children)] for e in res.events],
-            "aggregates": aggs,
-        }
-    return out
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", type=Path)
@@ -158,21 +117,6 @@ def main(argv=None) -> int:
         res = measure(path, line, r, t, m)
         rows.append({"movie": f"patch-{seed}", "imaging": over, **res})
         print(f"patch-{seed} done in {time.perf_counter() - t0:.0f} s", flush=True)
-    # the fusion movie: the default layer (N = 400, L = 20 d0, 16 h), where nodules form
-    # and fuse; lines through it at y = 40 and 80 px, each crossing a fusion
-    t0 = time.perf_counter()
-    traj = jn.simulate(
-        jn.Params(), seed=0, n=400, t_end_h=16.0, config=jn.SimConfig(leap_tau=args.leap_tau)
-    )
-    r, t = np.asarray(traj.frames.r), np.asarray(traj.frames.t)
-    m = jn.Microscope()
-    path = tmp / "layer.ome.tif"
-    jn.write_movie(path, jn.render_movie(r, t, 20.0, m, seed=0), m.pixel_size_um, 10)
-    for y in (40, 80):
-        line = np.array([[3.0, y], [196.0, y]])
-        rows.append({"movie": f"layer-y{y}", "imaging": {}, **measure_layer(path, line, r, t, m)})
-    print(f"layer done in {time.perf_counter() - t0:.0f} s", flush=True)
-
     print(
         f"\n{'movie':10s} {'method':8s} {'agg':>3s} {'origin→fate':24s} "
         f"{'image':>14s} {'truth':>6s} {'ratio':>6s} {'z':>6s}"

@@ -155,11 +155,9 @@ from ._geometry import triangulation_edges as triangulation_edges
 from ._geometry import voronoi_candidates as voronoi_candidates
 from ._io import META_KEY as META_KEY
 from ._io import expected_movie as expected_movie
-from ._io import particle_segments as particle_segments
 from ._io import positions_um as positions_um
 from ._io import read_kymograph_image as read_kymograph_image
 from ._io import read_run as read_run
-from ._io import segment_truth as segment_truth
 from ._io import write_kymograph_image as write_kymograph_image
 from ._io import write_run as write_run
 from ._misc import is_concrete as is_concrete

@@ -53,9 +53,10 @@ def test_paper_adhesion_smaller_alpha_gives_smaller_closer_clusters_at_equal_s(t
     smaller α gives smaller clusters at a shorter spacing. At paper size (N = 400, L = 20:
     19 % of the cells in the fixed band, where the reduced N = 100 layers fixed 36-56 %),
     α = 0.3 against 0.01, four seeds, leap 0.5, 24 h, compared at the scene's equal-S level
-    (80 % of the lowest maximum S of any run). Measured to 30 h (level S = 2.59, reached
-    at 4.1 h and 16.5 h): mean cluster size 13.0 ± 1.1 against 9.0 ± 1.5 cells (z = 4.4),
-    characteristic spacing 8.5 ± 1.7 against 4.3 ± 0.4 d0 (z = 4.8). The old check, at a
+    (80 % of the lowest maximum S of any run). Measured (24 h, level S = 2.40, reached at
+    3.8 ± 0.1 and 15.0 ± 1.1 h; mean ± sd over seeds): mean cluster size 11.2 ± 1.2
+    against 8.2 ± 0.8 cells (z = 4.1), characteristic spacing 8.6 ± 1.8 against
+    4.4 ± 0.6 d0 (z = 4.4); to 30 h, 13.0 against 9.0 and 8.5 against 4.3. The old check, at a
     fixed 6 h in a 10 d0 box, compared α = 0.01 layers that had not patterned yet with
     patterned α = 0.3 ones: the speed of patterning, not its scale."""
     from jaxnodule.internal import _scene_dir

@@ -133,8 +133,8 @@ def test_rate_of_a_rendered_movie_matches_the_particle_truth(tmp_path):
     illumination gradient, drift (2, 1) µm/h, shot and read noise), written as OME-TIFF;
     ``jaxnodule rate MOVIE --line ... --width 5`` against the extent of the cells along
     the line. Acceptance (issue 17): within 5 % or within the rate's 95 % interval.
-    Measured: 13.1 ± 0.9 against 12.4 µm/h. The method before (one Otsu threshold for all
-    frames, edges at it) read 7.6 ± 0.7 on this movie: it fails the same criterion."""
+    Measured: 13.7 ± 1.1 against 13.0 µm/h. The method before (one Otsu threshold for all
+    frames, edges at it) read 8.4 ± 1.1 on this movie: it fails the same criterion."""
     setup = jn.PatchSetup(n=64, patch=8.0, box=14.0, hours=3.0, leap_tau=0.5)
     traj = jn.simulate(
         jn.Params(), jn.internal.patch_state(1, setup), t_end_h=3.0, config=setup.config()

@@ -14,8 +14,6 @@ from ._output import write_run as write_run
 from ._render import Microscope as Microscope
 from ._render import expected_movie as expected_movie
 from ._render import particle_extent as particle_extent
-from ._render import particle_segments as particle_segments
 from ._render import positions_um as positions_um
 from ._render import render_movie as render_movie
-from ._render import segment_truth as segment_truth
 from ._render import write_movie as write_movie

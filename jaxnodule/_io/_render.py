@@ -250,62 +250,6 @@ def particle_extent(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM)
     return np.where(band.any(axis=1), ext, np.nan)
 
 
-def particle_segments(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM):
-    """The truth along a line through several aggregates: per frame, the runs of cells.
-
-    The cells of the line's band (as in :func:`particle_extent`) are sorted by their
-    projection onto the line and cut where two neighbours are more than two reaches
-    apart: there the footprints leave a gap of free substrate, which the image shows as
-    background. Each run spans its projections plus one reach on each side.
-
-    Args:
-        p_um: (T, N, 2) positions in image µm (:func:`positions_um`).
-        line: ((x0, y0), (x1, y1)), µm; arc length along it is the kymograph's x.
-        width_um: width of the kymograph's band, µm.
-        reach_um: footprint reach, µm (:attr:`Microscope.reach_um`).
-
-    Returns:
-        A list of T arrays (K_t, 2): [start, end] of each run along the line, µm, in order.
-    """
-    p = np.asarray(p_um, float)
-    a, b = (np.asarray(v, float) for v in line)
-    length = float(np.hypot(*(b - a)))
-    if length == 0:
-        raise KymographError("particle_segments: the line has zero length.")
-    u = (b - a) / length
-    s = (p - a) @ u
-    d = np.abs((p - a) @ np.array([-u[1], u[0]]))
-    band = (d <= 0.5 * width_um + reach_um) & (s >= 0) & (s <= length)
-    out = []
-    for f in range(p.shape[0]):
-        proj = np.sort(s[f][band[f]])
-        if proj.size == 0:
-            out.append(np.zeros((0, 2)))
-            continue
-        cut = np.flatnonzero(np.diff(proj) > 2 * reach_um)
-        starts = np.concatenate([[0], cut + 1])
-        ends = np.concatenate([cut, [proj.size - 1]])
-        out.append(np.stack([proj[starts] - reach_um, proj[ends] + reach_um], axis=1))
-    return out
-
-
-def segment_truth(segments, left, right, t_h, used) -> float:
-    """The particle truth of one image aggregate: per used frame, the union of the cell
-    runs (:func:`particle_segments`) that overlap the aggregate's image extent [left,
-    right]; minus the least-squares slope of that extent against time, µm/h. The image
-    only says which cells make up the aggregate; the extent is theirs."""
-    ext, tt = [], []
-    for f in np.flatnonzero(used):
-        seg = segments[f]
-        hit = (seg[:, 1] > left[f]) & (seg[:, 0] < right[f]) if seg.size else np.zeros(0, bool)
-        if hit.any():
-            ext.append(seg[hit, 1].max() - seg[hit, 0].min())
-            tt.append(t_h[f])
-    if len(tt) < 3:
-        return float("nan")
-    return -float(np.polyfit(np.asarray(tt), np.asarray(ext), 1)[0])
-
-
 def write_movie(path, movie: np.ndarray, pixel_size_um: float, frame_interval_min: float):
     """Writes a (T, Y, X) movie as OME-TIFF with its pixel size and frame interval, which
     :func:`jaxnodule.read_movie` (and Fiji) read back."""
