@@ -377,6 +377,51 @@ def test_fuzz_small_arrays_raise_only_kymograph_error(tmp_path, shape, data, as_
         pass
 
 
+# ---------------------------------------------------------------- edges, exactly
+
+
+def _ramp_rows(lefts, rights, n=120, ramp=(0.2, 0.4, 0.6, 0.8)):
+    """Rows of zeros with plateaus of 1 on [L, R] reached by linear ramps of 4 pixels:
+    pixels L..L+3 and R-3..R hold 0.2, 0.4, 0.6, 0.8 (mirrored on the right)."""
+    rows = np.zeros((len(lefts), n))
+    for i, (L, R) in enumerate(zip(lefts, rights, strict=True)):
+        for a, b in zip(L, R, strict=True):
+            rows[i, a : b + 1] = 1.0
+            rows[i, a : a + 4] = ramp
+            rows[i, b - 3 : b + 1] = ramp[::-1]
+    return rows
+
+
+def test_edges_sit_where_the_linear_ramps_cross_their_levels():
+    """Noise-free rows, no smoothing, where every level's crossing is known in closed form
+    (pixel j at j · 2 µm). At a threshold of 0.25 the left ramp 0.2 → 0.4 is crossed a
+    quarter of the way, at L + 0.25 px, the right one at R − 0.25 px. The half-height
+    edges (the default): the background is 0 and the edge's plateau 1, so the level is 0.5,
+    crossed half way between 0.4 and 0.6: L + 1.5 and R − 1.5 px. Two aggregates 3 px
+    apart: the background of each facing edge is taken from the gap only (a window
+    reaching into the neighbour would see its ramp and move the edge). Catches wrong
+    interpolation fractions and windows that cross into the next run."""
+    L = np.array([20, 22, 24, 26, 28])
+    R = np.array([60, 58, 56, 54, 52])
+    t = np.arange(5) * 0.5
+    x = np.arange(120) * PX_UM
+    kymo = Kymograph(_ramp_rows([[v] for v in L], [[v] for v in R]), t, x)
+    at = contraction_rate(kymo, threshold=0.25, edge_window_px=0, smooth_px=0.0)
+    np.testing.assert_allclose(at.left_um[0], (L + 0.25) * PX_UM, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(at.right_um[0], (R - 0.25) * PX_UM, rtol=0, atol=1e-12)
+    half = contraction_rate(kymo, smooth_px=0.0)
+    np.testing.assert_allclose(half.left_um[0], (L + 1.5) * PX_UM, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(half.right_um[0], (R - 1.5) * PX_UM, rtol=0, atol=1e-12)
+    assert half.rate_um_per_h == pytest.approx(4 * PX_UM / 0.5, rel=1e-12)  # 4 px per 0.5 h
+    # two aggregates, the gap between them 3 px of zeros (not bridged: merge gap 2)
+    two = _ramp_rows([[20, 64]] * 5, [[60, 100]] * 5)
+    two[:, 61:64] = 0.0  # pixels 61-63: the gap (the first run ends at 60)
+    res = contraction_rate(Kymograph(two, t, x), smooth_px=0.0)
+    assert res.n_aggregates == 2 and res.events == ()
+    np.testing.assert_allclose(res.right_um[0], (60 - 1.5) * PX_UM, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.left_um[1], (64 + 1.5) * PX_UM, rtol=0, atol=1e-12)
+
+
 # ---------------------------------------------------------------- fusion and fission
 
 
