@@ -155,6 +155,10 @@ def test_frames_touching_the_border_are_not_fitted():
     assert res.rate_um_per_h == pytest.approx(50.0, rel=0.02)
     assert 2.0 <= res.t_window_h[0] <= 2.6
     assert not res.used[0, T_H < 2.0].any() and res.used[0, T_H > 2.6].all()
+    # where the band fills the image its edges are reported clipped to the border pixels
+    wide = T_H < 1.5
+    np.testing.assert_array_equal(res.left_um[0, wide], 0.0)
+    np.testing.assert_array_equal(res.right_um[0, wide], (X_PIX - 1) * PX_UM)
 
 
 def test_otsu_threshold_on_two_populations():
@@ -413,6 +417,11 @@ def test_edges_sit_where_the_linear_ramps_cross_their_levels():
     np.testing.assert_allclose(half.left_um[0], (L + 1.5) * PX_UM, rtol=0, atol=1e-12)
     np.testing.assert_allclose(half.right_um[0], (R - 1.5) * PX_UM, rtol=0, atol=1e-12)
     assert half.rate_um_per_h == pytest.approx(4 * PX_UM / 0.5, rel=1e-12)  # 4 px per 0.5 h
+    # a run found above 0.7 starts at the 0.8 pixel: the half-height edge lies outside it,
+    # and is found by walking out while the row is above the level
+    high = contraction_rate(kymo, threshold=0.7, smooth_px=0.0)
+    np.testing.assert_allclose(high.left_um[0], (L + 1.5) * PX_UM, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(high.right_um[0], (R - 1.5) * PX_UM, rtol=0, atol=1e-12)
     # two aggregates, the gap between them 3 px of zeros (not bridged: merge gap 2)
     two = _ramp_rows([[20, 64]] * 5, [[60, 100]] * 5)
     two[:, 61:64] = 0.0  # pixels 61-63: the gap (the first run ends at 60)
@@ -449,6 +458,7 @@ def test_fusing_aggregates_end_and_the_fused_one_is_measured_on_its_own():
     assert res.rates_um_per_h[post] == pytest.approx(22.0, rel=0.03)
     (ev,) = res.events
     assert ev.kind == "fusion" and sorted(ev.parents) == pre and ev.children == (post,)
+    assert [res.origin[a] for a in pre] == ["first frame"] * 2
     # Recorded before the bands touch (5.6 h): once their blurred tails (σ = 6 µm) add up
     # to the detection level between them, bg + 5 noise widths ≈ 12 % of the step after
     # the 1 px smoothing: 2 Φ(−g/12 µm) · 0.7 > 0.085 at a gap g < 18.6 µm, t > 4.5 h
@@ -496,6 +506,13 @@ def test_a_noisy_dip_inside_an_aggregate_is_bridged_not_split():
     kinds = {e.kind for e in raw.events}
     assert kinds == {"fusion", "fission"} and len(raw.events) == 25  # 13 notches, the
     assert raw.n_aggregates == 12  # first in frame 0; 12 unnotched 3-frame stretches
+    # a second band far to the left, the notch only in the right one: the bridge joins
+    # the right band's two halves, not the left band to the right band's far half
+    two = _bands([(70.0, lambda t: 60.0 + 0 * t), (330.0, _linear(240.0, 100.0))], noise=0.0)
+    two[::4, 165] = 0.1  # the notch, at the right band's centre (330 µm)
+    res2 = contraction_rate(Kymograph(two, T_H, np.arange(X_PIX) * PX_UM), smooth_px=0.0)
+    assert res2.n_aggregates == 2 and res2.events == ()
+    np.testing.assert_allclose(res2.rates_um_per_h, [0.0, 14.0], atol=0.3)
     with pytest.raises(KymographError, match="merge_gap_px=-1 must be an integer >= 0"):
         contraction_rate(kymo, merge_gap_px=-1)
 
