@@ -398,8 +398,9 @@ def _ramp_rows(lefts, rights, n=120, ramp=(0.2, 0.4, 0.6, 0.8)):
 
 def test_edges_sit_where_the_linear_ramps_cross_their_levels():
     """Noise-free rows, no smoothing, where every level's crossing is known in closed form
-    (pixel j at j · 2 µm). At a threshold of 0.25 the left ramp 0.2 → 0.4 is crossed a
-    quarter of the way, at L + 0.25 px, the right one at R − 0.25 px. The half-height
+    (pixel j at j · 2 µm). At a threshold of 0.35 the left ramp 0.2 → 0.4 is crossed
+    three quarters of the way, at L + 0.75 px, the right one at R − 0.75 px (0.25 would
+    not do: there (thr − v0) and thr · v0 are both 0.05, and a mutant survived). The half-height
     edges (the default): the background is 0 and the edge's plateau 1, so the level is 0.5,
     crossed half way between 0.4 and 0.6: L + 1.5 and R − 1.5 px. Two aggregates 3 px
     apart: the background of each facing edge is taken from the gap only (a window
@@ -410,9 +411,9 @@ def test_edges_sit_where_the_linear_ramps_cross_their_levels():
     t = np.arange(5) * 0.5
     x = np.arange(120) * PX_UM
     kymo = Kymograph(_ramp_rows([[v] for v in L], [[v] for v in R]), t, x)
-    at = contraction_rate(kymo, threshold=0.25, edge_window_px=0, smooth_px=0.0)
-    np.testing.assert_allclose(at.left_um[0], (L + 0.25) * PX_UM, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(at.right_um[0], (R - 0.25) * PX_UM, rtol=0, atol=1e-12)
+    at = contraction_rate(kymo, threshold=0.35, edge_window_px=0, smooth_px=0.0)
+    np.testing.assert_allclose(at.left_um[0], (L + 0.75) * PX_UM, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(at.right_um[0], (R - 0.75) * PX_UM, rtol=0, atol=1e-12)
     half = contraction_rate(kymo, smooth_px=0.0)
     np.testing.assert_allclose(half.left_um[0], (L + 1.5) * PX_UM, rtol=0, atol=1e-12)
     np.testing.assert_allclose(half.right_um[0], (R - 1.5) * PX_UM, rtol=0, atol=1e-12)
