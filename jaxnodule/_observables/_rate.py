@@ -204,6 +204,12 @@ def _validate_kymograph(kymo):
     return data, t, x
 
 
+def _check_int(name: str, value, lowest: int, why: str = "") -> None:
+    """Raises KymographError unless ``value`` is an integer (not a bool) >= ``lowest``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lowest:
+        raise KymographError(f"{name}={value!r} must be an integer >= {lowest}{why}.")
+
+
 def _combine(rates: np.ndarray, ses: np.ndarray) -> tuple[float, float]:
     """Inverse-variance weighted mean of per-aggregate rates and its (Birge-scaled) error.
 
@@ -303,34 +309,10 @@ def contraction_rate(
             invalid parameters, or no aggregate segmented in ``min_frames`` frames.
     """
     data, t, x = _validate_kymograph(kymo)
-    if isinstance(min_frames, bool) or not isinstance(min_frames, (int, np.integer)):
-        raise KymographError(f"min_frames={min_frames!r} must be an integer >= 3.")
-    if min_frames < 3:
-        raise KymographError(
-            f"min_frames={min_frames!r} must be >= 3 (a slope and its standard error need 3 "
-            "frames)."
-        )
-    if isinstance(min_width_px, bool) or not isinstance(min_width_px, (int, np.integer)):
-        raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
-    if min_width_px < 1:
-        raise KymographError(f"min_width_px={min_width_px!r} must be an integer >= 1.")
-    if (
-        isinstance(edge_window_px, bool)
-        or not isinstance(edge_window_px, (int, np.integer))
-        or edge_window_px < 0
-    ):
-        raise KymographError(
-            f"edge_window_px={edge_window_px!r} must be an integer >= 0 (pixels; 0 = edges at "
-            "the global threshold)."
-        )
-    if (
-        isinstance(merge_gap_px, bool)
-        or not isinstance(merge_gap_px, (int, np.integer))
-        or merge_gap_px < 0
-    ):
-        raise KymographError(
-            f"merge_gap_px={merge_gap_px!r} must be an integer >= 0 (pixels; 0 = no bridging)."
-        )
+    _check_int("min_frames", min_frames, 3, " (a slope and its standard error need 3 frames)")
+    _check_int("min_width_px", min_width_px, 1)
+    _check_int("edge_window_px", edge_window_px, 0, " (pixels; 0 = edges at the threshold)")
+    _check_int("merge_gap_px", merge_gap_px, 0, " (pixels; 0 = no bridging)")
     try:
         smooth_px = float(smooth_px)
     except (TypeError, ValueError):
