@@ -49,7 +49,7 @@ class TopologyEvent(NamedTuple):
     children: tuple[int, ...]
 
 
-def runs(mask_row: np.ndarray, min_width: int, merge_gap: int = 0) -> list[tuple[int, int]]:
+def runs(mask_row: np.ndarray, min_width: int, merge_gap: int) -> list[tuple[int, int]]:
     """Runs [start, end) of True pixels; gaps of <= ``merge_gap`` pixels are bridged
     first, then runs narrower than ``min_width`` pixels are dropped as noise."""
     m = np.concatenate([[False], mask_row, [False]]).astype(np.int8)
@@ -65,31 +65,22 @@ def runs(mask_row: np.ndarray, min_width: int, merge_gap: int = 0) -> list[tuple
     return [(a, b) for a, b in merged if b - a >= min_width]
 
 
+def _crossing(row, x, thr, k_out, k_in):
+    """Sub-pixel position where the row crosses thr between neighbours k_out, k_in
+    (linear interpolation; half way where the two are equal)."""
+    v0, v1 = row[k_out], row[k_in]
+    f = (thr - v0) / (v1 - v0) if v1 != v0 else 0.5
+    return x[k_out] + min(max(f, 0.0), 1.0) * (x[k_in] - x[k_out])
+
+
 def edges(row: np.ndarray, x: np.ndarray, thr: float, a: int, b: int):
     """Sub-pixel left/right threshold crossings of the run [a, b), and whether it touches
     the image border (then that edge is clipped to the border pixel)."""
     X = row.size
     touch = a == 0 or b == X
-    if a == 0:
-        left = x[0]
-    else:
-        v0, v1 = row[a - 1], row[a]
-        f = (thr - v0) / (v1 - v0) if v1 != v0 else 0.5
-        left = x[a - 1] + min(max(f, 0.0), 1.0) * (x[a] - x[a - 1])
-    if b == X:
-        right = x[-1]
-    else:
-        v0, v1 = row[b - 1], row[b]
-        f = (v0 - thr) / (v0 - v1) if v1 != v0 else 0.5
-        right = x[b - 1] + min(max(f, 0.0), 1.0) * (x[b] - x[b - 1])
+    left = x[0] if a == 0 else _crossing(row, x, thr, a - 1, a)
+    right = x[-1] if b == X else _crossing(row, x, thr, b, b - 1)
     return float(left), float(right), touch
-
-
-def _crossing(row, x, thr, k_out, k_in):
-    """Sub-pixel position where the row crosses thr between neighbours k_out, k_in."""
-    v0, v1 = row[k_out], row[k_in]
-    f = (thr - v0) / (v1 - v0) if v1 != v0 else 0.5
-    return x[k_out] + min(max(f, 0.0), 1.0) * (x[k_in] - x[k_out])
 
 
 def _outermost(row, a, e, lim, lv):
@@ -137,14 +128,13 @@ def local_edges(row, x, thr, rr, b, window: int):
     With one global threshold, an aggregate's edge moves with its brightness: where the
     illumination is dimmer, or before it has compacted (brightened), the global level
     cuts into it (measured on rendered movies: the right edge of a patch in a field 30 %
-    dimmer on that side sat 17 µm inside its outermost cells). Here the level of each edge
-    is half-way between the local background, the median of the pixels from ``window`` to
-    ``2 window`` outside the run (stopping at the neighbouring run), and the local
-    plateau, the median of as many pixels as far inside: both past the blurred ramp of
-    the edge. That is a half-height edge, which a slow multiplicative or additive change
-    leaves in place; for a blurred step it is the step. The threshold only finds the
-    runs. An edge at the image border falls back to the threshold crossing
-    (:func:`edges`).
+    dimmer on that side sat 17 µm inside its outermost cells). Here each edge sits at
+    half height between the background just outside it (``window`` pixels, stopping at
+    the neighbouring run) and the brightness of the aggregate's first ``window`` pixels
+    inside it (:func:`_half_height_edge`), a level that a slow multiplicative or
+    additive change moves with the signal. The threshold only finds the runs. An edge at
+    the image border keeps the threshold crossing (:func:`edges`); the right edge is
+    the left edge of the mirrored row.
     """
     X = row.size
     a, e = rr[b]
