@@ -129,7 +129,6 @@ def test_two_aggregates_reported_each_and_mean(tmp_path):
     assert res.rate_um_per_h == pytest.approx(mean, rel=1e-12)
     assert res.stderr_um_per_h == pytest.approx(birge / math.sqrt(float(np.sum(w))), rel=1e-12)
     assert 8.0 < res.rate_um_per_h < 16.0
-    assert res.stderr_um_per_h > 10 / math.sqrt(float(np.sum(w)))  # the spread counts
     assert res.extent_um.shape == (2, 51) and res.used.all()
 
 

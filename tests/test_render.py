@@ -127,7 +127,7 @@ def test_particle_extent_is_the_span_of_the_cells_in_the_band_plus_two_reaches()
 
 
 @pytest.mark.slow
-def test_rate_of_a_rendered_movie_matches_the_particle_truth(tmp_path):
+def test_rate_of_a_rendered_movie_matches_the_particle_truth(tmp_path, capsys):
     """One small movie end to end, as a user runs it: a 64-cell patch contracting for 3 h
     (seed 1, leap 0.5), rendered with the default microscope (30 % bleaching, 30 %
     illumination gradient, drift (2, 1) µm/h, shot and read noise), written as OME-TIFF;
@@ -144,16 +144,8 @@ def test_rate_of_a_rendered_movie_matches_the_particle_truth(tmp_path):
     path = tmp_path / "patch.ome.tif"
     jn.write_movie(path, jn.render_movie(r, t, setup.box, m, seed=1), m.pixel_size_um, 10.0)
     line_px = np.array([[3.0, 70.0], [137.0, 70.0]])
-    out = tmp_path / "rate.json"
-    argv = [str(path), "--line", "3,70,137,70", "--width", "5", "--json"]
-    import contextlib
-    import io
-
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        assert rate_main(argv) == 0
-    cli = json.loads(buf.getvalue())
-    out.write_text(buf.getvalue())
+    assert rate_main([str(path), "--line", "3,70,137,70", "--width", "5", "--json"]) == 0
+    cli = json.loads(capsys.readouterr().out)
     ky = jn.movie_kymograph(jn.read_movie(path), line_px, width=5)
     res = jn.contraction_rate(ky)
     assert cli["rate_um_per_h"] == pytest.approx(res.rate_um_per_h, rel=1e-12)

@@ -43,6 +43,8 @@ import numpy as np
 from .._core import D0_UM, PER_HOUR
 from .._errors import KymographError
 
+REACH_UM = 0.75 * D0_UM  # how far a cell's footprint reaches from its centre, by default
+
 
 class Microscope(NamedTuple):
     """The imaging model of :func:`render_movie` (see the module docstring for each step).
@@ -64,7 +66,7 @@ class Microscope(NamedTuple):
     """
 
     pixel_size_um: float = 1.0
-    reach_um: float = 0.75 * D0_UM
+    reach_um: float = REACH_UM
     psf_sigma_um: float = 2.0
     photons: float = 300.0
     background: float = 0.15
@@ -205,8 +207,8 @@ def render_movie(
         KymographError: invalid imaging parameters or positions, or a movie that
             saturates the camera (fewer photons, a smaller offset).
     """
-    m = microscope.validate()
-    mean = expected_movie(r, t, box, m)
+    m = microscope
+    mean = expected_movie(r, t, box, m)  # validates m
     if float(mean.max()) + m.offset > 0.9 * 65535:
         raise KymographError(
             f"render_movie: the brightest pixel expects {float(mean.max()):.0f} electrons "
@@ -218,7 +220,7 @@ def render_movie(
     return np.clip(np.rint(m.offset + electrons), 0, 65535).astype(np.uint16)
 
 
-def particle_extent(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM):
+def particle_extent(p_um, line, width_um: float, reach_um: float = REACH_UM):
     """The truth a kymograph along a straight line measures: the aggregate's extent.
 
     The cells whose centre lies within ``width_um / 2 + reach_um`` of the line (a
@@ -228,7 +230,9 @@ def particle_extent(p_um, line, width_um: float, reach_um: float = 0.75 * D0_UM)
 
     Args:
         p_um: (T, N, 2) positions in image µm (:func:`positions_um`).
-        line: ((x0, y0), (x1, y1)), µm.
+        line: ((x0, y0), (x1, y1)), µm. A kymograph line in pixel coordinates, as
+            :func:`jaxnodule.movie_kymograph` takes it (pixel centres at integers), is
+            (line + ½) · pixel size here.
         width_um: width of the kymograph's band, µm.
         reach_um: footprint reach, µm (:attr:`Microscope.reach_um`).
 

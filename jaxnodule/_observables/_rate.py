@@ -10,11 +10,11 @@ Algorithm of :func:`contraction_rate`:
    never mixed, so every frame's edges are measured from that frame only).
 2. Threshold, which only *finds* the aggregates (step 5 places the edges). Default
    ``"background"``: per frame, the background level plus 5 noise widths (median and
-   1.4826 × MAD of the pixels at or below Otsu's threshold of all pixels,
-   :func:`otsu_threshold`), and at least 5 % of the data's range above the background:
-   everything clearly above background is aggregate, however
-   dim, so an aggregate that is dim early and bright once compacted is found whole in
-   every frame. ``"otsu"``: Otsu's threshold of all pixels, one for all frames (the
+   1.4826 × MAD of the pixels at or below the frame's own Otsu threshold, or the global
+   one where the frame is not bimodal; :func:`._threshold._background_thresholds`), and
+   at least 5 % of the data's range above the background: everything clearly above
+   background is aggregate, however dim, so an aggregate that is dim early and bright
+   once compacted is found whole in every frame. ``"otsu"``: Otsu's threshold of all pixels, one for all frames (the
    method before; on movies rendered from patch runs it cut the dim early frames and
    read 10-40 % slow, benchmarks/rendered_movies.py). ``"frame"``: Otsu per frame. Or
    the caller's number. With ``bleach_correction`` every frame is first corrected as by
@@ -88,8 +88,9 @@ class RateResult(NamedTuple):
         rates_um_per_h, stderrs_um_per_h: (A,) per aggregate, ordered by mean position.
         used: (A, T) bool, frames entering each fit.
         t_h: (T,) frame times, hours.
-        threshold: threshold applied to the smoothed data (units of ``kymo.data``); a
-            (T,) array with ``threshold="frame"``.
+        threshold: threshold applied to the smoothed data (units of ``kymo.data``): a
+            (T,) array, one per frame, for ``"background"`` and ``"frame"``; a number
+            for ``"otsu"`` or a given level.
         n_frames: number of distinct frames fitted (over all aggregates).
         origin, fate: (A,) how each aggregate began (``"first frame"``, ``"appeared"``,
             ``"fusion"``, ``"fission"``, ``"rearrangement"``) and ended (``"last frame"``,

@@ -64,8 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=8,
         metavar="PX",
-        help="edges at half height between the background and the plateau, each taken "
-        "PX to 2 PX pixels from the edge (default 8); 0 = edges at the threshold",
+        help="edges at half height between the background over the PX pixels outside "
+        "each edge and the brightness of the aggregate's first PX pixels (default 8); "
+        "0 = edges at the threshold",
     )
     ap.add_argument(
         "--min-frames", type=int, default=3, help="fewest frames per fitted aggregate (>= 3)"
@@ -214,10 +215,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"{r['n_frames']} frames, {r['t0_h']:.3g}-{r['t1_h']:.3g} h "
                 f"({r['origin']} to {r['fate']})"
             )
+
+    def names(ids):  # "-" for a track too short to be fitted
+        return ", ".join("-" if v is None else str(v) for v in ids)
+
     for e in events:
-        name = lambda v: "-" if v is None else str(v)  # noqa: E731 (a track too short to fit)
-        print(
-            f"  {e['kind']} at {e['t_h']:.3g} h: {', '.join(map(name, e['parents']))} -> "
-            f"{', '.join(map(name, e['children']))}"
-        )
+        print(f"  {e['kind']} at {e['t_h']:.3g} h: {names(e['parents'])} -> {names(e['children'])}")
     return 0
