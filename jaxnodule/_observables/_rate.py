@@ -14,9 +14,9 @@ Algorithm of :func:`contraction_rate`:
    one where the frame is not bimodal; :func:`._threshold._background_thresholds`), and
    at least 5 % of the data's range above the background: everything clearly above
    background is aggregate, however dim, so an aggregate that is dim early and bright
-   once compacted is found whole in every frame. ``"otsu"``: Otsu's threshold of all pixels, one for all frames (the
-   method before; on movies rendered from patch runs it cut the dim early frames and
-   read 10-40 % slow, benchmarks/rendered_movies.py). ``"frame"``: Otsu per frame. Or
+   once compacted is found whole in every frame. ``"otsu"``: Otsu's threshold of all
+   pixels, one for all frames (the method before; on movies rendered from patch runs it
+   cut the dim early frames and read 10-40 % slow, benchmarks/rendered_movies.py). ``"frame"``: Otsu per frame. Or
    the caller's number. With ``bleach_correction`` every frame is first corrected as by
    Fiji's simple ratio.
 3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
