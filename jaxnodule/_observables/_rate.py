@@ -9,14 +9,14 @@ Algorithm of :func:`contraction_rate`:
 1. Light smoothing: a Gaussian of ``smooth_px`` pixels along x in each row (rows are
    never mixed, so every frame's edges are measured from that frame only).
 2. Threshold, which only *finds* the aggregates (step 5 places the edges). Default
-   ``"background"``: per frame, the background level plus 5 noise widths (median and
-   1.4826 × MAD of the pixels at or below the frame's own Otsu threshold, or the global
-   one where the frame is not bimodal; :func:`._threshold._background_thresholds`), and
-   at least 5 % of the data's range above the background: everything clearly above
-   background is aggregate, however dim, so an aggregate that is dim early and bright
-   once compacted is found whole in every frame. ``"otsu"``: Otsu's threshold of all
-   pixels, one for all frames (the method before; on movies rendered from patch runs it
-   cut the dim early frames and read 10-40 % slow, benchmarks/rendered_movies.py). ``"frame"``: Otsu per frame. Or
+   ``"background"``: per frame, the background level plus 5 noise widths (median and 1.4826
+   × MAD of the pixels at or below the frame's own Otsu threshold, or the global one where
+   the frame is not bimodal; :func:`._threshold._background_thresholds`), and at least 5 %
+   of the data's range above the background: everything clearly above background is
+   aggregate, however dim, so an aggregate that is dim early and bright once compacted is
+   found whole in every frame. ``"otsu"``: Otsu's threshold of all pixels, one for all
+   frames (the method before; on movies rendered from patch runs it cut the dim early frames
+   and read 10-40 % slow, benchmarks/rendered_movies.py). ``"frame"``: Otsu per frame. Or
    the caller's number. With ``bleach_correction`` every frame is first corrected as by
    Fiji's simple ratio.
 3. Segmentation: runs of above-threshold pixels along x in each row; runs narrower than
