@@ -29,8 +29,8 @@ __all__ = [
 ]
 
 
-def _rates_from_q2(q2, params: MaxwellParams):
-    """Stable roots of s² + s(b + Dq²) + q²(Db − a) = 0 as functions of q² (any dtype).
+def _rates(qa, params: MaxwellParams):
+    """Stable roots of s² + s(b + Dq²) + q²(Db − a) = 0 as functions of |q| (any dtype).
 
     Cancellation-free forms (the textbook −b + sqrt(b² + ...) loses all digits when
     4aq² ≪ b², i.e. at small q and in the stiff regime):
@@ -42,8 +42,16 @@ def _rates_from_q2(q2, params: MaxwellParams):
     b + Dq² + r is a sum of non-negative terms whenever the roots are real, so neither
     root suffers cancellation. For extensile laws (a < 0) the roots may be complex; then
     both outputs are the common real part −(b + Dq²)/2.
+
+    Overflow and the limit q → inf. s− and the real part are sums of non-negative terms:
+    they are evaluated as they stand and overflow to −inf only where the value does.
+    s+ is a ratio whose numerator and denominator both overflow (inf/inf), so it is
+    evaluated with every term divided by w² = max(1, |q|)²: C̃/w², (Ẽ/α̃ ± D) q²/w² and
+    2 sqrt|a| |q|/w², each bounded by its coefficient. Scaling by |q| rather than q²
+    keeps the term 2 sqrt|a| |q| that dominates when Ẽ = D = 0 (there s+ grows like
+    sqrt(a) |q| without bound; a scale of q² would underflow it to 0).
     """
-    dtype = q2.dtype
+    dtype = qa.dtype
     E = params.E.astype(dtype)
     C = params.C.astype(dtype)
     alpha = params.alpha.astype(dtype)
@@ -52,31 +60,48 @@ def _rates_from_q2(q2, params: MaxwellParams):
     D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
     kappa = E / alpha  # elastic stress diffusivity Ẽ/α̃, length²/time
     a = C * sp * rho0 / alpha
-    # Everything is evaluated divided by w = max(1, q²), so that q² → inf (q > 1.8e19 in
-    # float32, q > 1.3e154 in float64, or q = inf) gives the finite limits instead of
-    # inf/inf: with u = 1/w and f = q²/w (both in [0, 1]) every term below is bounded.
-    big = q2 > 1.0
-    u = jnp.where(big, 1.0 / jnp.where(big, q2, 1.0), 1.0)
-    f = jnp.where(big, 1.0, q2)
-    # b − Dq² regrouped so that the q-independent part is never subtracted.
-    bmd = C * u + (kappa - D) * f
-    B = C * u + (kappa + D) * f
-    two_sqrt_a_q = 2.0 * jnp.sqrt(jnp.abs(a) * f * u)
-    r_real = jnp.hypot(bmd, two_sqrt_a_q)
+    sqrt_abs_a = jnp.sqrt(jnp.abs(a))
+
+    def times_q2(coef, q2):
+        # coef·q² with 0·inf = 0: a zero coefficient removes its term at q = inf too
+        return jnp.where(coef == 0, 0.0, coef * q2)
+
+    # --- unscaled: s−, the real part, and which roots are complex ---
+    q2 = qa * qa
+    bmd_u = C + times_q2(kappa - D, q2)  # b − Dq², the q-independent part never subtracted
+    half_tr = -0.5 * (C + times_q2(kappa + D, q2))  # −(b + Dq²)/2
+    t_u = 2.0 * jnp.where(a == 0, 0.0, sqrt_abs_a * qa)  # 2 sqrt|a| |q|
+    abs_u = jnp.abs(bmd_u)
+    # a < 0: the roots are complex where |b − Dq²| < 2 sqrt|a| |q| (compared, not squared:
+    # the squares could overflow or underflow)
+    complex_roots = (a < 0) & (abs_u < t_u)
+    # r = sqrt((b − Dq²)² + 4aq²): hypot for a ≥ 0; for a < 0 a product of square roots
+    # (no square is formed), inf where |b − Dq²| is (it outgrows 2 sqrt|a| |q| there)
+    r_ext_u = jnp.where(
+        jnp.isinf(abs_u) | complex_roots,
+        jnp.where(complex_roots, 0.0, jnp.inf),
+        jnp.sqrt(jnp.maximum(abs_u - t_u, 0.0)) * jnp.sqrt(abs_u + t_u),
+    )
+    r_u = jnp.where(a >= 0, jnp.hypot(bmd_u, t_u), r_ext_u)
+    s_minus = half_tr - 0.5 * r_u
+
+    # --- s+, with every term divided by w² = max(1, |q|)² ---
+    big = qa > 1.0
+    u = jnp.where(big, 1.0 / jnp.where(big, qa, 1.0), 1.0)  # 1/w
+    f = jnp.where(big, 1.0, qa)  # |q|/w
+    bmd = C * u * u + (kappa - D) * f * f
+    B = C * u * u + (kappa + D) * f * f
+    t = 2.0 * sqrt_abs_a * f * u
     abmd = jnp.abs(bmd)
-    disc_neg = (abmd - two_sqrt_a_q) * (abmd + two_sqrt_a_q)  # ((b−Dq²)² − 4|a|q²)/w², factored
-    r_ext = jnp.sqrt(jnp.maximum(disc_neg, 0.0))
-    r = jnp.where(a >= 0, r_real, r_ext)
-    complex_roots = (a < 0) & (disc_neg < 0)
-    denom = B + r  # (b + Dq² + r)/w
-    w = jnp.where(big, q2, 1.0)
-    s_minus = -0.5 * denom * w
+    r_ext = jnp.sqrt(jnp.maximum(abmd - t, 0.0)) * jnp.sqrt(abmd + t)
+    r = jnp.where(a >= 0, jnp.hypot(bmd, t), r_ext)
+    denom = B + r  # (b + Dq² + r)/w²
     # a − D b with D b expanded, so that D = 0 leaves a untouched (and 0·inf never occurs).
-    dkq2 = jnp.where(D == 0, 0.0, D * kappa * q2)
-    num = (a - D * C) - dkq2
-    s_plus = 2.0 * f * num / jnp.where(denom == 0, 1.0, denom)
-    s_plus = jnp.where(denom == 0, 0.0, s_plus)
-    half_tr = -0.5 * B * w
+    num = (a - D * C) - times_q2(D * kappa, q2)
+    # denom = 0 only for Ẽ = D = 0 and |q| so large that 1/w underflows: there the true
+    # s+ is sqrt(a)|q| → +inf for a > 0, and exactly 0 for a = 0 (roots 0 and −C̃).
+    limit = jnp.where(num > 0, jnp.inf, 0.0)
+    s_plus = jnp.where(denom == 0, limit, 2.0 * f * f * num / jnp.where(denom == 0, 1.0, denom))
     s_plus = jnp.where(complex_roots, half_tr, s_plus)
     s_minus = jnp.where(complex_roots, half_tr, s_minus)
     return s_plus, s_minus
@@ -104,7 +129,7 @@ def dispersion_relation(q, params: MaxwellParams):
         For D = 0 and σ*' > 0, s+ > 0 for all q > 0 and s+ → C̃σ*'(ρ0)ρ0/Ẽ as q → ∞.
     """
     q = _as_q(q, params)
-    return _rates_from_q2(q * q, params)
+    return _rates(jnp.abs(q), params)
 
 
 def discrete_wavenumber_squared(q, dx):
@@ -134,7 +159,8 @@ def semi_discrete_dispersion_relation(q, params: MaxwellParams, dx):
         ``(s_plus, s_minus)`` as in :func:`dispersion_relation`.
     """
     q = _as_q(q, params)
-    return _rates_from_q2(discrete_wavenumber_squared(q, dx), params)
+    dx = jnp.asarray(dx, q.dtype)
+    return _rates(jnp.abs(2.0 / dx * jnp.sin(0.5 * q * dx)), params)
 
 
 def growth_rate_plateau(params: MaxwellParams):

@@ -117,6 +117,99 @@ def test_plateau_limit():
         assert float(cm.growth_rate_plateau(p)) == pytest.approx(expect, rel=1e-14)
 
 
+def _decimal_roots(q, E, C, alpha, rho0, sp, D):
+    """Both roots by the textbook quadratic formula in decimal arithmetic, with enough
+    digits that its cancellation (−B + r, about 2·log10 q digits lost at large q) leaves
+    40; for complex roots, their common real part (extensile laws, a < 0)."""
+    getcontext().prec = 50 + 4 * max(0, int(np.log10(max(float(q), 1.0))))
+    q, E, C, alpha, rho0, sp, D = (Decimal(float(v)) for v in (q, E, C, alpha, rho0, sp, D))
+    q2 = q * q
+    b = C + E * q2 / alpha
+    a = C * sp * rho0 / alpha
+    B = b + D * q2
+    disc = B * B - 4 * q2 * (D * b - a)
+    if disc < 0:
+        return float(-B / 2), float(-B / 2)
+    r = disc.sqrt()
+    return float((-B + r) / 2), float((-B - r) / 2)
+
+
+# Regimes the bridge's parameters never reach, each a different branch of the stable
+# formula: no elasticity (the roots grow like sqrt(a) q and never plateau), extensile laws
+# (F* < 0: a < 0, complex roots), and Ẽ/α̃ = D (b − Dq² = C̃ for every q).
+EXTREME_SETS = {
+    "no-elasticity": dict(E=0.0),
+    "no-elasticity-extensile": dict(E=0.0, F_star=-1.0),
+    "no-elasticity-no-tension": dict(E=0.0, F_star=0.0),
+    "no-elasticity-diffusive": dict(E=0.0, D_rho=0.05),
+    "extensile": dict(F_star=-1.0),
+    "extensile-diffusive": dict(F_star=-2.0, D_rho=0.05),
+    "extensile-balanced": dict(E=2.0, alpha=4.0, F_star=-1.0, D_rho=0.5),
+}
+Q_WIDE = np.concatenate([[0.0], np.logspace(-6, 300, 69)])
+
+
+@pytest.mark.parametrize("name", sorted(EXTREME_SETS))
+def test_extreme_regimes_match_50_digit_roots_up_to_q_1e300(name):
+    # Catches: the s+ scale that underflowed the O(q) term for Ẽ = 0 (s+ = 0, s− = NaN at
+    # q > 1e154), a discriminant formed as a square (overflow), the complex test on the
+    # wrong sign of a, and s− scaled back by 0·inf. Where the true root overflows, the
+    # reference is ±inf too (float(Decimal) of a number beyond the float64 range).
+    p = cm.MaxwellParams(**EXTREME_SETS[name])
+    D = 0.0 if p.D_rho is None else float(p.D_rho)
+    ref = [_decimal_roots(q, p.E, p.C, p.alpha, p.rho0, p.dsigma_star(p.rho0), D) for q in Q_WIDE]
+    sp, sm = cm.dispersion_relation(jnp.asarray(Q_WIDE), p)
+    for got, want in ((sp, [r[0] for r in ref]), (sm, [r[1] for r in ref])):
+        got, want = np.asarray(got), np.asarray(want)
+        assert not np.any(np.isnan(got))
+        np.testing.assert_allclose(got, want, rtol=16 * np.finfo(np.float64).eps, atol=0)
+
+
+@pytest.mark.parametrize(
+    "kw, s_plus, s_minus",
+    [
+        # Ẽ > 0, D = 0: s+ plateaus at C̃σ*'ρ0/Ẽ (negative for F* < 0), s− → −inf
+        (dict(), "plateau", -np.inf),
+        (dict(F_star=-1.0), "plateau", -np.inf),
+        # Ẽ = D = 0: s± = ±sqrt(a) q for a > 0; roots 0 and −C̃ for a = 0 at every q;
+        # complex with real part −C̃/2 for a < 0
+        (dict(E=0.0), np.inf, -np.inf),
+        (dict(E=0.0, F_star=0.0), 0.0, "-C"),
+        (dict(E=0.0, F_star=-1.0), "-C/2", "-C/2"),
+        # D > 0: both roots → −inf, real or complex (Ẽ/α̃ = D)
+        (dict(D_rho=0.05), -np.inf, -np.inf),
+        (dict(E=2.0, alpha=4.0, F_star=-1.0, D_rho=0.5), -np.inf, -np.inf),
+    ],
+)
+def test_limits_at_infinite_q(kw, s_plus, s_minus):
+    p = cm.MaxwellParams(**kw)
+    named = {
+        "plateau": lambda: float(p.C) * float(p.F_star) * float(p.rho0) / float(p.E),
+        "-C": lambda: -float(p.C),
+        "-C/2": lambda: -0.5 * float(p.C),
+    }
+    sp, sm = cm.dispersion_relation(jnp.inf, p)
+    for got, want in ((sp, s_plus), (sm, s_minus)):
+        want = named[want]() if isinstance(want, str) else want
+        assert float(got) == pytest.approx(want, rel=1e-14), (kw, float(got), want)
+
+
+def test_integer_wavenumbers_are_promoted_to_the_parameters_float_dtype():
+    p = cm.MaxwellParams()
+    sp_i, sm_i = cm.dispersion_relation(jnp.arange(5), p)
+    sp_f, sm_f = cm.dispersion_relation(jnp.arange(5, dtype=jnp.float64), p)
+    assert sp_i.dtype == jnp.float64 and sm_i.dtype == jnp.float64
+    np.testing.assert_array_equal(np.asarray(sp_i), np.asarray(sp_f))
+    np.testing.assert_array_equal(np.asarray(sm_i), np.asarray(sm_f))
+
+
+def test_plateau_is_minus_infinity_with_any_diffusion_and_finite_without():
+    p = cm.MaxwellParams()
+    expect = float(p.C) * float(p.F_star) * float(p.rho0) / float(p.E)
+    assert float(cm.growth_rate_plateau(p.replace(D_rho=0.0))) == pytest.approx(expect, 1e-14)
+    assert float(cm.growth_rate_plateau(p.replace(D_rho=1e-9))) == -np.inf
+
+
 def test_dimensional_consistency_under_change_of_units():
     # Lengths ×λ, times ×τ, forces ×φ: every rate must scale as 1/τ.
     lam, tau, phi = 3.7, 0.23, 11.0
