@@ -53,5 +53,9 @@ from ._spectrum import characteristic_spacing as characteristic_spacing
 from ._spectrum import structure_factor as structure_factor
 from ._summary import summarize as summarize
 from ._summary import summarize_series as summarize_series
+from ._threshold import _background_thresholds as _background_thresholds
+from ._threshold import _bleach_corrected as _bleach_corrected
+from ._threshold import _frame_thresholds as _frame_thresholds
+from ._threshold import _smooth_rows as _smooth_rows
 from ._threshold import otsu_threshold as otsu_threshold
 from ._tracks import TopologyEvent as TopologyEvent
