@@ -20,6 +20,7 @@ Replacements among & | ^ on boolean masks are kept.
 Usage (``pip install cosmic-ray``; nice it on a shared machine)::
 
     python benchmarks/mutation.py rules            # jaxnodule/_core/_rules.py
+    python benchmarks/mutation.py loop --sample 24 # the event loop (minutes per mutant)
     python benchmarks/mutation.py energy --report  # print the table of a finished run
     python benchmarks/mutation.py all --json docs/results/mutation.json
     python benchmarks/mutation.py energy --sample 150   # a seeded random 150 of the mutants
@@ -58,6 +59,12 @@ MODULES = {
         "tests/test_hessian.py::test_fused_link_energy_equals_the_per_link_sums "
         "'tests/test_hessian.py::test_assembled_product_equals_the_dense_hessian[no-substrate]'",
     ),
+    # the event loop: the paper's rates held against the saved frames, waiting times,
+    # rest-length relaxation and noise, anchor drift, overflow flags, bit-for-bit seeds
+    "loop": ("jaxnodule/_core/_loop.py", "tests/test_rules.py"),
+    # implicit differentiation of the equilibrium against finite differences, solver
+    # agreement, non-convergence flags, preconditioning
+    "equilibrium": ("jaxnodule/_core/_equilibrium.py", "tests/test_equilibrium.py"),
     "dispersion": ("continuum/_dispersion.py", "tests/test_continuum_dispersion.py"),
     "rate": ("jaxnodule/_observables/_rate.py", "tests/test_rate.py"),
     "tracks": ("jaxnodule/_observables/_tracks.py", "tests/test_rate.py"),
