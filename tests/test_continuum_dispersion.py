@@ -210,6 +210,48 @@ def test_plateau_is_minus_infinity_with_any_diffusion_and_finite_without():
     assert float(cm.growth_rate_plateau(p.replace(D_rho=1e-9))) == -np.inf
 
 
+def _quadratic_partials(s, q, p, D):
+    """∂P/∂θ of P(s) = s² + s(b + Dq²) + q²(Db − a), b = C + Eq²/α, a = C F* ρ0/α
+    (linear law), by hand: with dP = 0, ds/dθ = −(∂P/∂θ)/(∂P/∂s)."""
+    E, C, al, rho0, F = (float(v) for v in (p.E, p.C, p.alpha, p.rho0, p.F_star))
+    b, a = C + E * q * q / al, C * F * rho0 / al
+    return {
+        "s": 2 * s + b + D * q * q,
+        "q": s * (2 * E * q / al + 2 * D * q) + 2 * q * (D * b - a) + q**2 * D * 2 * E * q / al,
+        "E": s * q * q / al + q**2 * D * q * q / al,
+        "C": s + q**2 * (D - F * rho0 / al),
+        "alpha": -s * E * q * q / al**2 + q**2 * (-D * E * q * q / al**2 + C * F * rho0 / al**2),
+        "F_star": -(q**2) * C * rho0 / al,
+        "rho0": -(q**2) * C * F / al,
+        "D_rho": s * q * q + q**2 * b,
+    }
+
+
+@pytest.mark.parametrize("q", [0.3, 0.9, 1.5, 7.0])
+def test_gradients_match_implicit_differentiation_of_the_quadratic(q):
+    # Catches a scale w = max(1, |q|) whose guard puts 1/0 in the unselected branch (a NaN
+    # cotangent at |q| < 1), and any root formula whose derivatives are off.
+    p = cm.MaxwellParams(E=3.0, C=0.8, alpha=1.7, rho0=1.2, F_star=0.9, D_rho=0.05)
+    for k, root in enumerate(("s+", "s-")):
+        s = float(cm.dispersion_relation(q, p)[k])
+        dP = _quadratic_partials(s, q, p, 0.05)
+        dq = jax.grad(lambda qq, k=k: cm.dispersion_relation(qq, p)[k])(q)
+        g = jax.grad(lambda pp, k=k: cm.dispersion_relation(q, pp)[k])(p)
+        got = {"q": float(dq), **{n: float(getattr(g, n)) for n in dP if n not in ("s", "q")}}
+        for name, val in got.items():
+            assert val == pytest.approx(-dP[name] / dP["s"], rel=1e-10, abs=1e-14), (root, name)
+
+
+def test_discrete_symbol_is_the_spectrum_of_the_periodic_three_point_laplacian():
+    n, dx = 16, 0.4
+    lap = (np.roll(np.eye(n), 1, 0) + np.roll(np.eye(n), -1, 0) - 2 * np.eye(n)) / dx**2
+    q = 2 * np.pi * np.arange(n) / (n * dx)
+    got = np.asarray(cm.discrete_wavenumber_squared(jnp.asarray(q), dx))
+    np.testing.assert_allclose(np.sort(-got), np.sort(np.linalg.eigvalsh(lap)), atol=1e-10)
+    # ... and tends to q² for q dx → 0
+    assert float(cm.discrete_wavenumber_squared(1e-3, dx)) == pytest.approx(1e-6, rel=1e-7)
+
+
 def test_dimensional_consistency_under_change_of_units():
     # Lengths ×λ, times ×τ, forces ×φ: every rate must scale as 1/τ.
     lam, tau, phi = 3.7, 0.23, 11.0
