@@ -49,6 +49,13 @@ def test_otsu_that_isolates_one_bright_pixel():
     assert jni.otsu_threshold(v) == pytest.approx((26 + 255) / 2 / 256, abs=1e-15)
 
 
+@pytest.mark.parametrize("values", [[], [np.nan, np.inf], [3.0], [2.0, 2.0, 2.0]])
+def test_otsu_without_contrast_raises_a_kymograph_error(values):
+    # the message names the cause; an empty array must not reach numpy's max (ValueError)
+    with pytest.raises(jni.KymographError, match="no contrast"):
+        jni.otsu_threshold(np.asarray(values, float))
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_otsu_matches_the_brute_force_split_and_is_affine_equivariant(seed):
     rng = np.random.default_rng(seed)
@@ -83,6 +90,15 @@ def test_bleach_correction_leaves_the_median_gain_times_the_profile():
     rows = off[:, None] + g[:, None] * p[None, :]
     out = jni._bleach_corrected(rows)
     np.testing.assert_allclose(out, np.broadcast_to(np.median(g) * p, rows.shape), atol=1e-12)
+
+
+def test_bleach_correction_subtracts_each_rows_fifth_percentile():
+    # a ramp 0..99 times g_i: the 5th percentile (linear interpolation) is 4.95 g_i, so the
+    # corrected rows are all median(g) · (x − 4.95)
+    x = np.arange(100.0)
+    g = np.array([2.0, 1.0, 0.5])
+    out = jni._bleach_corrected(g[:, None] * x[None, :])
+    np.testing.assert_allclose(out, np.broadcast_to(1.0 * (x - 4.95), (3, 100)), atol=1e-12)
 
 
 def test_bleach_correction_leaves_a_row_without_signal_at_zero():
@@ -127,9 +143,13 @@ def test_background_threshold_never_exceeds_the_split_and_needs_three_pixels():
     med = np.median(low)
     assert med + 5 * 1.4826 * np.median(np.abs(low - med)) > split  # the cap binds
     assert thr == pytest.approx(split, rel=1e-12)
-    # fewer than 3 pixels at or below the (global) threshold: the global one is kept
+    # fewer than 3 pixels at or below the (global) threshold: the global one is kept, and
+    # the frames after it are still measured
     few = np.r_[[0.0, 0.0], np.full(30, 50.0) + np.arange(30)]
-    assert jni._background_thresholds(few[None, :], global_thr=1.0)[0] == 1.0
+    flat = np.r_[np.zeros(16), np.full(16, 80.0)]
+    out = jni._background_thresholds(np.vstack([few, flat]), global_thr=1.0)
+    assert out[0] == 1.0
+    assert out[1] == pytest.approx(0.05 * 80.0, rel=1e-12)  # noise-free: the floor
 
 
 def test_frame_threshold_is_the_frames_own_otsu_only_where_it_is_bimodal():
