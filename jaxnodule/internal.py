@@ -164,9 +164,11 @@ from ._misc import is_concrete as is_concrete
 from ._observables import Kymograph as Kymograph
 from ._observables import _background_thresholds as _background_thresholds
 from ._observables import _bleach_corrected as _bleach_corrected
+from ._observables import _combine as _combine
 from ._observables import _components as _components
 from ._observables import _disc_box_area as _disc_box_area
 from ._observables import _frame_thresholds as _frame_thresholds
+from ._observables import _ols as _ols
 from ._observables import _pairs as _pairs
 from ._observables import _smooth_rows as _smooth_rows
 from ._observables import characteristic_spacing as characteristic_spacing

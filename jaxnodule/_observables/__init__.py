@@ -41,6 +41,8 @@ from ._kymograph import continuum_kymograph as continuum_kymograph
 from ._kymograph import line_density as line_density
 from ._kymograph import particle_kymograph as particle_kymograph
 from ._rate import RateResult as RateResult
+from ._rate import _combine as _combine
+from ._rate import _ols as _ols
 from ._rate import contraction_rate as contraction_rate
 from ._rate import soft_contraction_rate as soft_contraction_rate
 from ._rate import soft_extent as soft_extent
