@@ -44,6 +44,24 @@ def test_converges_from_shortened_rest_lengths(layer, solver):
     assert np.abs(np.asarray(out.r - particles.r)[free]).max() > 1e-3
 
 
+def test_an_inactive_solve_holds_every_particle_and_an_active_one_solves(layer):
+    # `active` (a stopped ensemble member) must hold the free particles too, and
+    # active=True must be the ordinary solve (a mask combined with | or << would not be)
+    particles, links = layer
+    p = Params()
+    links = links._replace(ell=links.ell * 0.9)
+    solve = jax.jit(lambda P, L, a: equilibrate(P, L, p, MECH, active=a))
+    held, _ = solve(particles, links, jnp.array(False))
+    np.testing.assert_array_equal(np.asarray(held.r), np.asarray(particles.r))
+    np.testing.assert_array_equal(np.asarray(held.phi), np.asarray(particles.phi))
+    moved, info = solve(particles, links, jnp.array(True))
+    plain, _ = equilibrate(particles, links, p, MECH)
+    assert bool(info.converged)
+    np.testing.assert_allclose(np.asarray(moved.r), np.asarray(plain.r), atol=1e-10)
+    free = ~np.asarray(particles.fixed)
+    np.testing.assert_array_equal(np.asarray(moved.r)[~free], np.asarray(particles.r)[~free])
+
+
 def test_solvers_agree_on_the_equilibrium(layer):
     particles, links = layer
     p = Params()

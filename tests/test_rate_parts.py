@@ -118,6 +118,18 @@ def test_a_fusion_with_a_track_too_short_to_keep_names_it_minus_one():
     assert res.fate[0] == "fusion" and res.origin[1] == "fusion"
 
 
+def test_a_fission_into_a_piece_too_short_to_keep_names_it_minus_one():
+    # [20, 80] for frames 0-4 splits at frame 5 into [20, 45] (5 frames, kept) and
+    # [55, 80] (2 frames, not kept); aggregates are numbered by mean position, so the
+    # left piece (centre 32.5 px) is 0 and the parent (centre 50 px) is 1
+    rows = _steps([[(20, 80)]] * 5 + [[(20, 45), (55, 80)]] * 2 + [[(20, 45)]] * 3)
+    res = contraction_rate(_kymo(rows), smooth_px=0.0)
+    assert res.n_aggregates == 2
+    (ev,) = res.events
+    assert ev.kind == "fission" and ev.frame == 5
+    assert ev.parents == (1,) and sorted(ev.children) == [-1, 0]
+
+
 def test_the_table_gives_each_aggregates_centre_and_frames():
     # symmetric shrinking, centre pixel 40 (80 µm); a second band centred on pixel 90
     spans = [[(20 + k, 60 - k), (85, 95)] for k in range(6)]
