@@ -62,6 +62,26 @@ def test_an_inactive_solve_holds_every_particle_and_an_active_one_solves(layer):
     np.testing.assert_array_equal(np.asarray(moved.r)[~free], np.asarray(particles.r)[~free])
 
 
+def test_the_assembled_hessian_takes_the_autodiff_newton_path(layer):
+    # The assembled Hessian is the same matrix to rounding, so Newton-CG must take the same
+    # steps with it, not merely reach the same equilibrium: a restriction to the free
+    # particles that evaluated it at the wrong point or multiplied the wrong vector would
+    # still converge (the gradient is exact), only slower. Catches those mutants.
+    particles, links = layer
+    p = Params()
+    links = links._replace(ell=links.ell * 0.9)
+    out = {}
+    for h in ("autodiff", "assembled"):
+        solver = NewtonCG(hessian=h)
+        out[h] = jax.jit(lambda P, L, s=solver: equilibrate(P, L, p, MECH, solver=s))(
+            particles, links
+        )
+    (ra, ia), (rb, ib) = out["autodiff"], out["assembled"]
+    assert bool(ia.converged) and bool(ib.converged)
+    assert int(ia.iterations) == int(ib.iterations) >= 2
+    np.testing.assert_allclose(np.asarray(rb.r), np.asarray(ra.r), atol=1e-10)
+
+
 def test_solvers_agree_on_the_equilibrium(layer):
     particles, links = layer
     p = Params()
