@@ -67,7 +67,7 @@ MODULES = {
     "equilibrium": ("jaxnodule/_core/_equilibrium.py", "tests/test_equilibrium.py"),
     "dispersion": ("continuum/_dispersion.py", "tests/test_continuum_dispersion.py"),
     "rate": ("jaxnodule/_observables/_rate.py", "tests/test_rate_parts.py tests/test_rate.py"),
-    "tracks": ("jaxnodule/_observables/_tracks.py", "tests/test_rate.py"),
+    "tracks": ("jaxnodule/_observables/_tracks.py", "tests/test_rate_parts.py tests/test_rate.py"),
     "threshold": (
         "jaxnodule/_observables/_threshold.py",
         "tests/test_threshold.py tests/test_rate.py",

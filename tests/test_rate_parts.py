@@ -141,6 +141,16 @@ def test_the_table_gives_each_aggregates_centre_and_frames():
     assert (table[0]["t0_h"], table[0]["t1_h"]) == (0.0, 2.5)
 
 
+def test_the_background_of_a_run_near_the_border_starts_at_pixel_zero():
+    # the run (above 0.35) starts at pixel 4, so its background window is pixels 0-3,
+    # [0, 0.3, 0.3, 0.2]: median 0.25 (0.3 without pixel 0). Anchor: the first pixel at
+    # 0.25 + 0.2 (1 − 0.25) = 0.4, pixel 4; plateau 1; level 0.625, crossed between
+    # pixels 5 (0.6) and 6 (0.8) at 5.125 px (5.25 px with pixel 0 left out)
+    row = np.r_[[0.0, 0.3, 0.3, 0.2, 0.4, 0.6, 0.8], np.ones(20), [0.8, 0.6, 0.4, 0.2], [0.0] * 9]
+    res = contraction_rate(_kymo(np.tile(row, (4, 1))), threshold=0.35, smooth_px=0.0)
+    np.testing.assert_allclose(res.left_um[0], 5.125 * PX_UM, rtol=0, atol=1e-12)
+
+
 def test_a_band_that_touches_the_border_in_min_frames_frames_is_named_as_such():
     rows = _steps([[(0, 30)], [(0, 28)], [(0, 26)], [], []])
     with pytest.raises(KymographError, match="touches the image border"):
