@@ -93,6 +93,36 @@ def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A(leap_tau):
         assert abs(s - expect) < Z * np.sqrt(expect * (1 - expect) / n)
 
 
+def test_exact_mode_bookkeeping_one_event_per_step_and_the_path_likelihood():
+    """Exact mode's contract, counted: every step either applies exactly one event or is
+    cut at a frame time (refreshes = frames − 1: the first frame is saved without a step),
+    and the path log-likelihood is Σ log R_chosen − ∫ R_total dt. With unloaded links on
+    fixed pairs every rate is A, so log_path = n log A − ∫R dt, and ∫R dt = A Σ_l (time l
+    was alive) is bracketed by the frames. Catches the leap update run in exact mode
+    (several removals in one step: statistically close, since E[R τ] = 1, so the count
+    tests pass it), a survival term (r_rem · r_ins) Δt, and a first frame that takes a
+    step of zero length."""
+    n, a = 200, 0.5
+    state, box = pair_state(np.ones(n))
+    p = Params(A=a)
+    cfg = SimConfig(box=box, mechanisms=QUIET._replace(removal=True), save_every=0.5)
+    traj = simulate(p, state, t_end_h=4.0 / PER_HOUR, config=cfg)
+    c = traj.final.counters
+    n_frames = traj.frames.t.size
+    assert n_frames == 9 and int(c.removals) > 100
+    assert int(c.refreshes) == n_frames - 1
+    assert int(c.removals) + int(c.insertions) == int(c.solves) - 1 - int(c.refreshes)
+    comp = float(c.removal_rate_integral)
+    assert float(c.log_path) == pytest.approx(int(c.removals) * np.log(a) - comp, rel=1e-12)
+    alive = np.asarray(traj.frames.active[:, :n], bool)  # (frames, links)
+    t = np.asarray(traj.frames.t)
+    last_alive = np.array([t[alive[:, l]].max() for l in range(n)])
+    first_dead = np.array(
+        [t[~alive[:, l]].min() if (~alive[:, l]).any() else t[-1] for l in range(n)]
+    )
+    assert a * last_alive.sum() <= comp <= a * first_dead.sum()
+
+
 @LEAP
 def test_removal_rate_under_constant_tension_is_bell_rule(leap_tau):
     groups = [0.0, 1.0, 2.0]  # F/F0
