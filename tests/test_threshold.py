@@ -161,3 +161,19 @@ def test_frame_threshold_is_the_frames_own_otsu_only_where_it_is_bimodal():
     assert thr[0] == pytest.approx(jni.otsu_threshold(bimodal), rel=1e-12)
     # Otsu splits pure noise too, but its classes are not 5 noise widths apart
     assert thr[1] == -7.0 and thr[2] == -7.0
+
+
+def test_pixels_exactly_at_a_threshold_are_background():
+    # otsu_threshold's convention: foreground is > threshold. Values 0, 127, 128, 256 on
+    # a range of 256 make the bin edges integers; the best split falls between the bins of
+    # 127 and 128, so the threshold is 128, a pixel value. With the 128s in the low class
+    # {0 ×20, 127 ×10, 128 ×10} (median 63.5, noise 1.4826 × 63.5) the classes are not 5
+    # noise widths apart; without them ({0 ×20, 127 ×10}: median 0, no noise) they would
+    # be. Contrived, but it pins the convention on integer camera data.
+    row = np.repeat([0.0, 127.0, 128.0, 256.0], [20, 10, 10, 20])
+    assert jni.otsu_threshold(row) == 128.0
+    # not bimodal: the frame keeps the global threshold (its own split, 128, if it were)
+    assert jni._frame_thresholds(row[None, :], global_thr=200.0)[0] == 200.0
+    # the background at or below 128: 63.5 + 5 × 94.1, capped at 128 (without the 128s:
+    # the noise-free {0, 127} background would give 0 + 5 % of the range = 12.8)
+    assert jni._background_thresholds(row[None, :], global_thr=128.0)[0] == 128.0
