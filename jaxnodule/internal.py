@@ -76,6 +76,7 @@ from ._core import diagonal_estimate as diagonal_estimate
 from ._core import drift_anchors as drift_anchors
 from ._core import energy_fn as energy_fn
 from ._core import equilibrate as equilibrate
+from ._core import error_bits as error_bits
 from ._core import forces_and_torques as forces_and_torques
 from ._core import hessian_blocks as hessian_blocks
 from ._core import hessian_matvec as hessian_matvec

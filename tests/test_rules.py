@@ -93,6 +93,32 @@ def test_unloaded_link_lifetime_is_exponential_with_mean_one_over_A(leap_tau):
         assert abs(s - expect) < Z * np.sqrt(expect * (1 - expect) / n)
 
 
+def test_every_failing_check_sets_its_status_bit():
+    """The step's status bits over all 32 combinations of its five checks, against the
+    RESULTS flags: each failing check sets its bit whatever the others do (a geometry
+    and a pair-list problem in the same step too: an XOR of the two would clear it)."""
+    import itertools
+
+    from jaxnodule import RESULTS
+    from jaxnodule.internal import error_bits
+
+    for over, geom, pairs, conv, fin in itertools.product([False, True], repeat=5):
+        want = (
+            (RESULTS.link_capacity if over else 0)
+            | (RESULTS.geometry if geom or pairs else 0)
+            | (RESULTS.equilibrium if not conv else 0)
+            | (RESULTS.nonfinite if not fin else 0)
+        )
+        got = error_bits(
+            overflow=jnp.array(over),
+            geometry=jnp.array(geom),
+            pairs=jnp.array(pairs),
+            converged=jnp.array(conv),
+            finite=jnp.array(fin),
+        )
+        assert got.dtype == jnp.int32 and int(got) == int(want), (over, geom, pairs, conv, fin)
+
+
 def test_exact_mode_bookkeeping_one_event_per_step_and_the_path_likelihood():
     """Exact mode's contract, counted: every step either applies exactly one event or is
     cut at a frame time (refreshes = frames − 1: the first frame is saved without a step),

@@ -13,6 +13,7 @@ from ._carry import Counters as Counters
 from ._carry import Frames as Frames
 from ._carry import Status as Status
 from ._carry import check_status as check_status
+from ._carry import error_bits as error_bits
 from ._config import SimConfig as SimConfig
 from ._config import n_frames_for as n_frames_for
 from ._density import density_counts as density_counts

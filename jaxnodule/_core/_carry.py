@@ -24,6 +24,29 @@ ERR_EQUILIBRIUM = int(RESULTS.equilibrium)
 ERR_NONFINITE = int(RESULTS.nonfinite)
 
 
+def error_bits(*, overflow, geometry, pairs, converged, finite) -> jax.Array:
+    """One step's :class:`jaxnodule.RESULTS` bits from its checks (jittable).
+
+    Args:
+        overflow: an insertion found the link table full.
+        geometry: the neighbour search could not hold the layer (a grid cell over its
+            capacity, a particle outside the grid, a triangulation it could not repair).
+        pairs: the soft-core pair list overflowed, or a solve moved particles farther
+            than the list covers.
+        converged: the equilibrium solve reached its tolerance.
+        finite: positions, tensions and rest lengths are all finite.
+
+    Returns:
+        int32 bit set; every failing check sets its bit, whatever the others do.
+    """
+    return (
+        jnp.where(overflow, ERR_LINK_CAPACITY, 0)
+        | jnp.where(geometry | pairs, ERR_GEOMETRY, 0)
+        | jnp.where(converged, 0, ERR_EQUILIBRIUM)
+        | jnp.where(finite, 0, ERR_NONFINITE)
+    ).astype(jnp.int32)
+
+
 class Counters(NamedTuple):
     """Cumulative event counts (int32 scalars) and integrated rates.
 

@@ -36,14 +36,11 @@ import jax
 import jax.numpy as jnp
 
 from ._carry import (
-    ERR_EQUILIBRIUM,
-    ERR_GEOMETRY,
-    ERR_LINK_CAPACITY,
-    ERR_NONFINITE,
     Carry,
     Counters,
     Status,
     empty_frames,
+    error_bits,
     save_frame,
 )
 from ._config import SimConfig
@@ -80,9 +77,9 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     tri = initial_triangulation(particles.r, config)
     x = pack(particles.r, particles.phi)
     zero = jnp.zeros((), jnp.int32)
-    err = (
-        jnp.where(info.converged, 0, ERR_EQUILIBRIUM) | jnp.where(pair_bad, ERR_GEOMETRY, 0)
-    ).astype(jnp.int32)
+    err = error_bits(
+        overflow=False, geometry=False, pairs=pair_bad, converged=info.converged, finite=True
+    )
     return Carry(
         state=state,
         nbrs=nbrs,
@@ -260,12 +257,13 @@ def run_frames(
             & jnp.all(jnp.isfinite(tension))
             & jnp.all(jnp.isfinite(st.links.ell))
         )
-        err = (
-            jnp.where(overflow, ERR_LINK_CAPACITY, 0)
-            | jnp.where(geom_bad | pair_bad, ERR_GEOMETRY, 0)
-            | jnp.where(info.converged, 0, ERR_EQUILIBRIUM)
-            | jnp.where(finite, 0, ERR_NONFINITE)
-        ).astype(jnp.int32)
+        err = error_bits(
+            overflow=overflow,
+            geometry=geom_bad,
+            pairs=pair_bad,
+            converged=info.converged,
+            finite=finite,
+        )
         c = carry.counters
         counters = Counters(
             removals=removals,
