@@ -132,11 +132,16 @@ def dispersion_relation(q, params: MaxwellParams):
     return _rates(jnp.abs(q), params)
 
 
-def discrete_wavenumber_squared(q, dx):
-    """Symbol of the 3-point Laplacian: q_h² = (2/dx · sin(q dx/2))² (1/length²)."""
+def _discrete_wavenumber(q, dx):
+    """q_h = 2/dx · sin(q dx/2), whose square is the 3-point Laplacian's symbol."""
     q = jnp.asarray(q)
     dx = jnp.asarray(dx, q.dtype)
-    h = 2.0 / dx * jnp.sin(0.5 * q * dx)
+    return 2.0 / dx * jnp.sin(0.5 * q * dx)
+
+
+def discrete_wavenumber_squared(q, dx):
+    """Symbol of the 3-point Laplacian: q_h² = (2/dx · sin(q dx/2))² (1/length²)."""
+    h = _discrete_wavenumber(q, dx)
     return h * h
 
 
@@ -159,8 +164,7 @@ def semi_discrete_dispersion_relation(q, params: MaxwellParams, dx):
         ``(s_plus, s_minus)`` as in :func:`dispersion_relation`.
     """
     q = _as_q(q, params)
-    dx = jnp.asarray(dx, q.dtype)
-    return _rates(jnp.abs(2.0 / dx * jnp.sin(0.5 * q * dx)), params)
+    return _rates(jnp.abs(_discrete_wavenumber(q, dx)), params)
 
 
 def growth_rate_plateau(params: MaxwellParams):

@@ -10,7 +10,6 @@ most of them in branches those movies never reach.
 
 import math
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -180,7 +179,7 @@ def _soft_kymo():
     t = jnp.arange(6) * 0.5
     x = jnp.arange(60) * PX_UM
     rows = _steps([[(10 + k, 50 - 2 * k)] for k in range(6)], n=60)
-    return jnp.asarray(jax.scipy.ndimage.map_coordinates(rows, np.mgrid[0:6, 0:60], 1)), t, x
+    return jnp.asarray(rows), t, x
 
 
 def test_soft_rate_defaults_follow_the_data_range():
