@@ -132,11 +132,13 @@ from ._fit import particle_rates as particle_rates
 from ._fit import patch_rate as patch_rate
 from ._fit import patch_state as patch_state
 from ._fit import patch_width as patch_width
+from ._fit import percentile_interval as percentile_interval
 from ._fit import rate_and_gradient as rate_and_gradient
 from ._fit import rate_data as rate_data
 from ._fit import rates_and_gradients as rates_and_gradients
 from ._fit import rates_from_images as rates_from_images
 from ._fit import read_rates_csv as read_rates_csv
+from ._fit import seed_bootstrap as seed_bootstrap
 from ._fit import simulate_condition as simulate_condition
 from ._fit import window_weights as window_weights
 from ._geometry import DelaunayMask as DelaunayMask

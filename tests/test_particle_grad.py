@@ -200,6 +200,18 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         fixed_alpha, fit=("F_star", "alpha"), setup=SETUP, n_seeds=4, steps=2, progress=False
     )
     assert np.isinf(both.stderr["alpha"]) and np.isfinite(both.stderr["F_star"])
+    # ... and no bootstrap interval either, while the identified F* gets a finite one
+    assert both.ci95_bootstrap["alpha"] == (0.0, np.inf) and both.ci95["alpha"][1] == np.inf
+    lo, hi = both.ci95_bootstrap["F_star"]
+    assert 0 < lo < both.values["F_star"] < hi < np.inf
+    # the seed bootstrap beside the Fisher interval: both bracket the fit; the bootstrap
+    # spread matches the Fisher error within a factor 2 on this 1-parameter fit (the
+    # Jacobian's noise over 4 seeds can widen it, nothing should shrink it by half)
+    assert lm.n_bootstrap == 2000
+    for ci in (lm.ci95["F_star"], lm.ci95_bootstrap["F_star"]):
+        assert ci[0] < lm.values["F_star"] < ci[1]
+    ratio = lm.stderr_log_bootstrap["F_star"] / lm.stderr_log["F_star"]
+    assert 0.5 < ratio < 2.0, ratio
     # conditions differing only in their window share the simulations: the same numbers
     # as separate estimates with each window
     two = rate_data(

@@ -26,6 +26,7 @@ import numpy as np
 
 from .._core import Params
 from .._errors import FitError
+from ._bootstrap import percentile_interval, seed_bootstrap
 from ._data import _FACTOR
 from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
 from ._result import _laplace
@@ -69,6 +70,16 @@ class ParticleFitResult(NamedTuple):
         converged: a Gauss–Newton step from the reported point would lower χ² by less
             than 1, i.e. it stays inside the 1-σ region of every identified direction.
         message: the convergence verdict and the predicted χ² drop.
+        ci95: Fisher 95 % intervals, name → (lo, hi) = exp(log θ ± 1.96 s.e.).
+        ci95_bootstrap: seed-set bootstrap 95 % percentile intervals, name → (lo, hi)
+            (:func:`~jaxnodule.internal.seed_bootstrap`: the fit's seeds resampled with
+            replacement and the data redrawn at the fit, linearised at θ̂); (0, inf) for a
+            parameter that is not identified; empty with ``n_bootstrap=0``.
+        stderr_log_bootstrap: the bootstrap's standard errors of log θ.
+        n_bootstrap: bootstrap replicates used (singular replicates dropped).
+        seed_rates, seed_grads: (M, S) per-seed rates and (M, S, P) per-seed gradient
+            terms at the reported point, for another bootstrap
+            (:func:`~jaxnodule.internal.seed_bootstrap`).
     """
 
     names: tuple
@@ -91,6 +102,12 @@ class ParticleFitResult(NamedTuple):
     method: str = "lm"
     converged: bool = False
     message: str = ""
+    ci95: dict = {}
+    ci95_bootstrap: dict = {}
+    stderr_log_bootstrap: dict = {}
+    n_bootstrap: int = 0
+    seed_rates: np.ndarray | None = None
+    seed_grads: np.ndarray | None = None
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
@@ -101,10 +118,16 @@ class ParticleFitResult(NamedTuple):
             f"  {self.message}",
         ]
         for k in self.names:
-            lines.append(
+            line = (
                 f"  {k:>7s} = {self.values[k]:.4g} ± {self.stderr[k]:.2g} "
                 f"(log s.e. {self.stderr_log[k]:.2g})"
             )
+            if k in self.ci95:
+                line += f"  95 % Fisher [{self.ci95[k][0]:.4g}, {self.ci95[k][1]:.4g}]"
+            if k in self.ci95_bootstrap:
+                lo, hi = self.ci95_bootstrap[k]
+                line += f", seed bootstrap [{lo:.4g}, {hi:.4g}]"
+            lines.append(line)
         lines.append("identified combinations of log θ (Fisher eigenvalue: vector):")
         for val, vec in zip(self.fisher_eigvals[::-1], self.fisher_eigvecs.T[::-1], strict=True):
             comb = " + ".join(f"{c:+.2f}·log {k}" for c, k in zip(vec, self.names, strict=True))
@@ -131,6 +154,12 @@ class ParticleFitResult(NamedTuple):
             "method": self.method,
             "converged": self.converged,
             "message": self.message,
+            "ci95": {k: [_num(a), _num(b)] for k, (a, b) in self.ci95.items()},
+            "ci95_bootstrap": {k: [_num(a), _num(b)] for k, (a, b) in self.ci95_bootstrap.items()},
+            "stderr_log_bootstrap": {k: _num(v) for k, v in self.stderr_log_bootstrap.items()},
+            "n_bootstrap": self.n_bootstrap,
+            "seed_rates": None if self.seed_rates is None else self.seed_rates.tolist(),
+            "seed_grads": None if self.seed_grads is None else self.seed_grads.tolist(),
             "wall_s": self.wall_s,
             "conditions": list(self.conditions),
         }
@@ -171,14 +200,24 @@ def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
 
 
 def particle_rates(
-    theta: dict, data, *, fixed: Params = Params(), setup=PatchSetup(), seeds, executor=None
+    theta: dict,
+    data,
+    *,
+    fixed: Params = Params(),
+    setup=PatchSetup(),
+    seeds,
+    executor=None,
+    per_seed: bool = False,
 ):
     """Model rates and gradient estimates for every condition of ``data``.
 
     ``executor``: where the seeds run (see :func:`jaxnodule.rates_and_gradients`).
 
     Returns:
-        (rates (M,), rate_se (M,), grads (M, P) with respect to log θ of the fitted names).
+        (rates (M,), rate_se (M,), grads (M, P) with respect to log θ of the fitted names);
+        with ``per_seed=True`` also the per-seed rates (M, S) and per-seed gradient terms
+        (M, S, P) whose means over the S seeds are ``rates`` and ``grads`` (the seeds are
+        common to every condition, so column s of each is one simulation seed).
     """
     names = tuple(theta)
     # conditions that differ only in their rate window share one simulation per seed
@@ -193,6 +232,8 @@ def particle_rates(
         groups.setdefault(key, []).append((c, th, base, st, absolute))
     m = len(data.overrides)
     rates, ses, grads = np.zeros(m), np.zeros(m), np.zeros((m, len(names)))
+    n_s = len(list(seeds))
+    rates_s, grads_s = np.zeros((m, n_s)), np.zeros((m, n_s, len(names)))
     for members in groups.values():
         _, th, base, st, _ = members[0]
         ests = rates_and_gradients(
@@ -206,7 +247,12 @@ def particle_rates(
         for (c, _, _, _, absolute), est in zip(members, ests, strict=True):
             rates[c] = est.rate
             ses[c] = est.rate_se
-            grads[c] = [0.0 if k in absolute else est.grad[i] for i, k in enumerate(names)]
+            keep = np.asarray([k not in absolute for k in names], float)
+            grads[c] = est.grad * keep
+            rates_s[c] = est.rates
+            grads_s[c] = est.per_seed * keep
+    if per_seed:
+        return rates, ses, grads, rates_s, grads_s
     return rates, ses, grads
 
 
@@ -239,6 +285,7 @@ def fit_particle(
     start_spread: float = 4.0,
     explore_steps: int = 6,
     executor=None,
+    n_bootstrap: int = 2000,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -280,6 +327,8 @@ def fit_particle(
         executor: where each iteration's seeds run: ``None`` (this process) or a
             :class:`jaxnodule.DaskExecutor` (entered here if it is not already; one task
             per seed and condition group). The fit is the same either way.
+        n_bootstrap: replicates of the seed-set bootstrap at the reported point
+            (``ci95_bootstrap``; no new simulations); 0 switches it off.
     """
     if executor is not None and getattr(executor, "client", True) is None:
         # a DaskExecutor not yet connected: connect for the whole fit, then close
@@ -312,6 +361,8 @@ def fit_particle(
             f"multi-start needs start_spread > 1 (got {start_spread}) and steps >= "
             f"2·n_starts = {2 * n_starts} (got {steps})"
         )
+    if n_bootstrap < 0:
+        raise FitError(f"n_bootstrap={n_bootstrap} must be >= 0 (0: no bootstrap)")
     if not max_step > 0:
         raise FitError(f"max_step={max_step} must be > 0 (log units)")
     base = Params()._replace(**(fixed or {}))
@@ -332,8 +383,14 @@ def fit_particle(
 
     def evaluate(z, it):
         theta = {k: float(np.exp(z[i])) for i, k in enumerate(names)}
-        pred, pred_se, g = particle_rates(
-            theta, data, fixed=base, setup=setup, seeds=seeds_at(it), executor=executor
+        pred, pred_se, g, r_s, g_s = particle_rates(
+            theta,
+            data,
+            fixed=base,
+            setup=setup,
+            seeds=seeds_at(it),
+            executor=executor,
+            per_seed=True,
         )
         # the model rate is itself a Monte-Carlo mean: its error adds to the data's
         eff = np.sqrt(err**2 + pred_se**2)
@@ -341,7 +398,7 @@ def fit_particle(
         loss = 0.5 * float(np.sum(r**2))
         history.append(loss)
         path.append(np.asarray(z))
-        evals.append((pred, pred_se, g))
+        evals.append((pred, pred_se, g, r_s, g_s))
         if progress:
             vals = ", ".join(f"{k}={v:.4g}" for k, v in theta.items())
             print(
@@ -401,7 +458,7 @@ def fit_particle(
         best = int(np.argmin(history))
         z_fit = path[best]
         seeds = seeds_at(0)
-        pred, pred_se, g = evals[best]
+        pred, pred_se, g, r_s, g_s = evals[best]
     else:
         t_decay = max(1, steps // 4)
         if resample:
@@ -421,13 +478,19 @@ def fit_particle(
             # the final evaluation uses a fresh ensemble twice the size
             seeds = tuple(range(seed + steps * n_seeds, seed + (steps + 2) * n_seeds))
             values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-            pred, pred_se, g = particle_rates(
-                values, data, fixed=base, setup=setup, seeds=seeds, executor=executor
+            pred, pred_se, g, r_s, g_s = particle_rates(
+                values,
+                data,
+                fixed=base,
+                setup=setup,
+                seeds=seeds,
+                executor=executor,
+                per_seed=True,
             )
         else:  # the best iterate was evaluated on these seeds already
             best = int(np.argmin(history))
             z_fit, seeds = path[best], seeds_at(0)
-            pred, pred_se, g = evals[best]
+            pred, pred_se, g, r_s, g_s = evals[best]
     path = np.asarray(path)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
     eff = np.sqrt(err**2 + pred_se**2)  # data error and the model's Monte-Carlo error
@@ -441,6 +504,20 @@ def fit_particle(
     good = w > max(float(w.max()), 1e-300) * 1e-10
     drop = float(np.sum((v[:, good].T @ grad) ** 2 / w[good]))
     converged = bool(np.isfinite(drop) and drop < 1.0)
+    ci95 = {
+        k: (values[k] * np.exp(-1.96 * se_log[i]), values[k] * np.exp(1.96 * se_log[i]))
+        for i, k in enumerate(names)
+    }
+    ci_boot, se_boot, n_ok = {}, {}, 0
+    if n_bootstrap:
+        deltas = seed_bootstrap(err, r_s, g_s, n_boot=n_bootstrap, seed=seed, identified=v[:, good])
+        n_ok = int(np.all(np.isfinite(deltas), axis=1).sum())
+        lo, hi, sd = percentile_interval(z_fit, deltas)
+        for i, k in enumerate(names):
+            # a parameter with a component along an unidentified direction: no interval
+            bounded = np.isfinite(se_log[i])
+            ci_boot[k] = (float(lo[i]), float(hi[i])) if bounded else (0.0, np.inf)
+            se_boot[k] = float(sd[i]) if bounded else np.inf
     message = (
         f"converged: a Gauss-Newton step would lower chi2 by {drop:.3g} < 1"
         if converged
@@ -468,4 +545,10 @@ def fit_particle(
         method=method,
         converged=converged,
         message=message,
+        ci95=ci95,
+        ci95_bootstrap=ci_boot,
+        stderr_log_bootstrap=se_boot,
+        n_bootstrap=n_ok,
+        seed_rates=r_s,
+        seed_grads=g_s,
     )

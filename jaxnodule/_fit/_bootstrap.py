@@ -1,0 +1,124 @@
+"""The seed-set bootstrap of a particle-route fit (:func:`seed_bootstrap`).
+
+A particle-route fit minimises χ²/2 of ensemble-mean model rates over one fixed set of S
+simulation seeds. Its estimate θ̂ therefore carries two errors: the data's (σ per rate)
+and the seed set's (another set of S seeds gives another sample objective, and another
+minimum). The Fisher errors of :func:`~._particle_fit.fit_particle` add the two as
+σ² + s² per rate, with the model's Jacobian taken as known. This bootstrap resamples both
+instead, at the reported point and without new simulations:
+
+* a replicate seed set: S seeds drawn with replacement from the fit's S seeds, the same
+  draw for every condition (they share their seeds: common random numbers, so the
+  replicate keeps the correlation of the model's Monte-Carlo error across conditions and
+  windows, which the Fisher errors leave out), which gives replicate model rates R_b and,
+  with ``resample_jacobian=True``, a replicate Jacobian J_b (the estimator's own noise;
+  by default the fit's Jacobian J is kept, see below);
+* replicate data y*_b = R̄(θ̂) + σ ε_b, ε_b ~ N(0, 1) (a parametric bootstrap of the data
+  at the fitted model);
+* the replicate estimate θ*_b = θ̂ + δ_b, δ_b the minimiser of the replicate's χ²/2 with
+  the model linearised at θ̂ (one Gauss–Newton step, exact for the linearised problem):
+  δ_b = −(J_bᵀ W_b J_b)⁻¹ J_bᵀ W_b (R_b − y*_b), W_b = diag 1/(σ² + s_b²).
+
+This is the linearised ("one-step") bootstrap: it does not follow the model's curvature
+in θ over the interval. Why the Jacobian is kept by default: θ̂ moves with the seed set
+through the sample objective's rates, whose slope over the interval's scale is the
+expected derivative, not one noisy estimate of it. A replicate Jacobian divides by that
+noise: with 4 seeds its 1-parameter spread came out 19 times the Fisher error, driven by
+replicates whose resampled slope was near 0 (measured in
+``tests/test_particle_grad.py``'s fit). Both variants' coverage is measured in
+``docs/fitting.md`` (``benchmarks/particle_fit_coverage.py``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["seed_bootstrap", "percentile_interval"]
+
+
+def seed_bootstrap(
+    err,
+    rates_s,
+    grads_s,
+    *,
+    n_boot: int = 2000,
+    seed: int = 0,
+    identified=None,
+    resample_jacobian: bool = False,
+) -> np.ndarray:
+    """Replicate offsets δ_b of log θ from the seed-set bootstrap.
+
+    The replicates are drawn, in this order, from ``numpy.random.default_rng(seed)``:
+    the seed indices ``integers(0, S, (B, S))``, then ``standard_normal((M, B))`` for the
+    data. The measured rates themselves do not enter: the replicate data are drawn at the
+    fitted model (a parametric bootstrap), so δ_b centres on the reported point.
+
+    Args:
+        err: (M,) their errors σ, µm/h (> 0).
+        rates_s: (M, S) per-seed model rates at the fit, µm/h; column s is seed s of every
+            condition.
+        grads_s: (M, S, P) per-seed gradient terms ∂rate/∂log θ at the fit.
+        n_boot: replicates B.
+        seed: seed of the resampling (NumPy ``default_rng``).
+        identified: (P, K) orthonormal basis of the identified directions of log θ (the
+            Fisher eigenvectors kept); ``None``: all of them. δ_b is solved within it.
+        resample_jacobian: use each replicate's resampled mean gradient J_b (True) or
+            the fit's J (False, the default) in the step.
+
+    Returns:
+        (B, P) offsets δ_b of log θ; NaN where a replicate's normal matrix is singular
+        within the identified subspace (counted by the caller).
+    """
+    err = np.asarray(err, float)
+    rates_s, grads_s = np.asarray(rates_s, float), np.asarray(grads_s, float)
+    m, s = rates_s.shape
+    p = grads_s.shape[-1]
+    if s < 2:
+        raise ValueError(f"the seed bootstrap needs >= 2 seeds, got {s}")
+    if n_boot < 1:
+        raise ValueError(f"n_boot={n_boot} must be >= 1")
+    u = np.eye(p) if identified is None else np.asarray(identified, float)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, s, size=(n_boot, s))  # one draw of seeds for all conditions
+    rb = rates_s[:, idx]  # (M, B, S)
+    r_mean = rb.mean(-1)
+    r_se = rb.std(-1, ddof=1) / np.sqrt(s)
+    if resample_jacobian:
+        jb = grads_s[:, idx].mean(2)  # (M, B, P)
+    else:
+        jb = np.broadcast_to(grads_s.mean(1)[:, None, :], (m, n_boot, p))
+    y_star = rates_s.mean(1)[:, None] + err[:, None] * rng.standard_normal((m, n_boot))
+    w = 1.0 / (err[:, None] ** 2 + r_se**2)  # (M, B)
+    ju = jb @ u  # (M, B, K): the Jacobian within the identified subspace
+    a = np.einsum("mbk,mb,mbl->bkl", ju, w, ju)
+    g = np.einsum("mbk,mb->bk", ju, w * (r_mean - y_star))
+    out = np.full((n_boot, p), np.nan)
+    if u.shape[1] == 0:
+        return out
+    ok = np.linalg.matrix_rank(a) == u.shape[1]
+    out[ok] = -np.einsum("pk,bk->bp", u, np.linalg.solve(a[ok], g[ok][..., None])[..., 0])
+    return out
+
+
+def percentile_interval(z_hat, deltas, level: float = 0.95):
+    """Percentile interval of θ from bootstrap offsets of log θ.
+
+    Args:
+        z_hat: (P,) log θ̂.
+        deltas: (B, P) offsets (NaN rows are dropped).
+        level: coverage of the interval.
+
+    Returns:
+        (lo (P,), hi (P,)) in θ, and robust bootstrap standard errors of log θ (P,): half
+        the width of the central 68.27 % of the offsets (the sd of a normal; unlike the
+        sample sd it stays finite when a few replicates run far out).
+    """
+    d = np.asarray(deltas, float)
+    d = d[np.all(np.isfinite(d), axis=1)]
+    if len(d) < 2:
+        nan = np.full(np.shape(z_hat), np.nan)
+        return nan, nan, nan
+    q = np.quantile(d, [(1 - level) / 2, (1 + level) / 2], axis=0)
+    z = np.asarray(z_hat, float)
+    q1 = np.quantile(d, [0.5 - 0.6826895 / 2, 0.5 + 0.6826895 / 2], axis=0)
+    return np.exp(z + q[0]), np.exp(z + q[1]), (q1[1] - q1[0]) / 2

@@ -1,0 +1,112 @@
+"""The seed-set bootstrap of the particle-route fit (jaxnodule/_fit/_bootstrap.py).
+
+On a linear model with a known Jacobian the linearised bootstrap is exact, so the
+covariance of its replicate offsets must equal the sandwich formula written here from
+the definition of the estimator: δ = −(JᵀWJ)⁻¹JᵀW (R − y*), with Cov(R − y*) =
+diag σ² + Ĉ/S, Ĉ the per-seed covariance of the conditions' rates (one seed is one
+simulation of every condition, so the conditions are correlated through it). Mutants
+this catches: data not redrawn (Cov loses diag σ²), each condition resampling its seeds
+on its own (Ĉ loses its off-diagonal part), the wrong sign of the step, the replicate
+solved outside the identified subspace.
+"""
+
+import numpy as np
+import pytest
+
+from jaxnodule.internal import percentile_interval, seed_bootstrap
+
+RNG = np.random.default_rng(20261224)
+M, S, P = 5, 400, 2
+J = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [1.0, -1.0], [2.0, 0.5]])
+MU = np.array([10.0, 12.0, 9.0, 11.0, 14.0])
+L = np.array([[1.0, 0.2], [1.1, 0.1], [0.9, 0.3], [1.0, -0.2], [1.2, 0.0]])  # common part
+TAU = np.array([0.3, 0.4, 0.3, 0.5, 0.2])  # each condition's own noise
+SIGMA = np.array([0.05, 0.06, 0.05, 0.07, 0.08])  # data errors, comparable with s
+XI = RNG.standard_normal((S, 2))
+RATES = MU[:, None] + L @ XI.T + TAU[:, None] * RNG.standard_normal((M, S))  # (M, S)
+GRADS = np.broadcast_to(J[:, None, :], (M, S, P)).copy()  # a noise-free Jacobian
+
+
+def _sandwich(sigma, c_hat, identified=None):
+    """Cov δ = A⁻¹ JᵀW Σ W J A⁻¹ within the identified subspace."""
+    u = np.eye(P) if identified is None else identified
+    ju = J @ u
+    w = np.diag(1.0 / (sigma**2 + np.diag(c_hat) * S / (S - 1) / S))
+    sig = np.diag(sigma**2) + c_hat / S
+    a_inv = np.linalg.inv(ju.T @ w @ ju)
+    cov_k = a_inv @ ju.T @ w @ sig @ w @ ju @ a_inv
+    return u @ cov_k @ u.T
+
+
+def test_bootstrap_covariance_is_the_sandwich_of_data_and_seed_noise():
+    b = 20_000
+    d = seed_bootstrap(SIGMA, RATES, GRADS, n_boot=b, seed=1)
+    assert d.shape == (b, P) and np.all(np.isfinite(d))
+    c_hat = np.cov(RATES, bias=True)  # the bootstrap resamples the empirical distribution
+    want = _sandwich(SIGMA, c_hat)
+    got = np.cov(d.T)
+    sd_w, sd_g = np.sqrt(np.diag(want)), np.sqrt(np.diag(got))
+    # the sd of a sample sd over B draws is sd/sqrt(2B) = 0.5 %; the replicate weights
+    # 1/(σ² + s_b²) vary by ~sqrt(2/S) = 7 % around their mean, a second-order effect
+    np.testing.assert_allclose(sd_g, sd_w, rtol=0.03)
+    corr_w = want[0, 1] / np.prod(sd_w)
+    corr_g = got[0, 1] / np.prod(sd_g)
+    assert corr_g == pytest.approx(corr_w, abs=0.03)
+    # the replicates centre on the fit: |mean| within 4 standard errors of zero
+    assert np.all(np.abs(d.mean(0)) < 4 * sd_g / np.sqrt(b))
+    # the conditions' shared seeds matter here: without Ĉ's off-diagonal part (each
+    # condition resampled on its own) the sandwich differs by more than the tolerance
+    indep = _sandwich(SIGMA, np.diag(np.diag(c_hat)))
+    assert np.max(np.abs(np.sqrt(np.diag(indep)) / sd_w - 1)) > 0.15
+    # and without the data's own noise, too
+    no_data = _sandwich(np.full(M, 1e-9), c_hat)
+    assert np.max(np.abs(np.sqrt(np.diag(no_data)) / sd_w - 1)) > 0.15
+
+
+def test_each_replicate_is_the_weighted_least_squares_step_on_its_resampled_seeds():
+    # the documented draw: default_rng(seed), seed indices integers(0, S, (B, S)) shared
+    # by every condition, then the data's standard_normal((M, B)); each replicate is then
+    # recomputed here by weighted least squares (numpy lstsq), independently of the code
+    b, seed = 6, 11
+    jn = GRADS + 0.1 * RNG.standard_normal(GRADS.shape)  # a noisy Jacobian this time
+    kw = dict(n_boot=b, seed=seed, resample_jacobian=True)
+    d = seed_bootstrap(SIGMA, RATES, jn, **kw)
+    np.testing.assert_array_equal(d, seed_bootstrap(SIGMA, RATES, jn, **kw))
+    fixed = seed_bootstrap(SIGMA, RATES, jn, n_boot=b, seed=seed)  # the default: the fit's J
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, S, size=(b, S))
+    eps = rng.standard_normal((M, b))
+    for k in range(b):
+        r = RATES[:, idx[k]]
+        y_star = RATES.mean(1) + SIGMA * eps[:, k]
+        sw = 1.0 / np.sqrt(SIGMA**2 + r.var(1, ddof=1) / S)
+        # minimise Σ w (R_b + J_b δ − y*)²: lstsq of sqrt(w) J_b δ = −sqrt(w)(R_b − y*)
+        for got, jk in [(d[k], jn[:, idx[k]].mean(1)), (fixed[k], jn.mean(1))]:
+            rhs = -sw * (r.mean(1) - y_star)
+            want = np.linalg.lstsq(sw[:, None] * jk, rhs, rcond=None)[0]
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+def test_unidentified_direction_gets_no_step_and_percentiles_follow_quantiles():
+    # the second parameter has a zero Jacobian column: solved within the first axis only
+    g0 = GRADS.copy()
+    g0[..., 1] = 0.0
+    u = np.array([[1.0], [0.0]])
+    d = seed_bootstrap(SIGMA, RATES, g0, n_boot=3000, seed=2, identified=u)
+    assert np.all(d[:, 1] == 0.0) and np.all(np.isfinite(d[:, 0]))
+    want = _sandwich(SIGMA, np.cov(RATES, bias=True), identified=u)
+    assert d[:, 0].std() == pytest.approx(np.sqrt(want[0, 0]), rel=0.06)
+    # without the subspace the normal matrix is singular: every replicate is NaN
+    bad = seed_bootstrap(SIGMA, RATES, g0, n_boot=10, seed=2)
+    assert np.all(np.isnan(bad))
+    lo, hi, sd = percentile_interval(np.log([2.0, 0.1]), d)
+    q = np.quantile(d[:, 0], [0.025, 0.975])
+    assert lo[0] == pytest.approx(2.0 * np.exp(q[0])) and hi[0] == pytest.approx(2.0 * np.exp(q[1]))
+    # the robust s.e.: half the central 68.27 % range, the sd for normal replicates
+    q1 = np.quantile(d[:, 0], [0.15865525, 0.84134475])
+    assert sd[0] == pytest.approx((q1[1] - q1[0]) / 2, rel=1e-6)
+    assert sd[0] == pytest.approx(d[:, 0].std(), rel=0.06)
+    with pytest.raises(ValueError, match="n_boot=0"):
+        seed_bootstrap(SIGMA, RATES, GRADS, n_boot=0)
+    with pytest.raises(ValueError, match=">= 2 seeds"):
+        seed_bootstrap(SIGMA, RATES[:, :1], GRADS[:, :1], n_boot=5)
