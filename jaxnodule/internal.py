@@ -88,6 +88,7 @@ from ._core import link_tension as link_tension
 from ._core import link_trig as link_trig
 from ._core import log_insertion_rates as log_insertion_rates
 from ._core import log_removal_rates as log_removal_rates
+from ._core import log_total_rate as log_total_rate
 from ._core import make_grid as make_grid
 from ._core import make_links as make_links
 from ._core import n_frames_for as n_frames_for

@@ -108,6 +108,22 @@ def test_pathwise_derivative_equals_finite_differences_without_events():
     assert est.grad[0] > 0 and est.grad[1] > 0
 
 
+def test_exact_mode_score_is_finite_and_has_mean_zero():
+    """Exact mode (one event, then equilibrium; leap_tau = 0): the score
+    ∂θ[Σ log R_chosen − ∫R_total dt] is finite on every seed and has mean zero (|Z| < 4
+    for each parameter over 24 seeds). Before the fix every exact-mode score was NaN: the
+    tangent of logsumexp over a patch's empty insertion-candidate list."""
+    setup = SETUP._replace(leap_tau=0.0)
+    seeds = list(range(900, 924))
+    est = rate_and_gradient(THETA, seeds, setup)
+    sc = est.d_log_p
+    assert np.all(np.isfinite(sc)) and np.all(np.isfinite(est.d_rate)), sc
+    assert np.all(sc.std(0) > 0)
+    z = sc.mean(0) / (sc.std(0, ddof=1) / np.sqrt(len(seeds)))
+    assert np.all(np.abs(z) < Z), z
+    assert np.all(np.isfinite(est.grad)) and est.rate > 0
+
+
 # One large fixed reference for ∂E[rate]/∂log(F*, α, C) at THETA on SETUP (µm/h):
 # Richardson-extrapolated CRN central differences, (4 D(0.1) − D(0.2))/3, over 512 seeds
 # (20000-20511, disjoint from the estimator's seeds here), from

@@ -24,6 +24,7 @@ from jaxnodule.internal import (
     drift_anchors,
     log_insertion_rates,
     log_removal_rates,
+    log_total_rate,
     new_link,
     rest_length_noise,
     waiting_time,
@@ -206,3 +207,23 @@ def test_bounded_exp_keeps_products_with_zero_finite():
         np.testing.assert_allclose(bounded_exp(x), np.exp(np.asarray(x, float)), rtol=1e-6)
         big = bounded_exp(jnp.asarray([1e4, jnp.inf], dt))
         assert bool(jnp.all(jnp.isfinite(big))) and bool(jnp.all(big * 0 == 0)), big
+
+
+def test_total_rate_has_a_finite_tangent_when_no_event_is_possible():
+    """log Σ R_i and its forward tangent, against the sum written out.
+
+    Catches: ``jax.nn.logsumexp`` itself (its tangent at an all −inf vector is NaN, which
+    made every exact-mode score ∂log P/∂θ NaN: a patch often has no insertion candidate).
+    """
+    x = jnp.array([0.3, -jnp.inf, -1.2, 2.0])
+    dx = jnp.array([1.0, 0.0, -2.0, 0.5])  # −inf entries carry a zero tangent
+    val, tan = jax.jvp(log_total_rate, (x,), (dx,))
+    w = np.exp(np.array([0.3, -1.2, 2.0]))
+    assert float(val) == pytest.approx(math.log(w.sum()), rel=1e-14)
+    assert float(tan) == pytest.approx(float(w @ np.array([1.0, -2.0, 0.5]) / w.sum()), rel=1e-13)
+    none = jnp.full(3, -jnp.inf)
+    val, tan = jax.jvp(log_total_rate, (none,), (jnp.zeros(3),))
+    assert float(val) == -np.inf and float(tan) == 0.0
+    # and through exp, as the loop's R_total Δt uses it
+    _, tan = jax.jvp(lambda v: bounded_exp(log_total_rate(v)) * 0.7, (none,), (jnp.zeros(3),))
+    assert float(tan) == 0.0

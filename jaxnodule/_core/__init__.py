@@ -66,6 +66,7 @@ from ._rules import choose_event as choose_event
 from ._rules import drift_anchors as drift_anchors
 from ._rules import log_insertion_rates as log_insertion_rates
 from ._rules import log_removal_rates as log_removal_rates
+from ._rules import log_total_rate as log_total_rate
 from ._rules import new_link as new_link
 from ._rules import rest_length_noise as rest_length_noise
 from ._rules import waiting_time as waiting_time

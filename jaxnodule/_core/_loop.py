@@ -54,6 +54,7 @@ from ._rules import (
     drift_anchors,
     log_insertion_rates,
     log_removal_rates,
+    log_total_rate,
     new_link,
     rest_length_noise,
     waiting_time,
@@ -154,11 +155,11 @@ def run_frames(
         r_rem, r_ins = zero_rate, zero_rate
         if mech.removal:
             logs.append(log_removal_rates(carry.tension, st.links.active, params))
-            r_rem = bounded_exp(jax.nn.logsumexp(logs[-1]))
+            r_rem = bounded_exp(log_total_rate(logs[-1]))
         if mech.insertion:
             dij = jnp.sqrt(jnp.sum((r[cand.ij[:, 1]] - r[cand.ij[:, 0]]) ** 2, axis=-1))
             logs.append(log_insertion_rates(dij, cand.ok, params))
-            r_ins = bounded_exp(jax.nn.logsumexp(logs[-1]))
+            r_ins = bounded_exp(log_total_rate(logs[-1]))
         leap = config.leap_tau > 0
         dt_limit = t_frame - st.t
         if config.dt_cap is not None:

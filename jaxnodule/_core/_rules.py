@@ -58,6 +58,26 @@ def log_insertion_rates(d, ok, params: Params):
     return jnp.where(ok, jnp.log(params.B) + jnp.log1p(-frac), -jnp.inf)
 
 
+def log_total_rate(log_rates):
+    """log Σ_i R_i from log rates (−inf for impossible events), with a finite tangent.
+
+    ``jax.nn.logsumexp`` of an all −inf vector is −inf, but its forward-mode tangent is
+    NaN (exp(−inf − (−inf))). That case is common: a compact patch whose Voronoi pairs are
+    all linked has no insertion candidate. The exact-mode score ∂log P/∂θ contains
+    −R_total Δt, so the NaN reached every seed's gradient. Here an all −inf vector gives
+    −inf with a zero tangent.
+
+    Args:
+        log_rates: (K,) log rates, −inf where the event is impossible.
+
+    Returns:
+        () log of the total rate; −inf (tangent 0) when no event is possible.
+    """
+    possible = jnp.any(log_rates > -jnp.inf)
+    safe = jnp.where(possible, log_rates, 0.0)
+    return jnp.where(possible, jax.nn.logsumexp(safe), -jnp.inf)
+
+
 def waiting_time(log_rates, key):
     """Gillespie waiting time τ = E/R, E ~ Exp(1), log R = logsumexp(log rates).
 
@@ -65,7 +85,7 @@ def waiting_time(log_rates, key):
     parameters enters the score (``Counters.log_path``), not the pathwise derivative, so
     it is wrapped in ``stop_gradient``.
     """
-    log_total = jax.nn.logsumexp(log_rates)
+    log_total = log_total_rate(log_rates)
     e1 = jax.random.exponential(key, dtype=log_rates.dtype)
     tau = jnp.where(jnp.isfinite(log_total), e1 * jnp.exp(-log_total), jnp.inf)
     return jax.lax.stop_gradient(tau)
