@@ -66,8 +66,15 @@ def main() -> None:
         "per seed serves all windows); '0.5,2' alone is the single-rate design",
     )
     ap.add_argument("--out", default=None)
+    ap.add_argument(
+        "--leap-tau",
+        type=float,
+        default=0.0,
+        help="0 (exact mode, PatchSetup's default); the recovery tables of 2026-12-13/14 in "
+        "docs/fitting.md used 0.5, the default then",
+    )
     args = ap.parse_args()
-    setup = PatchSetup()
+    setup = PatchSetup(leap_tau=args.leap_tau)
     t0 = time.perf_counter()
     windows = [tuple(float(x) for x in w.split(",")) for w in args.windows]
     names, overrides = [], []

@@ -16,6 +16,8 @@ Work is saved after every block of seeds (``--out``), and a rerun resumes from t
 
 Run:  python benchmarks/particle_gradient_reference.py --seeds 512 \
           --out docs/results/particle_gradient_reference.json
+      (exact mode: --leap-tau 0 --seeds 384 --first-seed 30000
+          --out docs/results/particle_gradient_reference_exact.json)
 """
 
 from __future__ import annotations
@@ -59,13 +61,21 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=20_000)
     ap.add_argument("--h", type=float, default=0.1)
     ap.add_argument("--block", type=int, default=32)
+    ap.add_argument(
+        "--leap-tau",
+        type=float,
+        default=0.5,
+        help="leap window (0: exact mode, one event per step)",
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
+    setup = SETUP._replace(leap_tau=args.leap_tau)
     d_h = np.zeros((0, 3))
     d_2h = np.zeros((0, 3))
     if args.out is not None and args.out.exists():
         saved = json.loads(args.out.read_text())
-        if saved["h"] == args.h and saved["first_seed"] == args.first_seed:
+        same_tau = saved["setup"]["leap_tau"] == args.leap_tau
+        if saved["h"] == args.h and saved["first_seed"] == args.first_seed and same_tau:
             d_h, d_2h = np.asarray(saved["per_seed_h"]), np.asarray(saved["per_seed_2h"])
             print(f"resuming after {len(d_h)} seeds")
     t0 = time.perf_counter()
@@ -73,10 +83,10 @@ def main() -> None:
         a = args.first_seed + len(d_h)
         seeds = range(a, a + min(args.block, args.seeds - len(d_h)))
         d_h = np.concatenate(
-            [d_h, finite_difference_gradient(THETA, seeds, SETUP, h=args.h, per_seed=True)]
+            [d_h, finite_difference_gradient(THETA, seeds, setup, h=args.h, per_seed=True)]
         )
         d_2h = np.concatenate(
-            [d_2h, finite_difference_gradient(THETA, seeds, SETUP, h=2 * args.h, per_seed=True)]
+            [d_2h, finite_difference_gradient(THETA, seeds, setup, h=2 * args.h, per_seed=True)]
         )
         s = summarise(d_h, d_2h, args.h)
         print(
@@ -93,7 +103,7 @@ def main() -> None:
                     {
                         **s,
                         "first_seed": args.first_seed,
-                        "setup": SETUP._replace(mechanisms=None)._asdict(),
+                        "setup": setup._replace(mechanisms=None)._asdict(),
                         "theta": THETA,
                         "per_seed_h": d_h.tolist(),
                         "per_seed_2h": d_2h.tolist(),

@@ -26,8 +26,11 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, default=8)
     ap.add_argument("--first-seed", type=int, default=1000)
     ap.add_argument("--f-star", type=float, nargs="+", default=[1, 2, 4, 6, 9, 25])
+    ap.add_argument(
+        "--leap-tau", type=float, default=0.5, help="the tables in docs/fitting.md used 0.5"
+    )
     args = ap.parse_args(argv)
-    setup = PatchSetup()
+    setup = PatchSetup(leap_tau=args.leap_tau)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     windows = [(0.5, 2.0), (0.0, 0.5), (0.5, 1.0), (1.0, 2.0)]
     print("| F* | α | C | rate 0.5–2 h | d/dlog(F*, α, C) | 0–0.5 h | 0.5–1 h | 1–2 h | s |")

@@ -108,20 +108,35 @@ def test_pathwise_derivative_equals_finite_differences_without_events():
     assert est.grad[0] > 0 and est.grad[1] > 0
 
 
-def test_exact_mode_score_is_finite_and_has_mean_zero():
-    """Exact mode (one event, then equilibrium; leap_tau = 0): the score
-    ∂θ[Σ log R_chosen − ∫R_total dt] is finite on every seed and has mean zero (|Z| < 4
-    for each parameter over 24 seeds). Before the fix every exact-mode score was NaN: the
-    tangent of logsumexp over a patch's empty insertion-candidate list."""
+# The same reference in exact mode (leap_tau = 0), 384 seeds 30000-30383:
+# `python benchmarks/particle_gradient_reference.py --leap-tau 0 --seeds 384
+# --first-seed 30000 --out docs/results/particle_gradient_reference_exact.json`
+# (2026-12-24). D(0.1) = 8.66, 7.90, 4.76 and D(0.2) = 8.50, 7.95, 4.54 agree within
+# their errors. It differs from the leap reference below by +1.23, +0.23, +1.32.
+REF_GRAD_EXACT = np.array([8.717, 7.877, 4.825])
+REF_SE_EXACT = np.array([0.194, 0.151, 0.204])
+
+
+def test_exact_mode_estimator_is_finite_unbiased_and_its_score_has_mean_zero():
+    """Exact mode (one event, then equilibrium; leap_tau = 0, the fit's default):
+
+    * the score ∂θ[Σ log R_chosen − ∫R_total dt] is finite on every seed: before the fix
+      every exact-mode score was NaN (the tangent of logsumexp over a patch's empty
+      insertion-candidate list);
+    * it has mean zero (|Z| < 4 for each parameter over 32 seeds);
+    * the estimator agrees with the exact-mode reference :data:`REF_GRAD_EXACT` within
+      |Z| < 4 of the combined standard error.
+    """
     setup = SETUP._replace(leap_tau=0.0)
-    seeds = list(range(900, 924))
+    seeds = list(range(900, 932))
     est = rate_and_gradient(THETA, seeds, setup)
     sc = est.d_log_p
     assert np.all(np.isfinite(sc)) and np.all(np.isfinite(est.d_rate)), sc
     assert np.all(sc.std(0) > 0)
     z = sc.mean(0) / (sc.std(0, ddof=1) / np.sqrt(len(seeds)))
     assert np.all(np.abs(z) < Z), z
-    assert np.all(np.isfinite(est.grad)) and est.rate > 0
+    z = (est.grad - REF_GRAD_EXACT) / np.sqrt(est.grad_se**2 + REF_SE_EXACT**2)
+    assert np.all(np.abs(z) < Z), (est.grad, est.grad_se, z)
 
 
 # One large fixed reference for ∂E[rate]/∂log(F*, α, C) at THETA on SETUP (µm/h):
@@ -242,6 +257,31 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         assert r2[c] == pytest.approx(est.rate, rel=1e-12)
         assert g2[c, 0] == pytest.approx(est.grad[0], rel=1e-12)
     assert r2[0] != pytest.approx(r2[1], rel=1e-3)
+    # goodness of fit: two windows, one parameter (1 dof). From the start, a factor 3
+    # away, χ² is far out in the χ²(1) tail and the message says so; at the fit it is not
+    data2 = rate_data(["early", "late"], r2.tolist(), (0.05 * r2).tolist(), two.overrides)
+    far = fit_particle(
+        data2,
+        fit="F_star",
+        init={"F_star": 6.0},
+        setup=SETUP,
+        n_seeds=4,
+        steps=1,
+        progress=False,
+        n_bootstrap=0,
+    )
+    assert far.dof == 1 and far.chi2_pvalue < 1e-3 and "local minimum" in far.message
+    assert far.ci95_bootstrap == {}  # n_bootstrap=0 switches it off
+    near = fit_particle(
+        data2,
+        fit="F_star",
+        init={"F_star": 6.0},
+        setup=SETUP,
+        n_seeds=4,
+        steps=6,
+        progress=False,
+    )
+    assert near.chi2_pvalue > 0.01 and "local minimum" not in near.message, near.message
     with pytest.raises(FitError, match="resample=True needs method='adam'"):
         fit_particle(data, fit="F_star", resample=True, steps=1, progress=False)
     with pytest.raises(FitError, match="subset of"):

@@ -80,6 +80,9 @@ class ParticleFitResult(NamedTuple):
         seed_rates, seed_grads: (M, S) per-seed rates and (M, S, P) per-seed gradient
             terms at the reported point, for another bootstrap
             (:func:`~jaxnodule.internal.seed_bootstrap`).
+        dof: rates minus identified parameter combinations.
+        chi2_pvalue: P(χ²_dof ≥ chi2); below 1e-3 the message says the fit is implausible
+            (a local minimum, or a model that does not describe the data); NaN for dof 0.
     """
 
     names: tuple
@@ -108,6 +111,8 @@ class ParticleFitResult(NamedTuple):
     n_bootstrap: int = 0
     seed_rates: np.ndarray | None = None
     seed_grads: np.ndarray | None = None
+    dof: int = 0
+    chi2_pvalue: float = float("nan")
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
@@ -158,6 +163,8 @@ class ParticleFitResult(NamedTuple):
             "ci95_bootstrap": {k: [_num(a), _num(b)] for k, (a, b) in self.ci95_bootstrap.items()},
             "stderr_log_bootstrap": {k: _num(v) for k, v in self.stderr_log_bootstrap.items()},
             "n_bootstrap": self.n_bootstrap,
+            "dof": self.dof,
+            "chi2_pvalue": _num(self.chi2_pvalue),
             "seed_rates": None if self.seed_rates is None else self.seed_rates.tolist(),
             "seed_grads": None if self.seed_grads is None else self.seed_grads.tolist(),
             "wall_s": self.wall_s,
@@ -524,6 +531,18 @@ def fit_particle(
         else f"not converged: a Gauss-Newton step would still lower chi2 by {drop:.3g} "
         f"(>= 1); raise steps"
     )
+    # goodness of fit: "converged" is local, and a fit can settle in a wrong valley of
+    # the sloppy direction (measured in docs/fitting.md: χ² = 44.6 for 5 dof, F* +46 %)
+    chi2 = float(np.sum(((pred - y) / eff) ** 2))
+    dof = len(y) - int(good.sum())
+    from scipy.stats import chi2 as _chi2_dist
+
+    p_value = float(_chi2_dist.sf(chi2, dof)) if dof > 0 else float("nan")
+    if p_value < 1e-3:
+        message += (
+            f"; but chi2 = {chi2:.3g} for {dof} dof (p = {p_value:.2g}): the model does not "
+            "fit these data here, possibly a local minimum; try n_starts > 1"
+        )
     return ParticleFitResult(
         names=names,
         values=values,
@@ -535,7 +554,7 @@ def fit_particle(
         predictions=pred,
         prediction_se=pred_se,
         residuals=(pred - y) / eff,
-        chi2=float(np.sum(((pred - y) / eff) ** 2)),
+        chi2=chi2,
         loss_history=history,
         path=np.exp(path),
         seeds=seeds,
@@ -551,4 +570,6 @@ def fit_particle(
         n_bootstrap=n_ok,
         seed_rates=r_s,
         seed_grads=g_s,
+        dof=dof,
+        chi2_pvalue=p_value,
     )

@@ -83,7 +83,11 @@ class PatchSetup(NamedTuple):
         box: side of the simulation box, d0; the patch is centred with room to move.
         hours: simulated time, h.
         window_h: (start, end) of the rate fit, h.
-        leap_tau: leap window, time units (0 = exact mode).
+        leap_tau: leap window, time units. Default 0: exact mode, the paper's model (one
+            event, then equilibrium). Leap τ = 0.5 costs about half as much but biases
+            the fit design's rates by −6.5 % to +7.9 % against exact mode (z up to 9.6
+            over 64 paired seeds; τ = 0.25 is worse, up to +20 %), more than their
+            Fisher errors: ``benchmarks/particle_leap_bias.py``, ``docs/fitting.md``.
         mechanisms: switches (default: everything on except the fixed boundary band).
     """
 
@@ -92,7 +96,7 @@ class PatchSetup(NamedTuple):
     box: float = 12.0
     hours: float = 2.0
     window_h: tuple[float, float] = (0.5, 2.0)
-    leap_tau: float = 0.5
+    leap_tau: float = 0.0
     mechanisms: Mechanisms = Mechanisms(fixed_boundary=False)
 
     def config(self) -> SimConfig:

@@ -108,7 +108,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulated time, h (default: 2, or the longest rate window of the data and "
         "--window, whichever is longer)",
     )
-    par.add_argument("--leap-tau", type=float, default=None, help="leap window (0 = exact)")
+    par.add_argument(
+        "--leap-tau",
+        type=float,
+        default=None,
+        help="leap window (default 0 = exact mode; 0.5 biases the rates by up to 8 %%, "
+        "docs/fitting.md)",
+    )
     par.add_argument(
         "--patch-cells",
         type=int,
