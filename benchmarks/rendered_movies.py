@@ -12,11 +12,13 @@ Movies:
 * ``patch-K``: a free square patch of 64 cells (8 d0 = 80 µm) contracting for 3 h,
   seeds and imaging settings varied (bleaching 20-50 %, gradient 20-40 %, photons
   150-600 per pixel, drift);
-Not here: a movie where two aggregates fuse. Two free patches 1-3 d0 apart, with or
-without a bridge of cells, did not fuse in 6-8 h (each contracts towards its own
-centre), and in a layer (the default scene) the cells' runs along a 5 µm band change as
-single cells enter and leave it, so they give no usable truth per aggregate. Fusion and
-fission are tested on synthetic kymographs (tests/test_rate.py).
+* ``ring-K``: fusion. A free ring of cells (``annulus_state``: radii 1.8 and 5 d0)
+  contracting for 6 h. Its hoop tension closes the hole while the ring's width contracts,
+  so a line along a diameter crosses two bands, the ring's two sides, that fuse. The
+  truth of a side is the extent of the band's cells on that side of the ring's centroid;
+  after the fusion, of all of them. Two free patches 1-3 d0 apart, with or without a
+  bridge of cells, or a dumbbell cut off-centre, did not fuse: each lobe contracts
+  towards its own centre and the gap widens.
 
 Each movie is measured twice: with the default method (a detection threshold per frame
 and half-height edges) and with the method before it (one Otsu threshold for all frames,
@@ -43,6 +45,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
+    annulus_state,
     patch_state,
     positions_um,
 )
@@ -55,11 +58,35 @@ PATCHES = [  # seed, microscope overrides
     (4, {"bleach": 0.4, "psf_sigma_um": 3.0}),
     (5, {"gradient": 0.4, "background": 0.3}),
 ]
+RING = (1.8, 5.0, 6.0)  # inner, outer radius (d0), hours
+RINGS = [(0, {}), (1, {"reach_um": 5.0}), (2, {"bleach": 0.4, "gradient": 0.4})]
 WIDTH_PX = 5
 METHODS = {"default": {}, "before": {"threshold": "otsu", "edge_window_px": 0}}
 
 
-def measure(movie_path, line, frames_r, t, microscope):
+def ring_truth(p_um, line_um, width_um, reach_um):
+    """Extents (T,) of a ring's two sides and of the whole along the line, µm.
+
+    A side is the band's cells on that side of the ring's centroid (projected on the
+    line): before the hole closes the centroid lies in it, so each side is one of the two
+    bands; the whole is their union, the band after the fusion."""
+    p = np.asarray(p_um, float)
+    a, b = (np.asarray(v, float) for v in line_um)
+    u = (b - a) / np.hypot(*(b - a))
+    s = (p - a) @ u
+    d = np.abs((p - a) @ np.array([-u[1], u[0]]))
+    band = d <= 0.5 * width_um + reach_um
+    s_c = ((p.mean(axis=1) - a) @ u)[:, None]
+
+    def ext(mask):
+        lo = np.where(mask, s, np.inf).min(axis=1)
+        hi = np.where(mask, s, -np.inf).max(axis=1)
+        return np.where(mask.any(axis=1), hi - lo + 2 * reach_um, np.nan)
+
+    return ext(band & (s < s_c)), ext(band & (s > s_c)), ext(band), s_c[:, 0]
+
+
+def measure(movie_path, line, frames_r, t, microscope, ring=False):
     """Image rates (both methods) and the particle truth on the frames each used."""
     movie = jn.read_movie(movie_path)
     ky = jn.movie_kymograph(movie, line, width=WIDTH_PX)
@@ -73,7 +100,17 @@ def measure(movie_path, line, frames_r, t, microscope):
         aggs = []
         for a in range(res.n_aggregates):
             u = res.used[a]
-            ext = jn.particle_extent(p, line_um, float(WIDTH_PX), microscope.reach_um)
+            if ring:
+                left, right, whole, s_c = ring_truth(
+                    p, line_um, float(WIDTH_PX), microscope.reach_um
+                )
+                centre = 0.5 * (res.left_um[a] + res.right_um[a])
+                side = "left" if np.nanmean(centre[u] - s_c[u]) < 0 else "right"
+                # a band that ends in a fusion is one side; any other is the whole ring
+                piece = res.fate[a] == "fusion"
+                ext = (left if side == "left" else right) if piece else whole
+            else:
+                ext = jn.particle_extent(p, line_um, float(WIDTH_PX), microscope.reach_um)
             truth = -float(np.polyfit(th[u], ext[u], 1)[0])
             aggs.append(
                 {
@@ -99,11 +136,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", type=Path)
     ap.add_argument("--leap-tau", type=float, default=0.5)
+    ap.add_argument("--only", choices=("patch", "ring"), default=None)
     args = ap.parse_args(argv)
     rows = []
     tmp = Path(tempfile.mkdtemp())
     setup = jn.PatchSetup(n=64, patch=8.0, box=14.0, hours=3.0, leap_tau=args.leap_tau)
-    for seed, over in PATCHES:
+    for seed, over in PATCHES if args.only != "ring" else []:
         t0 = time.perf_counter()
         traj = jn.simulate(
             jn.Params(), patch_state(seed, setup), t_end_h=setup.hours, config=setup.config()
@@ -117,6 +155,26 @@ def main(argv=None) -> int:
         res = measure(path, line, r, t, m)
         rows.append({"movie": f"patch-{seed}", "imaging": over, **res})
         print(f"patch-{seed} done in {time.perf_counter() - t0:.0f} s", flush=True)
+    box = 2 * RING[1] + 4.0
+    ring_cfg = jn.SimConfig(
+        box=box,
+        mechanisms=jn.Mechanisms(fixed_boundary=False),
+        leap_tau=args.leap_tau,
+        pair_capacity=8,
+    )
+    for seed, over in RINGS if args.only != "patch" else []:
+        t0 = time.perf_counter()
+        state = annulus_state(seed, RING[0], RING[1], box)
+        traj = jn.simulate(jn.Params(), state, t_end_h=RING[2], config=ring_cfg)
+        r, t = np.asarray(traj.frames.r), np.asarray(traj.frames.t)
+        m = jn.Microscope()._replace(**over)
+        path = tmp / f"ring{seed}.ome.tif"
+        jn.write_movie(path, jn.render_movie(r, t, box, m, seed=seed), m.pixel_size_um, 10)
+        y = 0.5 * box * jn.D0_UM - 0.5  # pixel centres at integers: the centre row
+        line = np.array([[3.0, y], [box * jn.D0_UM - 3.0, y]])
+        res = measure(path, line, r, t, m, ring=True)
+        rows.append({"movie": f"ring-{seed}", "imaging": over, **res})
+        print(f"ring-{seed} done in {time.perf_counter() - t0:.0f} s", flush=True)
     print(
         f"\n{'movie':10s} {'method':8s} {'agg':>3s} {'origin→fate':24s} "
         f"{'image':>14s} {'truth':>6s} {'ratio':>6s} {'z':>6s}"

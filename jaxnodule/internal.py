@@ -65,6 +65,7 @@ from ._core import _equilibrate as _equilibrate
 from ._core import _jitted as _jitted
 from ._core import _linked as _linked
 from ._core import adapt_rest_lengths as adapt_rest_lengths
+from ._core import annulus_state as annulus_state
 from ._core import assembled_hessian as assembled_hessian
 from ._core import bending_local as bending_local
 from ._core import boundary_mask as boundary_mask
@@ -98,6 +99,7 @@ from ._core import random_packing as random_packing
 from ._core import repulsion_pairs as repulsion_pairs
 from ._core import rest_length_noise as rest_length_noise
 from ._core import run_frames as run_frames
+from ._core import state_from_positions as state_from_positions
 from ._core import step_geometry as step_geometry
 from ._core import waiting_time as waiting_time
 from ._errors import RESULTS as RESULTS

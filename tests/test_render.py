@@ -162,3 +162,53 @@ def test_rate_of_a_rendered_movie_matches_the_particle_truth(tmp_path, capsys):
     old = jn.contraction_rate(ky, threshold="otsu", edge_window_px=0)
     tr_old = truth(old.used.any(axis=0))
     assert abs(old.rate_um_per_h - tr_old) > max(0.05 * tr_old, 1.96 * old.stderr_um_per_h)
+
+
+@pytest.mark.slow
+def test_a_fusing_ring_is_measured_as_two_sides_then_as_one(tmp_path):
+    """The fusion movie: a free ring of cells (radii 1.8 and 5 d0, seed 0, leap 0.5,
+    6 h) closes its hole under its hoop tension, so a line along a diameter crosses two
+    bands that fuse. Rendered with the default microscope, the image route must find one
+    fusion, end both sides there and start one aggregate, each measured against its own
+    truth: a side is the band's cells on that side of the ring's centroid, the fused ring
+    all of them (written out here, not the benchmark's function). Acceptance: |z| < 3 for
+    each of the three (measured: +0.34, +0.52 and +0.93 in the benchmark's run). The
+    method before (one Otsu threshold, edges at it) read a side at −1.3 ± 0.4 against
+    +1.35 µm/h (z = −7)."""
+    from jaxnodule.internal import annulus_state
+
+    box = 14.0
+    cfg = jn.SimConfig(
+        box=box, mechanisms=jn.Mechanisms(fixed_boundary=False), leap_tau=0.5, pair_capacity=8
+    )
+    traj = jn.simulate(jn.Params(), annulus_state(0, 1.8, 5.0, box), t_end_h=6.0, config=cfg)
+    r, t = np.asarray(traj.frames.r), np.asarray(traj.frames.t)
+    m = jn.Microscope()
+    path = tmp_path / "ring.ome.tif"
+    jn.write_movie(path, jn.render_movie(r, t, box, m, seed=0), m.pixel_size_um, 10.0)
+    y = 0.5 * box * jn.D0_UM - 0.5
+    line_px = np.array([[3.0, y], [box * jn.D0_UM - 3.0, y]])
+    res = jn.contraction_rate(jn.movie_kymograph(jn.read_movie(path), line_px, width=5))
+    kinds = [e.kind for e in res.events]
+    assert kinds == ["fusion"], res.events
+    assert 3.0 < res.events[0].t_h < 5.5
+    fate, origin = list(res.fate), list(res.origin)
+    assert fate.count("fusion") == 2 and origin.count("fusion") == 1, (origin, fate)
+    # the truth, along the line in µm from its start (the kymograph's x axis)
+    p = positions_um(r, t, m)
+    a = (line_px[0] + 0.5) * m.pixel_size_um
+    s = p[..., 0] - a[0]
+    in_band = np.abs(p[..., 1] - a[1]) <= 2.5 + m.reach_um
+    s_c = p[..., 0].mean(axis=1)[:, None] - a[0]
+    t_h = t / jn.PER_HOUR
+    for k in range(res.n_aggregates):
+        u = res.used[k]
+        centre = np.nanmean(0.5 * (res.left_um[k] + res.right_um[k])[u] - s_c[u, 0])
+        if fate[k] == "fusion":
+            sel = in_band & ((s < s_c) if centre < 0 else (s > s_c))
+        else:
+            sel = in_band
+        ext = np.where(sel, s, -np.inf).max(1) - np.where(sel, s, np.inf).min(1) + 2 * m.reach_um
+        truth = -np.polyfit(t_h[u], ext[u], 1)[0]
+        z = (res.rates_um_per_h[k] - truth) / res.stderrs_um_per_h[k]
+        assert abs(z) < 3, (k, origin[k], fate[k], res.rates_um_per_h[k], truth, z)

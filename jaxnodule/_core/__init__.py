@@ -42,9 +42,11 @@ from ._hessian import hessian_blocks as hessian_blocks
 from ._hessian import hessian_matvec as hessian_matvec
 from ._init import RSA_JAMMING_COVERAGE as RSA_JAMMING_COVERAGE
 from ._init import PackingError as PackingError
+from ._init import annulus_state as annulus_state
 from ._init import boundary_mask as boundary_mask
 from ._init import init_state as init_state
 from ._init import random_packing as random_packing
+from ._init import state_from_positions as state_from_positions
 from ._leap import leap_events as leap_events
 from ._loop import initial_carry as initial_carry
 from ._loop import run_frames as run_frames

@@ -145,14 +145,73 @@ def init_state(
         ValueError: if a parameter is invalid or the capacity is too small for the
             initial links.
     """
+    validate_params(params)
+    r_np = random_packing(n, box, float(params.d_min), seed)
+    fixed = boundary_mask(r_np, box, float(params.fixed_band))
+    return state_from_positions(r_np, fixed, seed, params, capacity, dtype)
+
+
+def annulus_state(
+    seed: int,
+    r_in: float,
+    r_out: float,
+    box: float,
+    params: Params = Params(),
+    capacity: int | None = None,
+    dtype=None,
+) -> State:
+    """A free ring of cells: the paper's stress-free packing cut to an annulus.
+
+    An RSA packing at the paper's density in a square of side 2 r_out, kept where
+    r_in < |r − c| < r_out, centred in a ``box`` × ``box`` domain; no cell is fixed. Under
+    its hoop tension the ring's hole closes while its width contracts, so a kymograph
+    along a diameter shows two bands (the ring's two sides) that fuse: the fusion movie of
+    ``benchmarks/rendered_movies.py``.
+
+    Args:
+        seed: placement and PRNG seed.
+        r_in, r_out: inner and outer radius, d0 (0 ≤ r_in < r_out).
+        box: side of the domain, d0 (≥ 2 r_out + 2, room for the neighbour grid).
+        params, capacity, dtype: as :func:`init_state`.
+    """
+    validate_params(params)
+    if not (0 <= r_in < r_out):
+        raise ValueError(f"annulus radii r_in={r_in}, r_out={r_out}: need 0 <= r_in < r_out")
+    if box < 2 * r_out + 2:
+        raise ValueError(f"box={box} must be >= 2 r_out + 2 = {2 * r_out + 2} d0")
+    side = 2.0 * r_out
+    sq = random_packing(int(round(side * side)), side, float(params.d_min), seed)
+    rad = np.hypot(*(sq - 0.5 * side).T)
+    r_np = sq[(rad > r_in) & (rad < r_out)] + 0.5 * (box - side)
+    fixed = np.zeros(len(r_np), bool)
+    return state_from_positions(r_np, fixed, seed, params, capacity, dtype)
+
+
+def state_from_positions(
+    r_np: np.ndarray,
+    fixed: np.ndarray,
+    seed: int,
+    params: Params = Params(),
+    capacity: int | None = None,
+    dtype=None,
+) -> State:
+    """A stress-free state on given positions: Voronoi neighbours closer than d_max are
+    linked with rest lengths and preferred directions that make it free of force and
+    torque; anchors at the positions.
+
+    Args:
+        r_np: (N, 2) positions, d0.
+        fixed: (N,) bool, fixed particles.
+        seed: seed of the state's PRNG key.
+        params: uses d_max.
+        capacity: link-slot capacity M; default :func:`default_capacity` (N).
+        dtype: float dtype of the state (default: jax's default float).
+    """
     from .._geometry import certified_delaunay_pairs, delaunay_pairs, raise_on_overflow
 
-    validate_params(params)
     dtype = dtype or jnp.zeros(()).dtype
-    d_min = float(params.d_min)
     d_max = float(params.d_max)
-    r_np = random_packing(n, box, d_min, seed)
-    fixed = boundary_mask(r_np, box, float(params.fixed_band))
+    n = len(r_np)
     # exact O(N^2) candidate search for moderate N (one-off); cell grid beyond. The
     # certified kernel first, so the initial links of every seeded run stay as they were;
     # where its witnesses cannot certify a row (dense or uneven packings) the exact
