@@ -204,6 +204,10 @@ def main() -> None:
             "converged": res.converged,
             "n_evals": len(res.loss_history),
             "loss_history": list(map(float, res.loss_history)),
+            # everything another interval needs, without rerunning the fit
+            "seed_rates": res.seed_rates.tolist(),
+            "seed_grads": res.seed_grads.tolist(),
+            "predictions": res.predictions.tolist(),
             "data_rate": list(map(float, data.rate)),
             "data_error": list(map(float, data.error)),
             "wall_s": time.perf_counter() - t0,

@@ -128,6 +128,7 @@ from ._fit import fit as fit
 from ._fit import fit_kymograph as fit_kymograph
 from ._fit import fit_particle as fit_particle
 from ._fit import identifiability as identifiability
+from ._fit import jacobian_noise as jacobian_noise
 from ._fit import kymograph_identifiability as kymograph_identifiability
 from ._fit import model_kymograph as model_kymograph
 from ._fit import parse_rates_csv as parse_rates_csv

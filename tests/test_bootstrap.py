@@ -13,7 +13,7 @@ solved outside the identified subspace.
 import numpy as np
 import pytest
 
-from jaxnodule.internal import percentile_interval, seed_bootstrap
+from jaxnodule.internal import jacobian_noise, percentile_interval, seed_bootstrap
 
 RNG = np.random.default_rng(20261224)
 M, S, P = 5, 400, 2
@@ -110,3 +110,31 @@ def test_unidentified_direction_gets_no_step_and_percentiles_follow_quantiles():
         seed_bootstrap(SIGMA, RATES, GRADS, n_boot=0)
     with pytest.raises(ValueError, match=">= 2 seeds"):
         seed_bootstrap(SIGMA, RATES[:, :1], GRADS[:, :1], n_boot=5)
+
+
+def test_jacobian_noise_removes_the_estimators_bias_from_the_fisher_matrix():
+    """E[ĝĝᵀ] = ggᵀ + Cov ĝ: over 4000 replicate seed sets of S = 8 seeds with a known
+    per-seed covariance, the plain Fisher matrix Σ ĝĝᵀ/eff² exceeds the true one by
+    Σ Cov/(S eff²) (written out here), and subtracting ``jacobian_noise`` leaves it
+    unbiased within 5 Monte-Carlo standard errors. Mutants: the covariance not divided by
+    S, the 1/eff² weight dropped, ddof 0."""
+    rng = np.random.default_rng(5)
+    s, reps = 8, 4000
+    eff = np.array([0.5, 0.8, 0.6, 1.0, 0.7])
+    chol = [np.array([[2.0, 0.0], [0.6 * k, 1.0 + 0.2 * k]]) for k in range(M)]
+    true = (J / eff[:, None] ** 2).T @ J
+    excess = sum(c @ c.T / s / eff[k] ** 2 for k, c in enumerate(chol))
+    plain, fixed = [], []
+    for _ in range(reps):
+        gs = J[:, None, :] + np.stack([rng.standard_normal((s, P)) @ chol[k].T for k in range(M)])
+        g = gs.mean(1)
+        f = (g / eff[:, None] ** 2).T @ g
+        plain.append(f)
+        fixed.append(f - jacobian_noise(eff, gs))
+    plain, fixed = np.asarray(plain), np.asarray(fixed)
+    se = fixed.std(0, ddof=1) / np.sqrt(reps)
+    assert np.all(np.abs(fixed.mean(0) - true) < 5 * se), (fixed.mean(0), true, se)
+    np.testing.assert_allclose(plain.mean(0) - true, excess, atol=float(5 * se.max()))
+    assert np.all(np.diag(excess) > 10 * se.diagonal())  # the bias is resolved here
+    with pytest.raises(ValueError, match=">= 2 seeds"):
+        jacobian_noise(eff, np.zeros((M, 1, P)))

@@ -12,6 +12,7 @@ from .._errors import FitError as FitError
 from ._api import _continuum_fns as _continuum_fns
 from ._api import fit as fit
 from ._api import identifiability as identifiability
+from ._bootstrap import jacobian_noise as jacobian_noise
 from ._bootstrap import percentile_interval as percentile_interval
 from ._bootstrap import seed_bootstrap as seed_bootstrap
 from ._data import MODEL_NAMES as MODEL_NAMES

@@ -33,7 +33,32 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["seed_bootstrap", "percentile_interval"]
+__all__ = ["seed_bootstrap", "percentile_interval", "jacobian_noise"]
+
+
+def jacobian_noise(eff, grads_s) -> np.ndarray:
+    """The part of the Fisher matrix ĝᵀWĝ that is the gradient estimator's own noise.
+
+    Each condition's gradient ĝ_m is a mean over S seeds, so E[ĝ_m ĝ_mᵀ] = g_m g_mᵀ +
+    Cov(ĝ_m): the plain Fisher matrix Σ_m ĝ_m ĝ_mᵀ/eff_m² overstates the information by
+    Σ_m Cov(ĝ_m)/eff_m², most along the weakly identified directions, whose errors it
+    therefore understates. Subtracting this estimate (the per-seed covariance over S)
+    removes that bias on average (an errors-in-variables correction).
+
+    Args:
+        eff: (M,) total error of each rate, sqrt(σ² + s²), µm/h.
+        grads_s: (M, S, P) per-seed gradient terms.
+
+    Returns:
+        (P, P) Σ_m Cov(ĝ_m)/eff_m².
+    """
+    g = np.asarray(grads_s, float)
+    m, s, p = g.shape
+    if s < 2:
+        raise ValueError(f"the Jacobian's noise needs >= 2 seeds, got {s}")
+    d = g - g.mean(1, keepdims=True)
+    cov = np.einsum("msp,msq->mpq", d, d) / ((s - 1) * s)
+    return np.einsum("mpq,m->pq", cov, 1.0 / np.asarray(eff, float) ** 2)
 
 
 def seed_bootstrap(
