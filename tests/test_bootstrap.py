@@ -73,6 +73,8 @@ def test_each_replicate_is_the_weighted_least_squares_step_on_its_resampled_seed
     d = seed_bootstrap(SIGMA, RATES, jn, **kw)
     np.testing.assert_array_equal(d, seed_bootstrap(SIGMA, RATES, jn, **kw))
     fixed = seed_bootstrap(SIGMA, RATES, jn, n_boot=b, seed=seed)  # the default: the fit's J
+    noise = np.array([[30.0, 5.0], [5.0, 20.0]])  # subtracted from each normal matrix
+    less = seed_bootstrap(SIGMA, RATES, jn, n_boot=b, seed=seed, noise=noise)
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, S, size=(b, S))
     eps = rng.standard_normal((M, b))
@@ -85,6 +87,9 @@ def test_each_replicate_is_the_weighted_least_squares_step_on_its_resampled_seed
             rhs = -sw * (r.mean(1) - y_star)
             want = np.linalg.lstsq(sw[:, None] * jk, rhs, rcond=None)[0]
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+        jw = sw[:, None] * jn.mean(1)
+        want = np.linalg.solve(jw.T @ jw - noise, jw.T @ (-sw * (r.mean(1) - y_star)))
+        np.testing.assert_allclose(less[k], want, rtol=1e-9, atol=1e-12)
 
 
 def test_unidentified_direction_gets_no_step_and_percentiles_follow_quantiles():

@@ -70,6 +70,7 @@ def seed_bootstrap(
     seed: int = 0,
     identified=None,
     resample_jacobian: bool = False,
+    noise=None,
 ) -> np.ndarray:
     """Replicate offsets δ_b of log θ from the seed-set bootstrap.
 
@@ -89,10 +90,13 @@ def seed_bootstrap(
             Fisher eigenvectors kept); ``None``: all of them. δ_b is solved within it.
         resample_jacobian: use each replicate's resampled mean gradient J_b (True) or
             the fit's J (False, the default) in the step.
+        noise: (P, P) subtracted from each replicate's normal matrix JᵀW_bJ (the
+            estimator's own noise, :func:`jacobian_noise`, as the fit's Fisher matrix
+            subtracts it); ``None``: nothing.
 
     Returns:
-        (B, P) offsets δ_b of log θ; NaN where a replicate's normal matrix is singular
-        within the identified subspace (counted by the caller).
+        (B, P) offsets δ_b of log θ; NaN where a replicate's normal matrix is not
+        positive definite within the identified subspace (counted by the caller).
     """
     err = np.asarray(err, float)
     rates_s, grads_s = np.asarray(rates_s, float), np.asarray(grads_s, float)
@@ -116,11 +120,15 @@ def seed_bootstrap(
     w = 1.0 / (err[:, None] ** 2 + r_se**2)  # (M, B)
     ju = jb @ u  # (M, B, K): the Jacobian within the identified subspace
     a = np.einsum("mbk,mb,mbl->bkl", ju, w, ju)
+    if noise is not None:
+        a = a - (u.T @ np.asarray(noise, float) @ u)[None]
     g = np.einsum("mbk,mb->bk", ju, w * (r_mean - y_star))
     out = np.full((n_boot, p), np.nan)
     if u.shape[1] == 0:
         return out
-    ok = np.linalg.matrix_rank(a) == u.shape[1]
+    # a replicate whose normal matrix is not positive definite has no minimum (possible
+    # once the estimator's noise is subtracted): dropped, and counted by the caller
+    ok = np.all(np.linalg.eigvalsh(a) > 0, axis=1)
     out[ok] = -np.einsum("pk,bk->bp", u, np.linalg.solve(a[ok], g[ok][..., None])[..., 0])
     return out
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from .._core import Params
 from .._errors import FitError
-from ._bootstrap import percentile_interval, seed_bootstrap
+from ._bootstrap import jacobian_noise, percentile_interval, seed_bootstrap
 from ._data import _FACTOR
 from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
 from ._result import _laplace
@@ -54,7 +54,10 @@ class ParticleFitResult(NamedTuple):
         cov_log: covariance of log θ (inverse of the Fisher information on the identified
             subspace; inf variance, NaN covariances along the rest). The Fisher
             information and χ² weight each condition by 1/(σ² + s²): σ the data error,
-            s the model rate's Monte-Carlo standard error over the seeds.
+            s the model rate's Monte-Carlo standard error over the seeds. It overstates
+            the information by ``fisher_noise``, the estimated gradients' own noise
+            (:func:`~jaxnodule.internal.jacobian_noise`); the message warns where that is
+            more than half of a direction's information.
         fisher_eigvals, fisher_eigvecs: the identified (large eigenvalue) and poorly
             identified combinations of log θ.
         predictions, prediction_se: model rates at the fit and their Monte-Carlo errors.
@@ -83,6 +86,8 @@ class ParticleFitResult(NamedTuple):
         dof: rates minus identified parameter combinations.
         chi2_pvalue: P(χ²_dof ≥ chi2); below 1e-3 the message says the fit is implausible
             (a local minimum, or a model that does not describe the data); NaN for dof 0.
+        fisher_noise: (P, P) the part of Σ ĝĝᵀ/(σ² + s²) that is the gradient estimator's
+            own noise, E[Σ Cov(ĝ)/(σ² + s²)].
     """
 
     names: tuple
@@ -113,6 +118,7 @@ class ParticleFitResult(NamedTuple):
     seed_grads: np.ndarray | None = None
     dof: int = 0
     chi2_pvalue: float = float("nan")
+    fisher_noise: np.ndarray | None = None
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
@@ -501,16 +507,29 @@ def fit_particle(
     path = np.asarray(path)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
     eff = np.sqrt(err**2 + pred_se**2)  # data error and the model's Monte-Carlo error
-    fisher = (g / eff[:, None] ** 2).T @ g
+    # The Fisher information of the estimated gradients, Σ ĝĝᵀ/(σ² + s²). Each ĝ is a mean
+    # over the seeds and E[ĝĝᵀ] = ggᵀ + Cov ĝ, so it overstates the information by the
+    # gradients' own noise (jacobian_noise), most along the weakest combination. Measured
+    # over 20 synthetic data sets (docs/fitting.md, "Uncertainties"): 95 % coverage 0.75
+    # and 0.70 for F* and α, and subtracting the noise turned the smallest eigenvalue
+    # negative in 7 of the 20 fits (8 seeds): the noise estimate is as noisy as the
+    # information it corrects. So the errors stay Fisher's, and the message says when the
+    # noise's share of a direction's information is large.
+    noise = jacobian_noise(eff, g_s)
+    fisher = gauss_newton = (g / eff[:, None] ** 2).T @ g
     # inf variance along directions the data do not identify (as the continuum route)
     cov, se_log, _, _ = _laplace(names, fisher)
     w, v = np.linalg.eigh(fisher)
+    good = w > max(float(np.abs(w).max()), 1e-300) * 1e-10
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(good, np.einsum("pk,pq,qk->k", v, noise, v) / w, np.nan)
     # converged when a Gauss-Newton step from the reported point would lower χ² by less
     # than 1 (the step stays inside the 1-σ region of the identified directions)
     grad = (g / eff[:, None]).T @ ((pred - y) / eff)
-    good = w > max(float(w.max()), 1e-300) * 1e-10
-    drop = float(np.sum((v[:, good].T @ grad) ** 2 / w[good]))
-    converged = bool(np.isfinite(drop) and drop < 1.0)
+    wg, vg = np.linalg.eigh(gauss_newton)
+    good_gn = wg > max(float(wg.max()), 1e-300) * 1e-10
+    drop = float(np.sum((vg[:, good_gn].T @ grad) ** 2 / wg[good_gn]))
+    converged = bool(np.isfinite(drop) and drop < 1.0 and good_gn.any())
     ci95 = {
         k: (values[k] * np.exp(-1.96 * se_log[i]), values[k] * np.exp(1.96 * se_log[i]))
         for i, k in enumerate(names)
@@ -534,10 +553,17 @@ def fit_particle(
     # goodness of fit: "converged" is local, and a fit can settle in a wrong valley of
     # the sloppy direction (measured in docs/fitting.md: χ² = 44.6 for 5 dof, F* +46 %)
     chi2 = float(np.sum(((pred - y) / eff) ** 2))
-    dof = len(y) - int(good.sum())
+    dof = len(y) - int(good_gn.sum())
     from scipy.stats import chi2 as _chi2_dist
 
     p_value = float(_chi2_dist.sf(chi2, dof)) if dof > 0 else float("nan")
+    if np.any(share > 0.5):
+        k = int(np.nanargmax(share))
+        comb = " ".join(f"{c:+.2f}·log {n}" for c, n in zip(v[:, k], names, strict=True))
+        message += (
+            f"; the gradient estimator's noise is {share[k]:.0%} of the information along "
+            f"{comb}: its errors there are too small (docs/fitting.md), raise n_seeds"
+        )
     if p_value < 1e-3:
         message += (
             f"; but chi2 = {chi2:.3g} for {dof} dof (p = {p_value:.2g}): the model does not "
@@ -572,4 +598,5 @@ def fit_particle(
         seed_grads=g_s,
         dof=dof,
         chi2_pvalue=p_value,
+        fisher_noise=noise,
     )
