@@ -512,7 +512,7 @@ def fit_particle(
     # gradients' own noise (jacobian_noise), most along the weakest combination. Measured
     # over 20 synthetic data sets (docs/fitting.md, "Uncertainties"): 95 % coverage 0.75
     # and 0.70 for F* and α, and subtracting the noise turned the smallest eigenvalue
-    # negative in 7 of the 20 fits (8 seeds): the noise estimate is as noisy as the
+    # negative in 6 of the 20 fits (8 seeds): the noise estimate is as noisy as the
     # information it corrects. So the errors stay Fisher's, and the message says when the
     # noise's share of a direction's information is large.
     noise = jacobian_noise(eff, g_s)
@@ -562,7 +562,7 @@ def fit_particle(
         comb = " ".join(f"{c:+.2f}·log {n}" for c, n in zip(v[:, k], names, strict=True))
         message += (
             f"; the gradient estimator's noise is {share[k]:.0%} of the information along "
-            f"{comb}: its errors there are too small (docs/fitting.md), raise n_seeds"
+            f"{comb}: its errors there may be too small (docs/fitting.md); raise n_seeds"
         )
     if p_value < 1e-3:
         message += (
