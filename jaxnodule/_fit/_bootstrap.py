@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["seed_bootstrap", "percentile_interval", "jacobian_noise"]
+__all__ = ["seed_bootstrap", "percentile_interval", "jacobian_noise", "bootstrap_intervals"]
 
 
 def jacobian_noise(eff, grads_s) -> np.ndarray:
@@ -131,6 +131,30 @@ def seed_bootstrap(
     ok = np.all(np.linalg.eigvalsh(a) > 0, axis=1)
     out[ok] = -np.einsum("pk,bk->bp", u, np.linalg.solve(a[ok], g[ok][..., None])[..., 0])
     return out
+
+
+def bootstrap_intervals(names, z_hat, se_log, err, rates_s, grads_s, *, n_boot, seed, identified):
+    """The fit's bootstrap summary: 95 % intervals, robust log s.e. and replicates kept.
+
+    Args:
+        names: fitted names; z_hat: (P,) log θ̂; se_log: (P,) Fisher log s.e. (inf marks a
+            parameter along an unidentified direction: it gets (0, inf) and inf).
+        err, rates_s, grads_s, n_boot, seed, identified: as :func:`seed_bootstrap`
+            (``n_boot = 0``: no bootstrap, empty dicts).
+
+    Returns:
+        (name → (lo, hi), name → s.e. of log θ, number of finite replicates).
+    """
+    if not n_boot:
+        return {}, {}, 0
+    deltas = seed_bootstrap(err, rates_s, grads_s, n_boot=n_boot, seed=seed, identified=identified)
+    lo, hi, sd = percentile_interval(z_hat, deltas)
+    ci, se = {}, {}
+    for i, k in enumerate(names):
+        bounded = bool(np.isfinite(se_log[i]))
+        ci[k] = (float(lo[i]), float(hi[i])) if bounded else (0.0, np.inf)
+        se[k] = float(sd[i]) if bounded else np.inf
+    return ci, se, int(np.all(np.isfinite(deltas), axis=1).sum())
 
 
 def percentile_interval(z_hat, deltas, level: float = 0.95):

@@ -26,7 +26,7 @@ import numpy as np
 
 from .._core import Params
 from .._errors import FitError
-from ._bootstrap import jacobian_noise, percentile_interval, seed_bootstrap
+from ._bootstrap import bootstrap_intervals, jacobian_noise
 from ._data import _FACTOR
 from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
 from ._result import _laplace
@@ -534,16 +534,9 @@ def fit_particle(
         k: (values[k] * np.exp(-1.96 * se_log[i]), values[k] * np.exp(1.96 * se_log[i]))
         for i, k in enumerate(names)
     }
-    ci_boot, se_boot, n_ok = {}, {}, 0
-    if n_bootstrap:
-        deltas = seed_bootstrap(err, r_s, g_s, n_boot=n_bootstrap, seed=seed, identified=v[:, good])
-        n_ok = int(np.all(np.isfinite(deltas), axis=1).sum())
-        lo, hi, sd = percentile_interval(z_fit, deltas)
-        for i, k in enumerate(names):
-            # a parameter with a component along an unidentified direction: no interval
-            bounded = np.isfinite(se_log[i])
-            ci_boot[k] = (float(lo[i]), float(hi[i])) if bounded else (0.0, np.inf)
-            se_boot[k] = float(sd[i]) if bounded else np.inf
+    ci_boot, se_boot, n_ok = bootstrap_intervals(
+        names, z_fit, se_log, err, r_s, g_s, n_boot=n_bootstrap, seed=seed, identified=v[:, good]
+    )
     message = (
         f"converged: a Gauss-Newton step would lower chi2 by {drop:.3g} < 1"
         if converged
