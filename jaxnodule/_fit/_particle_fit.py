@@ -516,7 +516,7 @@ def fit_particle(
     # information it corrects. So the errors stay Fisher's, and the message says when the
     # noise's share of a direction's information is large.
     noise = jacobian_noise(eff, g_s)
-    fisher = gauss_newton = (g / eff[:, None] ** 2).T @ g
+    fisher = (g / eff[:, None] ** 2).T @ g
     # inf variance along directions the data do not identify (as the continuum route)
     cov, se_log, _, _ = _laplace(names, fisher)
     w, v = np.linalg.eigh(fisher)
@@ -526,10 +526,8 @@ def fit_particle(
     # converged when a Gauss-Newton step from the reported point would lower χ² by less
     # than 1 (the step stays inside the 1-σ region of the identified directions)
     grad = (g / eff[:, None]).T @ ((pred - y) / eff)
-    wg, vg = np.linalg.eigh(gauss_newton)
-    good_gn = wg > max(float(wg.max()), 1e-300) * 1e-10
-    drop = float(np.sum((vg[:, good_gn].T @ grad) ** 2 / wg[good_gn]))
-    converged = bool(np.isfinite(drop) and drop < 1.0 and good_gn.any())
+    drop = float(np.sum((v[:, good].T @ grad) ** 2 / w[good]))
+    converged = bool(np.isfinite(drop) and drop < 1.0 and good.any())
     ci95 = {
         k: (values[k] * np.exp(-1.96 * se_log[i]), values[k] * np.exp(1.96 * se_log[i]))
         for i, k in enumerate(names)
@@ -546,7 +544,7 @@ def fit_particle(
     # goodness of fit: "converged" is local, and a fit can settle in a wrong valley of
     # the sloppy direction (measured in docs/fitting.md: χ² = 44.6 for 5 dof, F* +46 %)
     chi2 = float(np.sum(((pred - y) / eff) ** 2))
-    dof = len(y) - int(good_gn.sum())
+    dof = len(y) - int(good.sum())
     from scipy.stats import chi2 as _chi2_dist
 
     p_value = float(_chi2_dist.sf(chi2, dof)) if dof > 0 else float("nan")
