@@ -15,6 +15,14 @@ truth:
 * seed bootstrap, the fit's Jacobian (the default of ``fit_particle``);
 * seed bootstrap, resampled Jacobian (``resample_jacobian=True``).
 
+The errors use the Jacobian of ``--jacobian-seeds`` seeds at the reported point (the
+fit's own seeds and further ones from ``--jacobian-seed``, disjoint from every fit's and
+data set's; ``fit_particle``'s ``jacobian_seeds``, default 4 × 8 = 32). ``--reevaluate``
+recomputes the intervals of fits saved by an earlier run (run with ``--jacobian-seeds 8``)
+with a larger Jacobian ensemble: it runs the Jacobian ensemble at each saved fit and
+calls the fit's own error code (``particle_fit_errors``), so its rows equal what a fresh
+run with that ``--jacobian-seeds`` gives (the fits themselves are deterministic).
+
 Printed: coverage with Wilson 95 % intervals, the mean of log(θ̂/θ) with its standard
 error (the systematic bias), χ² against its 5 degrees of freedom. The JSON is written after
 every data set and a rerun continues where it stopped.
@@ -23,6 +31,8 @@ Run:  python benchmarks/particle_fit_coverage.py --sets 20 \
           --out docs/results/particle_fit_coverage.json
       (in two processes: --sets 10 --first-set 0 --out A.json and --sets 10 --first-set 10
       --out B.json, then --merge A.json B.json)
+      python benchmarks/particle_fit_coverage.py --reevaluate OLD_A.json \
+          --jacobian-seeds 32 --out A32.json
 """
 
 from __future__ import annotations
@@ -42,6 +52,7 @@ import numpy as np  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
     PatchSetup,
     fit_particle,
+    particle_fit_errors,
     particle_rates,
     percentile_interval,
     rate_data,
@@ -85,6 +96,22 @@ def synthetic(k: int, args, setup: PatchSetup):
         y += r.tolist()
         err += np.maximum(se, args.error_floor * np.abs(r)).tolist()
     return rate_data(names, y, err, overrides)
+
+
+def design(rates=None, errors=None):
+    """The recovery design's 8 conditions as RateData (placeholder rates by default)."""
+    names, ovs = [], []
+    for cname, ov in CONDITIONS.items():
+        for w0, w1 in WINDOWS:
+            names.append(f"{cname} [{w0:g}-{w1:g} h]")
+            ovs.append({**ov, "t0_h": w0, "t1_h": w1})
+    n = len(names)
+    return rate_data(names, rates or [1.0] * n, errors or [1.0] * n, ovs)
+
+
+def jacobian_first_seed(k: int, args) -> int:
+    """First further Jacobian seed of data set k (a block of its own per set)."""
+    return args.jacobian_seed + k * max(args.jacobian_seeds - args.seeds, 0)
 
 
 def covers(ci, truth) -> bool:
@@ -139,6 +166,14 @@ def main() -> None:
     ap.add_argument("--boot", type=int, default=4000)
     ap.add_argument("--leap-tau", type=float, default=None, help="default: PatchSetup's")
     ap.add_argument("--first-set", type=int, default=0, help="index of the first data set")
+    ap.add_argument("--jacobian-seeds", type=int, default=32, help="fit_particle's")
+    ap.add_argument("--jacobian-seed", type=int, default=500_000)
+    ap.add_argument(
+        "--reevaluate",
+        nargs="+",
+        default=None,
+        help="recompute the intervals of these JSON files' fits with --jacobian-seeds",
+    )
     ap.add_argument("--out", default=None)
     ap.add_argument(
         "--merge", nargs="+", default=None, help="print the summary of these JSON files' rows"
@@ -150,6 +185,9 @@ def main() -> None:
         print(summarise(rows))
         return
     setup = PatchSetup() if args.leap_tau is None else PatchSetup(leap_tau=args.leap_tau)
+    if args.reevaluate:
+        reevaluate(args, setup)
+        return
     rows = []
     if args.out and os.path.exists(args.out):
         with open(args.out) as fh:
@@ -172,6 +210,8 @@ def main() -> None:
             steps=args.steps,
             progress=False,
             n_bootstrap=args.boot,
+            jacobian_seeds=args.jacobian_seeds,
+            jacobian_seed=jacobian_first_seed(k, args),
         )
         z = np.log([res.values[n] for n in res.names])
         good = res.fisher_eigvals > res.fisher_eigvals.max() * 1e-10
@@ -207,6 +247,8 @@ def main() -> None:
             # everything another interval needs, without rerunning the fit
             "seed_rates": res.seed_rates.tolist(),
             "seed_grads": res.seed_grads.tolist(),
+            "jacobian_seeds": list(res.jacobian_seeds),
+            "jacobian_grads": res.jacobian_grads.tolist(),
             "predictions": res.predictions.tolist(),
             "data_rate": list(map(float, data.rate)),
             "data_error": list(map(float, data.error)),
@@ -219,6 +261,87 @@ def main() -> None:
             + " ".join(
                 "".join("1" if row["covers"][key][n] else "0" for n in res.names)
                 for key in ("fisher", "boot", "boot_rj")
+            )
+            + f"  {row['wall_s']:.0f} s",
+            flush=True,
+        )
+        if args.out:
+            with open(args.out + ".tmp", "w") as fh:
+                json.dump({"args": vars(args), "true": TRUE, "rows": rows}, fh, indent=1)
+            os.replace(args.out + ".tmp", args.out)
+    print()
+    print(summarise(rows))
+
+
+def reevaluate(args, setup: PatchSetup) -> None:
+    """The intervals of saved fits with a Jacobian from ``--jacobian-seeds`` seeds."""
+    old = [r for f in args.reevaluate for r in json.load(open(f))["rows"]]
+    rows = []
+    if args.out and os.path.exists(args.out):
+        with open(args.out) as fh:
+            rows = json.load(fh)["rows"]
+        print(f"continuing: {len(rows)} data sets already in {args.out}")
+    done = {r["set"] for r in rows}
+    names = tuple(TRUE)
+    for r in old:
+        k = r["set"]
+        if k in done:
+            continue
+        t0 = time.perf_counter()
+        data = design(r["data_rate"], r["data_error"])
+        rs, gs = np.asarray(r["seed_rates"]), np.asarray(r["seed_grads"])
+        n_fit = rs.shape[1]
+        assert n_fit == args.seeds, f"set {k} was fitted with {n_fit} seeds, not --seeds"
+        first = jacobian_first_seed(k, args)
+        extra = range(first, first + args.jacobian_seeds - n_fit)
+        fit_seeds = range(args.fit_seed + k * n_fit, args.fit_seed + (k + 1) * n_fit)
+        jac_seeds = [*fit_seeds, *extra]
+        gj = gs
+        if len(extra):  # one joint ensemble, as fit_particle evaluates it
+            gj = particle_rates(r["values"], data, setup=setup, seeds=jac_seeds, per_seed=True)[4]
+        pred, pred_se = rs.mean(1), rs.std(1, ddof=1) / np.sqrt(n_fit)
+        z = np.log([r["values"][n] for n in names])
+        e = particle_fit_errors(
+            names,
+            z,
+            data.rate,
+            data.error,
+            pred,
+            pred_se,
+            rs,
+            gs,
+            gj,
+            n_bootstrap=args.boot,
+            seed=args.fit_seed + k * args.seeds,
+        )
+        row = {
+            **{key: r[key] for key in ("set", "values", "data_rate", "data_error")},
+            "stderr_log": e["stderr_log"],
+            "stderr_log_bootstrap": e["stderr_log_bootstrap"],
+            "ci95": {n: list(v) for n, v in e["ci95"].items()},
+            "ci95_bootstrap": {n: list(v) for n, v in e["ci95_bootstrap"].items()},
+            "covers": {
+                "fisher": {n: covers(e["ci95"][n], TRUE[n]) for n in names},
+                "boot": {n: covers(e["ci95_bootstrap"][n], TRUE[n]) for n in names},
+                "boot_rj": r["covers"]["boot_rj"],  # the fit's own 8 seeds, as saved
+            },
+            "chi2": e["chi2"],
+            "converged": e["converged"],
+            "message": e["message"],
+            "seed_rates": r["seed_rates"],
+            "seed_grads": r["seed_grads"],
+            "jacobian_seeds": jac_seeds,
+            "jacobian_grads": gj.tolist(),
+            "wall_s": time.perf_counter() - t0,
+        }
+        rows.append(row)
+        print(
+            f"set {k}: Fisher s.e. "
+            + " ".join(f"{r['stderr_log'][n]:.4f}->{e['stderr_log'][n]:.4f}" for n in names)
+            + "  covers F/B "
+            + " ".join(
+                "".join("1" if row["covers"][key][n] else "0" for n in names)
+                for key in ("fisher", "boot")
             )
             + f"  {row['wall_s']:.0f} s",
             flush=True,

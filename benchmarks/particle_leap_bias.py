@@ -43,6 +43,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=64)
     ap.add_argument("--first-seed", type=int, default=700_000)
     ap.add_argument("--tau", type=float, nargs="+", default=[0.5])
+    ap.add_argument(
+        "--dt-cap",
+        type=float,
+        nargs="*",
+        default=[],
+        help="also exact mode with these step caps (SimConfig.dt_cap), against exact mode",
+    )
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     names, overrides = [], []
@@ -53,19 +60,25 @@ def main() -> None:
     proto = rate_data(names, [1.0] * len(names), [1.0] * len(names), overrides)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     runs = {}
-    for tau in [0.0, *args.tau]:
+    # a mode is (leap τ, dt cap); the reference is exact mode with no cap
+    modes = [(0.0, None), *((t, None) for t in args.tau), *((0.0, c) for c in args.dt_cap)]
+    for tau, cap in modes:
         t0 = time.perf_counter()
-        setup = PatchSetup()._replace(leap_tau=tau)
+        setup = PatchSetup()._replace(leap_tau=tau, dt_cap=cap)
         _, _, _, r_s, g_s = particle_rates(TRUE, proto, setup=setup, seeds=seeds, per_seed=True)
-        runs[tau] = (r_s, g_s, time.perf_counter() - t0)
-        print(f"tau = {tau:g}: {runs[tau][2]:.0f} s for {args.seeds} seeds", flush=True)
+        runs[tau, cap] = (r_s, g_s, time.perf_counter() - t0)
+        print(
+            f"tau = {tau:g}, dt_cap = {cap}: {runs[tau, cap][2]:.0f} s for {args.seeds} seeds",
+            flush=True,
+        )
     n = args.seeds
-    ex_r, ex_g, _ = runs[0.0]
+    ex_r, ex_g, _ = runs[0.0, None]
     out = {"true": TRUE, "seeds": [seeds.start, seeds.stop], "conditions": names, "modes": {}}
-    for tau in args.tau:
-        r, g, wall = runs[tau]
-        print(f"\nleap tau = {tau:g} against exact mode ({n} paired seeds), rates in µm/h:")
-        print("| condition | exact | leap | leap/exact | leap − exact (paired) | z |")
+    for tau, cap in modes[1:]:
+        r, g, wall = runs[tau, cap]
+        label = f"leap tau = {tau:g}" if tau else f"exact mode, dt_cap = {cap:g}"
+        print(f"\n{label} against exact mode ({n} paired seeds), rates in µm/h:")
+        print("| condition | exact | variant | variant/exact | variant − exact (paired) | z |")
         print("|---|---|---|---|---|---|")
         rows = []
         for c, name in enumerate(names):
@@ -101,17 +114,17 @@ def main() -> None:
             f"mean relative difference over the 8 rates: {per_seed.mean():+.4f} ± "
             f"{per_seed.std(ddof=1) / np.sqrt(n):.4f}"
         )
-        print("\ngradient ∂rate/∂log(F*, α, C), leap − exact (paired), ± s.e.:")
+        print("\ngradient ∂rate/∂log(F*, α, C), variant − exact (paired), ± s.e.:")
         for row in rows:
             cells = ", ".join(
                 f"{a:+.2f} ± {b:.2f}"
                 for a, b in zip(row["grad_diff"], row["grad_diff_se"], strict=True)
             )
             print(f"  {row['condition']:22s} {cells}")
-        out["modes"][str(tau)] = {
+        out["modes"][str(tau) if tau else f"dt_cap={cap:g}"] = {
             "rows": rows,
             "wall_s": wall,
-            "wall_exact_s": runs[0.0][2],
+            "wall_exact_s": runs[0.0, None][2],
             "mean_relative_difference": [
                 float(per_seed.mean()),
                 float(per_seed.std(ddof=1) / np.sqrt(n)),

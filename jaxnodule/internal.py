@@ -132,6 +132,7 @@ from ._fit import jacobian_noise as jacobian_noise
 from ._fit import kymograph_identifiability as kymograph_identifiability
 from ._fit import model_kymograph as model_kymograph
 from ._fit import parse_rates_csv as parse_rates_csv
+from ._fit import particle_fit_errors as particle_fit_errors
 from ._fit import particle_rates as particle_rates
 from ._fit import patch_rate as patch_rate
 from ._fit import patch_state as patch_state

@@ -218,8 +218,26 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     # single evaluation at the start, a factor 3 away, has not converged (a flag that is
     # always True fails)
     assert lm.converged, lm.message
+    # the errors' Jacobian comes from 4·n_seeds = 16 seeds at the reported point (the fit's
+    # 4, then 12 further ones, in one ensemble); written out from its definition, the
+    # Fisher error of log F* is sqrt(σ² + s²)/|ĝ| with s the fit's own 4-seed error and ĝ
+    # the 16-seed mean
+    # (catches the fit's 4-seed ĝ kept in the errors, overlapping seeds, or s taken from
+    # the larger ensemble)
+    assert lm.jacobian_seeds == tuple(range(16)) and lm.jacobian_grads.shape == (1, 16, 1)
+    g16 = rate_and_gradient({"F_star": lm.values["F_star"]}, range(16), SETUP).grad[0]
+    assert lm.jacobian[0, 0] == pytest.approx(g16, rel=1e-10)
+    eff = np.hypot(0.05 * float(y[0]), lm.prediction_se[0])
+    assert lm.stderr_log["F_star"] == pytest.approx(eff / abs(g16), rel=1e-10)
     start = fit_particle(
-        data, fit="F_star", init={"F_star": 6.0}, setup=SETUP, n_seeds=4, steps=1, progress=False
+        data,
+        fit="F_star",
+        init={"F_star": 6.0},
+        setup=SETUP,
+        n_seeds=4,
+        steps=1,
+        progress=False,
+        jacobian_seeds=4,
     )
     assert not start.converged, start.message
     # χ² weights each condition by 1/(σ² + s²), s the model's Monte-Carlo error
@@ -228,7 +246,13 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     # a fitted name that every condition overrides is not identified: infinite error, not 0
     fixed_alpha = rate_data(["control"], [float(y[0])], [0.05 * float(y[0])], [{"alpha": 0.1}])
     both = fit_particle(
-        fixed_alpha, fit=("F_star", "alpha"), setup=SETUP, n_seeds=4, steps=2, progress=False
+        fixed_alpha,
+        fit=("F_star", "alpha"),
+        setup=SETUP,
+        n_seeds=4,
+        steps=2,
+        progress=False,
+        jacobian_seeds=4,
     )
     assert np.isinf(both.stderr["alpha"]) and np.isfinite(both.stderr["F_star"])
     # ... and no bootstrap interval either, while the identified F* gets a finite one
@@ -269,6 +293,7 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         steps=1,
         progress=False,
         n_bootstrap=0,
+        jacobian_seeds=4,
     )
     assert far.dof == 1 and far.chi2_pvalue < 1e-3 and "local minimum" in far.message
     assert far.ci95_bootstrap == {}  # n_bootstrap=0 switches it off
@@ -280,6 +305,7 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         n_seeds=4,
         steps=6,
         progress=False,
+        jacobian_seeds=4,
     )
     assert near.chi2_pvalue > 0.01 and "local minimum" not in near.message, near.message
     with pytest.raises(FitError, match="resample=True needs method='adam'"):
@@ -302,6 +328,7 @@ def test_multistart_points_and_bad_fit_options():
         (dict(n_starts=2, start_spread=1.0), "start_spread > 1"),
         (dict(method="newton"), "method='newton'"),
         (dict(max_step=0.0), "max_step=0.0"),
+        (dict(n_seeds=4, jacobian_seeds=3), "jacobian_seeds=3 must be >= 4"),
     ]:
         with pytest.raises(FitError, match=msg):
             fit_particle(data, fit="F_star", progress=False, **{"steps": 8, **kw})

@@ -31,10 +31,10 @@ from ._model import _table_arrays as _table_arrays
 from ._model import continuum_rate as continuum_rate
 from ._model import continuum_rates as continuum_rates
 from ._model import simulate_condition as simulate_condition
+from ._particle_errors import particle_fit_errors as particle_fit_errors
 from ._particle_fit import ParticleFitResult as ParticleFitResult
 from ._particle_fit import _halton as _halton
 from ._particle_fit import fit_particle as fit_particle
-from ._particle_fit import particle_rates as particle_rates
 from ._particle_grad import PatchSetup as PatchSetup
 from ._particle_grad import finite_difference_gradient as finite_difference_gradient
 from ._particle_grad import patch_rate as patch_rate
@@ -43,6 +43,7 @@ from ._particle_grad import patch_width as patch_width
 from ._particle_grad import rate_and_gradient as rate_and_gradient
 from ._particle_grad import rates_and_gradients as rates_and_gradients
 from ._particle_grad import window_weights as window_weights
+from ._particle_rates import particle_rates as particle_rates
 from ._result import FitResult as FitResult
 from ._result import Identifiability as Identifiability
 from ._result import _laplace as _laplace

@@ -71,6 +71,7 @@ def seed_bootstrap(
     identified=None,
     resample_jacobian: bool = False,
     noise=None,
+    jacobian=None,
 ) -> np.ndarray:
     """Replicate offsets δ_b of log θ from the seed-set bootstrap.
 
@@ -93,6 +94,9 @@ def seed_bootstrap(
         noise: (P, P) subtracted from each replicate's normal matrix JᵀW_bJ (the
             estimator's own noise, :func:`jacobian_noise`, as the fit's Fisher matrix
             subtracts it); ``None``: nothing.
+        jacobian: (M, P) the Jacobian of every replicate when it is not resampled (the
+            fit's, from a larger ensemble of seeds than ``rates_s``'); ``None``: the mean
+            of ``grads_s``.
 
     Returns:
         (B, P) offsets δ_b of log θ; NaN where a replicate's normal matrix is not
@@ -113,9 +117,14 @@ def seed_bootstrap(
     r_mean = rb.mean(-1)
     r_se = rb.std(-1, ddof=1) / np.sqrt(s)
     if resample_jacobian:
+        if jacobian is not None:
+            raise ValueError("pass either resample_jacobian=True or a fixed jacobian")
         jb = grads_s[:, idx].mean(2)  # (M, B, P)
     else:
-        jb = np.broadcast_to(grads_s.mean(1)[:, None, :], (m, n_boot, p))
+        j = grads_s.mean(1) if jacobian is None else np.asarray(jacobian, float)
+        if j.shape != (m, p):
+            raise ValueError(f"jacobian has shape {j.shape}, expected (M, P) = {(m, p)}")
+        jb = np.broadcast_to(j[:, None, :], (m, n_boot, p))
     y_star = rates_s.mean(1)[:, None] + err[:, None] * rng.standard_normal((m, n_boot))
     w = 1.0 / (err[:, None] ** 2 + r_se**2)  # (M, B)
     ju = jb @ u  # (M, B, K): the Jacobian within the identified subspace
@@ -133,13 +142,16 @@ def seed_bootstrap(
     return out
 
 
-def bootstrap_intervals(names, z_hat, se_log, err, rates_s, grads_s, *, n_boot, seed, identified):
+def bootstrap_intervals(
+    names, z_hat, se_log, err, rates_s, grads_s, *, n_boot, seed, identified, jacobian=None
+):
     """The fit's bootstrap summary: 95 % intervals, robust log s.e. and replicates kept.
 
     Args:
         names: fitted names; z_hat: (P,) log θ̂; se_log: (P,) Fisher log s.e. (inf marks a
             parameter along an unidentified direction: it gets (0, inf) and inf).
-        err, rates_s, grads_s, n_boot, seed, identified: as :func:`seed_bootstrap`
+        err, rates_s, grads_s, n_boot, seed, identified, jacobian: as
+            :func:`seed_bootstrap`
             (``n_boot = 0``: no bootstrap, empty dicts).
 
     Returns:
@@ -147,7 +159,15 @@ def bootstrap_intervals(names, z_hat, se_log, err, rates_s, grads_s, *, n_boot, 
     """
     if not n_boot:
         return {}, {}, 0
-    deltas = seed_bootstrap(err, rates_s, grads_s, n_boot=n_boot, seed=seed, identified=identified)
+    deltas = seed_bootstrap(
+        err,
+        rates_s,
+        grads_s,
+        n_boot=n_boot,
+        seed=seed,
+        identified=identified,
+        jacobian=jacobian,
+    )
     lo, hi, sd = percentile_interval(z_hat, deltas)
     ci, se = {}, {}
     for i, k in enumerate(names):

@@ -26,10 +26,9 @@ import numpy as np
 
 from .._core import Params
 from .._errors import FitError
-from ._bootstrap import bootstrap_intervals, jacobian_noise
-from ._data import _FACTOR
-from ._particle_grad import FITTABLE, PatchSetup, rates_and_gradients
-from ._result import _laplace
+from ._particle_errors import particle_fit_errors
+from ._particle_grad import FITTABLE, PatchSetup
+from ._particle_rates import particle_rates
 
 
 def _num(v):
@@ -38,7 +37,7 @@ def _num(v):
     return v if np.isfinite(v) else None
 
 
-__all__ = ["ParticleFitResult", "fit_particle", "particle_rates"]
+__all__ = ["ParticleFitResult", "fit_particle"]
 
 
 class ParticleFitResult(NamedTuple):
@@ -88,6 +87,12 @@ class ParticleFitResult(NamedTuple):
             (a local minimum, or a model that does not describe the data); NaN for dof 0.
         fisher_noise: (P, P) the part of Σ ĝĝᵀ/(σ² + s²) that is the gradient estimator's
             own noise, E[Σ Cov(ĝ)/(σ² + s²)].
+        jacobian: (M, P) ĝ, the Jacobian of the rates in log θ behind the errors: the
+            mean gradient over ``jacobian_seeds`` at the reported point.
+        jacobian_seeds: its ensemble (``seeds`` first, then the further seeds).
+        jacobian_grads: (M, len(jacobian_seeds), P) its per-seed gradient terms (its
+            own leave-one-out baseline, so the first ``len(seeds)`` columns differ from
+            ``seed_grads`` when the ensemble is larger).
     """
 
     names: tuple
@@ -119,13 +124,17 @@ class ParticleFitResult(NamedTuple):
     dof: int = 0
     chi2_pvalue: float = float("nan")
     fisher_noise: np.ndarray | None = None
+    jacobian: np.ndarray | None = None
+    jacobian_seeds: tuple = ()
+    jacobian_grads: np.ndarray | None = None
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
         lines = [
             f"particle-route fit ({len(self.seeds)} seeds per condition, "
             f"{len(self.loss_history)} {'Levenberg-Marquardt' if self.method == 'lm' else 'Adam'} "
-            f"evaluations, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}",
+            f"evaluations, errors from a {len(self.jacobian_seeds) or len(self.seeds)}-seed "
+            f"Jacobian, {self.wall_s:.0f} s): chi2 = {self.chi2:.3g}",
             f"  {self.message}",
         ]
         for k in self.names:
@@ -173,100 +182,11 @@ class ParticleFitResult(NamedTuple):
             "chi2_pvalue": _num(self.chi2_pvalue),
             "seed_rates": None if self.seed_rates is None else self.seed_rates.tolist(),
             "seed_grads": None if self.seed_grads is None else self.seed_grads.tolist(),
+            "jacobian": None if self.jacobian is None else self.jacobian.tolist(),
+            "jacobian_seeds": list(self.jacobian_seeds),
             "wall_s": self.wall_s,
             "conditions": list(self.conditions),
         }
-
-
-def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
-    """Per-condition parameters, base and setup; and which fitted names it overrides."""
-    th = dict(theta)
-    base = fixed
-    absolute = set()
-    window = list(setup.window_h)
-    for key, v in ov.items():
-        if key.endswith(_FACTOR):
-            name = key[: -len(_FACTOR)]
-            if name in th:
-                th[name] = th[name] * v
-            else:
-                base = base._replace(**{name: getattr(base, name) * v})
-        elif key in th:
-            th[key] = v
-            absolute.add(key)
-        elif key in Params._fields:
-            base = base._replace(**{key: v})
-        elif key == "t0_h":
-            window[0] = v
-        elif key == "t1_h":
-            window[1] = v
-        elif key == "width_um":
-            setup = setup.with_patch(v / 10.0)
-        else:  # pragma: no cover - the data readers validate keys
-            raise FitError(f"override {key!r} does not enter the particle route")
-    if not (0 <= window[0] < window[1] <= setup.hours):
-        raise FitError(
-            f"rate window t0_h={window[0]}, t1_h={window[1]} must satisfy 0 <= t0_h < t1_h <= "
-            f"{setup.hours} h (PatchSetup.hours); lengthen the simulation or the window"
-        )
-    return th, base, setup._replace(window_h=tuple(window)), absolute
-
-
-def particle_rates(
-    theta: dict,
-    data,
-    *,
-    fixed: Params = Params(),
-    setup=PatchSetup(),
-    seeds,
-    executor=None,
-    per_seed: bool = False,
-):
-    """Model rates and gradient estimates for every condition of ``data``.
-
-    ``executor``: where the seeds run (see :func:`jaxnodule.rates_and_gradients`).
-
-    Returns:
-        (rates (M,), rate_se (M,), grads (M, P) with respect to log θ of the fitted names);
-        with ``per_seed=True`` also the per-seed rates (M, S) and per-seed gradient terms
-        (M, S, P) whose means over the S seeds are ``rates`` and ``grads`` (the seeds are
-        common to every condition, so column s of each is one simulation seed).
-    """
-    names = tuple(theta)
-    # conditions that differ only in their rate window share one simulation per seed
-    groups: dict = {}
-    for c, ov in enumerate(data.overrides):
-        th, base, st, absolute = _condition(theta, fixed, dict(ov), setup)
-        key = (
-            tuple(float(th[k]) for k in names),
-            tuple(float(np.asarray(v)) for v in base),
-            st._replace(window_h=None),
-        )
-        groups.setdefault(key, []).append((c, th, base, st, absolute))
-    m = len(data.overrides)
-    rates, ses, grads = np.zeros(m), np.zeros(m), np.zeros((m, len(names)))
-    n_s = len(list(seeds))
-    rates_s, grads_s = np.zeros((m, n_s)), np.zeros((m, n_s, len(names)))
-    for members in groups.values():
-        _, th, base, st, _ = members[0]
-        ests = rates_and_gradients(
-            {k: th[k] for k in names},
-            seeds,
-            st,
-            base,
-            [mb[3].window_h for mb in members],
-            executor=executor,
-        )
-        for (c, _, _, _, absolute), est in zip(members, ests, strict=True):
-            rates[c] = est.rate
-            ses[c] = est.rate_se
-            keep = np.asarray([k not in absolute for k in names], float)
-            grads[c] = est.grad * keep
-            rates_s[c] = est.rates
-            grads_s[c] = est.per_seed * keep
-    if per_seed:
-        return rates, ses, grads, rates_s, grads_s
-    return rates, ses, grads
 
 
 def _halton(k: int, base: int) -> float:
@@ -299,6 +219,8 @@ def fit_particle(
     explore_steps: int = 6,
     executor=None,
     n_bootstrap: int = 2000,
+    jacobian_seeds: int | None = None,
+    jacobian_seed: int | None = None,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -342,6 +264,15 @@ def fit_particle(
             per seed and condition group). The fit is the same either way.
         n_bootstrap: replicates of the seed-set bootstrap at the reported point
             (``ci95_bootstrap``; no new simulations); 0 switches it off.
+        jacobian_seeds: size of the ensemble whose mean gradient is the Jacobian behind
+            the errors (Fisher, bootstrap, convergence test), evaluated at the reported
+            point: its seeds plus ``jacobian_seeds − len(seeds)`` further ones (default
+            4·n_seeds; ``n_seeds``: the fit's own Jacobian, no extra runs). The
+            fit's own 8-seed Jacobian overstates the information along the sloppy
+            combination (its noise adds to ĝĝᵀ), and its intervals covered 0.70–0.75;
+            measured in docs/fitting.md, "Uncertainties".
+        jacobian_seed: first of the further seeds (default: one past the last seed the
+            fit used).
     """
     if executor is not None and getattr(executor, "client", True) is None:
         # a DaskExecutor not yet connected: connect for the whole fit, then close
@@ -378,6 +309,14 @@ def fit_particle(
         raise FitError(f"n_bootstrap={n_bootstrap} must be >= 0 (0: no bootstrap)")
     if not max_step > 0:
         raise FitError(f"max_step={max_step} must be > 0 (log units)")
+    n_final = 2 * n_seeds if resample else n_seeds  # seeds of the reported evaluation
+    n_jac = 4 * n_seeds if jacobian_seeds is None else int(jacobian_seeds)
+    if n_jac < n_final:
+        raise FitError(
+            f"jacobian_seeds={jacobian_seeds} must be >= {n_final}, the seeds of the "
+            f"reported evaluation (n_seeds{' × 2 with resample=True' if resample else ''}); "
+            "use n_seeds for the fit's own Jacobian"
+        )
     base = Params()._replace(**(fixed or {}))
     start = {k: float((init or {}).get(k, getattr(Params(), k))) for k in names}
     for k, v in start.items():
@@ -506,72 +445,26 @@ def fit_particle(
             pred, pred_se, g, r_s, g_s = evals[best]
     path = np.asarray(path)
     values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-    eff = np.sqrt(err**2 + pred_se**2)  # data error and the model's Monte-Carlo error
-    # The Fisher information of the estimated gradients, Σ ĝĝᵀ/(σ² + s²). Each ĝ is a mean
-    # over the seeds and E[ĝĝᵀ] = ggᵀ + Cov ĝ, so it overstates the information by the
-    # gradients' own noise (jacobian_noise), most along the weakest combination. Measured
-    # over 20 synthetic data sets (docs/fitting.md, "Uncertainties"): 95 % coverage 0.75
-    # and 0.70 for F* and α, and subtracting the noise turned the smallest eigenvalue
-    # negative in 6 of the 20 fits (8 seeds): the noise estimate is as noisy as the
-    # information it corrects. So the errors stay Fisher's, and the message says when the
-    # noise's share of a direction's information is large.
-    noise = jacobian_noise(eff, g_s)
-    fisher = (g / eff[:, None] ** 2).T @ g
-    # inf variance along directions the data do not identify (as the continuum route)
-    cov, se_log, _, _ = _laplace(names, fisher)
-    w, v = np.linalg.eigh(fisher)
-    good = w > max(float(np.abs(w).max()), 1e-300) * 1e-10
-    with np.errstate(divide="ignore", invalid="ignore"):
-        share = np.where(good, np.einsum("pk,pq,qk->k", v, noise, v) / w, np.nan)
-    # converged when a Gauss-Newton step from the reported point would lower χ² by less
-    # than 1 (the step stays inside the 1-σ region of the identified directions)
-    grad = (g / eff[:, None]).T @ ((pred - y) / eff)
-    drop = float(np.sum((v[:, good].T @ grad) ** 2 / w[good]))
-    converged = bool(np.isfinite(drop) and drop < 1.0 and good.any())
-    ci95 = {
-        k: (values[k] * np.exp(-1.96 * se_log[i]), values[k] * np.exp(1.96 * se_log[i]))
-        for i, k in enumerate(names)
-    }
-    ci_boot, se_boot, n_ok = bootstrap_intervals(
-        names, z_fit, se_log, err, r_s, g_s, n_boot=n_bootstrap, seed=seed, identified=v[:, good]
+    # The Jacobian behind the errors, from a larger ensemble at the reported point: one
+    # joint evaluation of the fit's seeds and the further ones (joint, so that every
+    # seed's score term has the whole ensemble's leave-one-out baseline). The prediction,
+    # χ² and s stay the fit's own seeds' (θ̂ follows their noise); only the slope, an
+    # expectation, is better estimated by more seeds.
+    first = max(seeds) + 1 if jacobian_seed is None else int(jacobian_seed)
+    jac_seeds = tuple(seeds) + tuple(range(first, first + n_jac - len(seeds)))
+    g_j = g_s
+    if len(jac_seeds) > len(seeds):
+        g_j = particle_rates(
+            values, data, fixed=base, setup=setup, seeds=jac_seeds, executor=executor, per_seed=True
+        )[4]
+    errors = particle_fit_errors(
+        names, z_fit, y, err, pred, pred_se, r_s, g_s, g_j, n_bootstrap=n_bootstrap, seed=seed
     )
-    message = (
-        f"converged: a Gauss-Newton step would lower chi2 by {drop:.3g} < 1"
-        if converged
-        else f"not converged: a Gauss-Newton step would still lower chi2 by {drop:.3g} "
-        f"(>= 1); raise steps"
-    )
-    # goodness of fit: "converged" is local, and a fit can settle in a wrong valley of
-    # the sloppy direction (measured in docs/fitting.md: χ² = 44.6 for 5 dof, F* +46 %)
-    chi2 = float(np.sum(((pred - y) / eff) ** 2))
-    dof = len(y) - int(good.sum())
-    from scipy.stats import chi2 as _chi2_dist
-
-    p_value = float(_chi2_dist.sf(chi2, dof)) if dof > 0 else float("nan")
-    if np.any(share > 0.5):
-        k = int(np.nanargmax(share))
-        comb = " ".join(f"{c:+.2f}·log {n}" for c, n in zip(v[:, k], names, strict=True))
-        message += (
-            f"; the gradient estimator's noise is {share[k]:.0%} of the information along "
-            f"{comb}: its errors there may be too small (docs/fitting.md); raise n_seeds"
-        )
-    if p_value < 1e-3:
-        message += (
-            f"; but chi2 = {chi2:.3g} for {dof} dof (p = {p_value:.2g}): the model does not "
-            "fit these data here, possibly a local minimum; try n_starts > 1"
-        )
     return ParticleFitResult(
         names=names,
         values=values,
-        stderr_log=dict(zip(names, se_log.tolist(), strict=True)),
-        stderr={k: values[k] * se_log[i] for i, k in enumerate(names)},
-        cov_log=cov,
-        fisher_eigvals=w,
-        fisher_eigvecs=v,
         predictions=pred,
         prediction_se=pred_se,
-        residuals=(pred - y) / eff,
-        chi2=chi2,
         loss_history=history,
         path=np.exp(path),
         seeds=seeds,
@@ -579,15 +472,9 @@ def fit_particle(
         route="particle",
         conditions=tuple(data.condition),
         method=method,
-        converged=converged,
-        message=message,
-        ci95=ci95,
-        ci95_bootstrap=ci_boot,
-        stderr_log_bootstrap=se_boot,
-        n_bootstrap=n_ok,
         seed_rates=r_s,
         seed_grads=g_s,
-        dof=dof,
-        chi2_pvalue=p_value,
-        fisher_noise=noise,
+        jacobian_seeds=jac_seeds,
+        jacobian_grads=g_j,
+        **errors,
     )

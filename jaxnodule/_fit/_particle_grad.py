@@ -89,6 +89,8 @@ class PatchSetup(NamedTuple):
             over 64 paired seeds; τ = 0.25 is worse, up to +20 %), more than their
             Fisher errors: ``benchmarks/particle_leap_bias.py``, ``docs/fitting.md``.
         mechanisms: switches (default: everything on except the fixed boundary band).
+        dt_cap: largest step between equilibria, time units (``SimConfig.dt_cap``; a
+            step cut by it has no event); ``None``: no cap, the paper's scheme.
     """
 
     n: int = 36
@@ -98,12 +100,17 @@ class PatchSetup(NamedTuple):
     window_h: tuple[float, float] = (0.5, 2.0)
     leap_tau: float = 0.0
     mechanisms: Mechanisms = Mechanisms(fixed_boundary=False)
+    dt_cap: float | None = None
 
     def config(self) -> SimConfig:
         # a patch can compact far beyond the layer's density (measured: at F* = 7.9 F0 and
         # C = 0.62 the default 4 soft-core pairs per cell overflowed), so 8 pair slots
         return SimConfig(
-            box=self.box, mechanisms=self.mechanisms, leap_tau=self.leap_tau, pair_capacity=8
+            box=self.box,
+            mechanisms=self.mechanisms,
+            leap_tau=self.leap_tau,
+            pair_capacity=8,
+            dt_cap=self.dt_cap,
         )
 
     def n_frames(self) -> int:
