@@ -11,7 +11,6 @@ reevaluate saved fits through the same code (``benchmarks/particle_fit_coverage.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import chi2 as _chi2_dist
 
 from ._bootstrap import bootstrap_intervals, jacobian_noise
 from ._result import _laplace
@@ -97,6 +96,8 @@ def particle_fit_errors(
     # the sloppy direction (measured in docs/fitting.md: χ² = 44.6 for 5 dof, F* +46 %)
     chi2 = float(np.sum(((pred - y) / eff) ** 2))
     dof = len(y) - int(good.sum())
+    from scipy.stats import chi2 as _chi2_dist  # scipy comes with the fit extras, not core
+
     p_value = float(_chi2_dist.sf(chi2, dof)) if dof > 0 else float("nan")
     if np.any(share > 0.5):
         k = int(np.nanargmax(share))
