@@ -11,17 +11,20 @@ data set and from the other fits) starts a factor ``--far`` from the truth in ev
 parameter. Per data set and parameter it records whether each 95 % interval covers the
 truth:
 
-* Fisher: exp(log θ̂ ± 1.96 s.e.), errors σ² + s²;
+* sandwich (the reported ``ci95``): exp(log θ̂ ± 1.96 s.e.), the weighted least
+  squares' covariance with the model rates' shared-seed Monte-Carlo covariance;
+* Fisher (``ci95_fisher``): the same with independent errors σ² + s²;
 * seed bootstrap, the fit's Jacobian (the default of ``fit_particle``);
-* seed bootstrap, resampled Jacobian (``resample_jacobian=True``).
+* seed bootstrap, resampled Jacobian (``resample_jacobian=True``, the fit's 8 seeds).
 
-The errors use the Jacobian of ``--jacobian-seeds`` seeds at the reported point (the
-fit's own seeds and further ones from ``--jacobian-seed``, disjoint from every fit's and
-data set's; ``fit_particle``'s ``jacobian_seeds``, default 4 × 8 = 32). ``--reevaluate``
-recomputes the intervals of fits saved by an earlier run (run with ``--jacobian-seeds 8``)
-with a larger Jacobian ensemble: it runs the Jacobian ensemble at each saved fit and
-calls the fit's own error code (``particle_fit_errors``), so its rows equal what a fresh
-run with that ``--jacobian-seeds`` gives (the fits themselves are deterministic).
+The fit ends as ``fit_particle`` does (``finish_fit``): a joint ensemble of
+``--jacobian-seeds`` seeds at the best LM point (the fit's own seeds and further ones from
+``--jacobian-seed``, disjoint from every fit's and data set's; default 4 × 8 = 32) gives
+the Jacobian and the model's covariance, then one Gauss–Newton step, kept if it lowers χ²
+on the fit's seeds (``--no-polish``: none). ``--reevaluate`` runs only that last stage
+on the fits saved by an earlier run (one with ``--jacobian-seeds 8 --no-polish``, the fit
+of 2026-12-24), so its rows equal what a fresh run gives (the LM iterations are
+deterministic, and reproduced to the printed digits when rerun).
 
 Printed: coverage with Wilson 95 % intervals, the mean of log(θ̂/θ) with its standard
 error (the systematic bias), χ² against its 5 degrees of freedom. The JSON is written after
@@ -31,14 +34,15 @@ Run:  python benchmarks/particle_fit_coverage.py --sets 20 \
           --out docs/results/particle_fit_coverage.json
       (in two processes: --sets 10 --first-set 0 --out A.json and --sets 10 --first-set 10
       --out B.json, then --merge A.json B.json)
-      python benchmarks/particle_fit_coverage.py --reevaluate OLD_A.json \
-          --jacobian-seeds 32 --out A32.json
+      python benchmarks/particle_fit_coverage.py --leap-tau 0 --dt-cap none \
+          --reevaluate OLD_A.json OLD_B.json --out NEW.json
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -50,9 +54,10 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from jaxnodule.internal import (  # noqa: E402
+    Params,
     PatchSetup,
+    finish_fit,
     fit_particle,
-    particle_fit_errors,
     particle_rates,
     percentile_interval,
     rate_data,
@@ -118,17 +123,27 @@ def covers(ci, truth) -> bool:
     return bool(ci[0] <= truth <= ci[1])
 
 
+LABELS = {
+    "sandwich": "sandwich (reported)",
+    "fisher": "Fisher",
+    "boot": "bootstrap (fit's J)",
+    "boot_rj": "bootstrap (resampled J)",
+}
+
+
 def summarise(rows: list[dict]) -> str:
     n = len(rows)
+    keys = [k for k in LABELS if k in rows[0]["covers"]]
     out = [f"{n} data sets"]
     out.append(
-        "| parameter | Fisher | bootstrap (fit's J) | bootstrap (resampled J) "
-        "| mean log(θ̂/θ) ± s.e. | sd log θ̂ | mean Fisher s.e. |"
+        "| parameter | "
+        + " | ".join(LABELS[k] for k in keys)
+        + " | mean log(θ̂/θ) ± s.e. | sd log θ̂ | mean reported s.e. |"
     )
-    out.append("|---|---|---|---|---|---|---|")
+    out.append("|---" * (len(keys) + 4) + "|")
     for k in TRUE:
         cells = []
-        for key in ("fisher", "boot", "boot_rj"):
+        for key in keys:
             c = sum(r["covers"][key][k] for r in rows)
             lo, hi = wilson(c, n)
             cells.append(f"{c}/{n} = {c / n:.2f} [{lo:.2f}, {hi:.2f}]")
@@ -139,16 +154,18 @@ def summarise(rows: list[dict]) -> str:
             f"| {k} | {' | '.join(cells)} | {lr.mean():+.4f} ± {sd / np.sqrt(n):.4f} "
             f"| {sd:.4f} | {se.mean():.4f} |"
         )
-    joint = {
-        key: sum(all(r["covers"][key].values()) for r in rows)
-        for key in ("fisher", "boot", "boot_rj")
-    }
+    joint = {key: sum(all(r["covers"][key].values()) for r in rows) for key in keys}
     out.append("all three covered: " + ", ".join(f"{k} {v}/{n}" for k, v in joint.items()))
     chi2 = np.array([r["chi2"] for r in rows])
     out.append(
         f"chi2 at the fit: mean {chi2.mean():.2f} "
         f"± {chi2.std(ddof=1) / np.sqrt(n) if n > 1 else 0:.2f} "
         f"(8 rates − 3 parameters = 5 dof); converged {sum(r['converged'] for r in rows)}/{n}"
+        + (
+            f"; final Gauss-Newton step kept in {sum(r['polished'] for r in rows)}/{n}"
+            if "polished" in rows[0]
+            else ""
+        )
     )
     return "\n".join(out)
 
@@ -168,6 +185,7 @@ def main() -> None:
     ap.add_argument("--first-set", type=int, default=0, help="index of the first data set")
     ap.add_argument("--jacobian-seeds", type=int, default=32, help="fit_particle's")
     ap.add_argument("--jacobian-seed", type=int, default=500_000)
+    ap.add_argument("--no-polish", action="store_true", help="no final Gauss-Newton step")
     ap.add_argument(
         "--reevaluate",
         nargs="+",
@@ -178,13 +196,22 @@ def main() -> None:
     ap.add_argument(
         "--merge", nargs="+", default=None, help="print the summary of these JSON files' rows"
     )
+    ap.add_argument(
+        "--dt-cap",
+        type=lambda v: math.inf if v.lower() == "none" else float(v),
+        default=None,
+        help="PatchSetup.dt_cap (default: its default, 0.025 in exact mode; 'none': no cap, "
+        "as every particle-route result before 2026-12-24 (late))",
+    )
     args = ap.parse_args()
     if args.merge:
         rows = [r for f in args.merge for r in json.load(open(f))["rows"]]
         assert len({r["set"] for r in rows}) == len(rows), "a data set appears twice"
         print(summarise(rows))
         return
-    setup = PatchSetup() if args.leap_tau is None else PatchSetup(leap_tau=args.leap_tau)
+    setup = PatchSetup(dt_cap=args.dt_cap)
+    if args.leap_tau is not None:
+        setup = setup._replace(leap_tau=args.leap_tau)
     if args.reevaluate:
         reevaluate(args, setup)
         return
@@ -212,6 +239,7 @@ def main() -> None:
             n_bootstrap=args.boot,
             jacobian_seeds=args.jacobian_seeds,
             jacobian_seed=jacobian_first_seed(k, args),
+            polish=not args.no_polish,
         )
         z = np.log([res.values[n] for n in res.names])
         good = res.fisher_eigvals > res.fisher_eigvals.max() * 1e-10
@@ -236,10 +264,14 @@ def main() -> None:
             "ci95_bootstrap": {n: list(v) for n, v in res.ci95_bootstrap.items()},
             "ci95_bootstrap_rj": {n: list(v) for n, v in ci_rj.items()},
             "covers": {
-                "fisher": {n: covers(res.ci95[n], TRUE[n]) for n in res.names},
+                "sandwich": {n: covers(res.ci95[n], TRUE[n]) for n in res.names},
+                "fisher": {n: covers(res.ci95_fisher[n], TRUE[n]) for n in res.names},
                 "boot": {n: covers(res.ci95_bootstrap[n], TRUE[n]) for n in res.names},
                 "boot_rj": {n: covers(ci_rj[n], TRUE[n]) for n in res.names},
             },
+            "polished": res.polished,
+            "stderr_log_fisher": res.stderr_log_fisher,
+            "jacobian_rates": res.jacobian_rates.tolist(),
             "chi2": res.chi2,
             "converged": res.converged,
             "n_evals": len(res.loss_history),
@@ -257,10 +289,10 @@ def main() -> None:
         rows.append(row)
         vals = ", ".join(f"{n}={v:.4g}" for n, v in res.values.items())
         print(
-            f"set {k}: {vals}  chi2={res.chi2:.2f}  covers F/B/Bj "
+            f"set {k}: {vals}  chi2={res.chi2:.2f}  covers S/F/B/Bj "
             + " ".join(
                 "".join("1" if row["covers"][key][n] else "0" for n in res.names)
-                for key in ("fisher", "boot", "boot_rj")
+                for key in ("sandwich", "fisher", "boot", "boot_rj")
             )
             + f"  {row['wall_s']:.0f} s",
             flush=True,
@@ -292,56 +324,58 @@ def reevaluate(args, setup: PatchSetup) -> None:
         rs, gs = np.asarray(r["seed_rates"]), np.asarray(r["seed_grads"])
         n_fit = rs.shape[1]
         assert n_fit == args.seeds, f"set {k} was fitted with {n_fit} seeds, not --seeds"
-        first = jacobian_first_seed(k, args)
-        extra = range(first, first + args.jacobian_seeds - n_fit)
-        fit_seeds = range(args.fit_seed + k * n_fit, args.fit_seed + (k + 1) * n_fit)
-        jac_seeds = [*fit_seeds, *extra]
-        gj = gs
-        if len(extra):  # one joint ensemble, as fit_particle evaluates it
-            gj = particle_rates(r["values"], data, setup=setup, seeds=jac_seeds, per_seed=True)[4]
+        fit_seeds = tuple(range(args.fit_seed + k * n_fit, args.fit_seed + (k + 1) * n_fit))
         pred, pred_se = rs.mean(1), rs.std(1, ddof=1) / np.sqrt(n_fit)
-        z = np.log([r["values"][n] for n in names])
-        e = particle_fit_errors(
+        e = finish_fit(
+            data,
             names,
-            z,
-            data.rate,
-            data.error,
-            pred,
-            pred_se,
-            rs,
-            gs,
-            gj,
+            np.log([r["values"][n] for n in names]),
+            (pred, pred_se, rs, gs),
+            fit_seeds,
+            fixed=Params(),
+            setup=setup,
+            jacobian_seeds=args.jacobian_seeds,
+            jacobian_seed=jacobian_first_seed(k, args),
+            polish=not args.no_polish,
             n_bootstrap=args.boot,
             seed=args.fit_seed + k * args.seeds,
         )
         row = {
-            **{key: r[key] for key in ("set", "values", "data_rate", "data_error")},
+            "set": k,
+            "values": e["values"],
+            "values_lm": r["values"],
+            "data_rate": r["data_rate"],
+            "data_error": r["data_error"],
+            "polished": e["polished"],
             "stderr_log": e["stderr_log"],
+            "stderr_log_fisher": e["stderr_log_fisher"],
             "stderr_log_bootstrap": e["stderr_log_bootstrap"],
             "ci95": {n: list(v) for n, v in e["ci95"].items()},
+            "ci95_fisher": {n: list(v) for n, v in e["ci95_fisher"].items()},
             "ci95_bootstrap": {n: list(v) for n, v in e["ci95_bootstrap"].items()},
             "covers": {
-                "fisher": {n: covers(e["ci95"][n], TRUE[n]) for n in names},
+                "sandwich": {n: covers(e["ci95"][n], TRUE[n]) for n in names},
+                "fisher": {n: covers(e["ci95_fisher"][n], TRUE[n]) for n in names},
                 "boot": {n: covers(e["ci95_bootstrap"][n], TRUE[n]) for n in names},
-                "boot_rj": r["covers"]["boot_rj"],  # the fit's own 8 seeds, as saved
             },
             "chi2": e["chi2"],
             "converged": e["converged"],
             "message": e["message"],
-            "seed_rates": r["seed_rates"],
-            "seed_grads": r["seed_grads"],
-            "jacobian_seeds": jac_seeds,
-            "jacobian_grads": gj.tolist(),
+            "seed_rates": e["seed_rates"].tolist(),
+            "seed_grads": e["seed_grads"].tolist(),
+            "jacobian_seeds": list(e["jacobian_seeds"]),
+            "jacobian_grads": e["jacobian_grads"].tolist(),
+            "jacobian_rates": e["jacobian_rates"].tolist(),
             "wall_s": time.perf_counter() - t0,
         }
         rows.append(row)
         print(
-            f"set {k}: Fisher s.e. "
+            f"set {k}: log s.e. Fisher(8 seeds) -> sandwich "
             + " ".join(f"{r['stderr_log'][n]:.4f}->{e['stderr_log'][n]:.4f}" for n in names)
-            + "  covers F/B "
+            + f"  {'polished' if e['polished'] else 'not polished'}  covers S/F/B "
             + " ".join(
                 "".join("1" if row["covers"][key][n] else "0" for n in names)
-                for key in ("fisher", "boot")
+                for key in ("sandwich", "fisher", "boot")
             )
             + f"  {row['wall_s']:.0f} s",
             flush=True,

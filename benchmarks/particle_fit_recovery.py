@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -73,8 +74,15 @@ def main() -> None:
         help="0 (exact mode, PatchSetup's default); the recovery tables of 2026-12-13/14 in "
         "docs/fitting.md used 0.5, the default then",
     )
+    ap.add_argument(
+        "--dt-cap",
+        type=lambda v: math.inf if v.lower() == "none" else float(v),
+        default=None,
+        help="PatchSetup.dt_cap (default: its default, 0.025 in exact mode; 'none': no cap, "
+        "as every particle-route result before 2026-12-24 (late))",
+    )
     args = ap.parse_args()
-    setup = PatchSetup(leap_tau=args.leap_tau)
+    setup = PatchSetup(leap_tau=args.leap_tau, dt_cap=args.dt_cap)
     t0 = time.perf_counter()
     windows = [tuple(float(x) for x in w.split(",")) for w in args.windows]
     names, overrides = [], []

@@ -16,7 +16,7 @@ Work is saved after every block of seeds (``--out``), and a rerun resumes from t
 
 Run:  python benchmarks/particle_gradient_reference.py --seeds 512 \
           --out docs/results/particle_gradient_reference.json
-      (exact mode: --leap-tau 0 --seeds 384 --first-seed 30000
+      (exact mode: --leap-tau 0 --dt-cap none --seeds 384 --first-seed 30000
           --out docs/results/particle_gradient_reference_exact.json)
 """
 
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -68,8 +69,15 @@ def main() -> None:
         help="leap window (0: exact mode, one event per step)",
     )
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument(
+        "--dt-cap",
+        type=lambda v: math.inf if v.lower() == "none" else float(v),
+        default=None,
+        help="PatchSetup.dt_cap (default: its default, 0.025 in exact mode; 'none': no cap, "
+        "as every particle-route result before 2026-12-24 (late))",
+    )
     args = ap.parse_args()
-    setup = SETUP._replace(leap_tau=args.leap_tau)
+    setup = SETUP._replace(leap_tau=args.leap_tau, dt_cap=args.dt_cap)
     d_h = np.zeros((0, 3))
     d_2h = np.zeros((0, 3))
     if args.out is not None and args.out.exists():

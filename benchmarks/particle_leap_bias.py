@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
 
@@ -42,13 +43,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=64)
     ap.add_argument("--first-seed", type=int, default=700_000)
-    ap.add_argument("--tau", type=float, nargs="+", default=[0.5])
+    ap.add_argument("--tau", type=float, nargs="*", default=[0.5])
     ap.add_argument(
         "--dt-cap",
         type=float,
         nargs="*",
         default=[],
-        help="also exact mode with these step caps (SimConfig.dt_cap), against exact mode",
+        help="also exact mode with these step caps (PatchSetup.dt_cap), against exact mode "
+        "with no cap",
     )
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
@@ -60,8 +62,9 @@ def main() -> None:
     proto = rate_data(names, [1.0] * len(names), [1.0] * len(names), overrides)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     runs = {}
-    # a mode is (leap τ, dt cap); the reference is exact mode with no cap
-    modes = [(0.0, None), *((t, None) for t in args.tau), *((0.0, c) for c in args.dt_cap)]
+    # a mode is (leap τ, dt cap); the reference is exact mode with no cap (the paper's
+    # literal scheme; math.inf), the leap modes have none (their window is the step)
+    modes = [(0.0, math.inf), *((t, None) for t in args.tau), *((0.0, c) for c in args.dt_cap)]
     for tau, cap in modes:
         t0 = time.perf_counter()
         setup = PatchSetup()._replace(leap_tau=tau, dt_cap=cap)
@@ -72,7 +75,7 @@ def main() -> None:
             flush=True,
         )
     n = args.seeds
-    ex_r, ex_g, _ = runs[0.0, None]
+    ex_r, ex_g, _ = runs[0.0, math.inf]
     out = {"true": TRUE, "seeds": [seeds.start, seeds.stop], "conditions": names, "modes": {}}
     for tau, cap in modes[1:]:
         r, g, wall = runs[tau, cap]
@@ -124,7 +127,7 @@ def main() -> None:
         out["modes"][str(tau) if tau else f"dt_cap={cap:g}"] = {
             "rows": rows,
             "wall_s": wall,
-            "wall_exact_s": runs[0.0, None][2],
+            "wall_exact_s": runs[0.0, math.inf][2],
             "mean_relative_difference": [
                 float(per_seed.mean()),
                 float(per_seed.std(ddof=1) / np.sqrt(n)),

@@ -12,6 +12,7 @@ Run:  python benchmarks/particle_rate_scan.py [--seeds 8]
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import jax
@@ -29,8 +30,15 @@ def main(argv=None) -> None:
     ap.add_argument(
         "--leap-tau", type=float, default=0.5, help="the tables in docs/fitting.md used 0.5"
     )
+    ap.add_argument(
+        "--dt-cap",
+        type=lambda v: math.inf if v.lower() == "none" else float(v),
+        default=None,
+        help="PatchSetup.dt_cap (default: its default, 0.025 in exact mode; 'none': no cap, "
+        "as every particle-route result before 2026-12-24 (late))",
+    )
     args = ap.parse_args(argv)
-    setup = PatchSetup(leap_tau=args.leap_tau)
+    setup = PatchSetup(leap_tau=args.leap_tau, dt_cap=args.dt_cap)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     windows = [(0.5, 2.0), (0.0, 0.5), (0.5, 1.0), (1.0, 2.0)]
     print("| F* | α | C | rate 0.5–2 h | d/dlog(F*, α, C) | 0–0.5 h | 0.5–1 h | 1–2 h | s |")

@@ -113,6 +113,7 @@ from ._errors import SceneError as SceneError
 from ._errors import SimulationError as SimulationError
 from ._errors import geometry_result as geometry_result
 from ._fit import MODEL_NAMES as MODEL_NAMES
+from ._fit import PATCH_DT_CAP as PATCH_DT_CAP
 from ._fit import ContinuumSetup as ContinuumSetup
 from ._fit import PatchSetup as PatchSetup
 from ._fit import _cond_table as _cond_table
@@ -123,6 +124,7 @@ from ._fit import _table_arrays as _table_arrays
 from ._fit import concat_rate_data as concat_rate_data
 from ._fit import continuum_rate as continuum_rate
 from ._fit import continuum_rates as continuum_rates
+from ._fit import finish_fit as finish_fit
 from ._fit import finite_difference_gradient as finite_difference_gradient
 from ._fit import fit as fit
 from ._fit import fit_kymograph as fit_kymograph

@@ -143,3 +143,58 @@ def test_jacobian_noise_removes_the_estimators_bias_from_the_fisher_matrix():
     assert np.all(np.diag(excess) > 10 * se.diagonal())  # the bias is resolved here
     with pytest.raises(ValueError, match=">= 2 seeds"):
         jacobian_noise(eff, np.zeros((M, 1, P)))
+
+
+def test_reported_errors_are_the_sandwich_and_match_the_spread_of_repeated_fits():
+    """particle_fit_errors' covariance against the scatter of the estimator it describes.
+
+    A linear model R(θ) = MU + Jθ with the per-seed noise of RATES' law (conditions
+    correlated through the seed, as the particle route's conditions share their seeds).
+    Each of 4000 replicate "fits" draws 8 fit seeds and data y = MU + σε, and θ̂ is the
+    weighted least-squares minimum with W = 1/(σ² + s²), s the 8 seeds' standard error:
+    exactly the sample objective fit_particle minimises. The reported errors, with the
+    model covariance from a 32-seed ensemble (the fit's 8 and 24 more), must match the
+    empirical sd of θ̂; the Fisher errors, which treat the conditions as independent,
+    must not (mutants: Σ diagonal, Σ without its 1/S, Σ from the data errors alone).
+    """
+    from jaxnodule.internal import particle_fit_errors
+
+    rng = np.random.default_rng(7)
+    b, s_fit, s_jac = 4000, 8, 32
+    names = ("a", "b")
+    thetas, se_rep, se_fis = [], [], []
+    g_j = np.broadcast_to(J[:, None, :], (M, s_jac, P))
+    for _ in range(b):
+        xi = rng.standard_normal((s_jac, 2))
+        r_j = MU[:, None] + L @ xi.T + TAU[:, None] * rng.standard_normal((M, s_jac))
+        r_s = r_j[:, :s_fit]
+        y = MU + SIGMA * rng.standard_normal(M)
+        pred0, se = r_s.mean(1), r_s.std(1, ddof=1) / np.sqrt(s_fit)
+        w = 1.0 / (SIGMA**2 + se**2)
+        theta = -np.linalg.solve((J.T * w) @ J, (J.T * w) @ (pred0 - y))
+        shift = (J @ theta)[:, None]  # the linear model's rates at θ̂
+        e = particle_fit_errors(
+            names,
+            theta,
+            y,
+            SIGMA,
+            pred0 + shift[:, 0],
+            se,
+            r_s + shift,
+            g_j[:, :s_fit],
+            g_j,
+            r_j=r_j + shift,
+            n_bootstrap=0,
+        )
+        # θ̂ is the minimum: the Gauss-Newton step from it is zero
+        assert e["converged"] and "drop" not in e["message"]
+        thetas.append(theta)
+        se_rep.append([e["stderr_log"][k] for k in names])
+        se_fis.append([e["stderr_log_fisher"][k] for k in names])
+    sd = np.std(thetas, axis=0, ddof=1)
+    rep = np.sqrt(np.mean(np.square(se_rep), axis=0))
+    fis = np.sqrt(np.mean(np.square(se_fis), axis=0))
+    # the sd of a sample sd over 4000 replicates is 1.1 %; the weights' own noise is a
+    # second-order effect on the sandwich
+    np.testing.assert_allclose(rep, sd, rtol=0.05)
+    assert np.max(np.abs(fis / sd - 1)) > 0.15, (fis, sd)

@@ -483,7 +483,9 @@ def test_cli_route_options_are_checked_and_the_particle_run_covers_every_window(
     data = F.read_rates_csv(p)
 
     def args(**kw):
-        base = dict(window=None, hours=None, leap_tau=None, patch_cells=None, patch_size=None)
+        base = dict(
+            window=None, hours=None, leap_tau=None, dt_cap=None, patch_cells=None, patch_size=None
+        )
         return argparse.Namespace(**{**base, **kw})
 
     assert fit_patch_setup(args(), data).hours == 6.5  # the latest t1_h
@@ -499,6 +501,17 @@ def test_cli_route_options_are_checked_and_the_particle_run_covers_every_window(
         fit_patch_setup(args(leap_tau=float("nan")), data)
     with pytest.raises(F.FitError, match=r"--patch-size -1.0 must be a finite number > 0"):
         fit_patch_setup(args(patch_size=-1.0), data)
+    # the step cap: exact mode defaults to PATCH_DT_CAP, leap mode to none (its window is
+    # the step), "none" is the paper's literal scheme, and a bad value names the option
+    from jaxnodule.internal import PATCH_DT_CAP
+
+    assert fit_patch_setup(args(), data).config().dt_cap == PATCH_DT_CAP
+    assert fit_patch_setup(args(leap_tau=0.5), data).config().dt_cap is None
+    assert fit_patch_setup(args(dt_cap="none"), data).config().dt_cap is None
+    assert fit_patch_setup(args(dt_cap="0.05"), data).config().dt_cap == 0.05
+    for bad in ("0", "-1", "nan", "fast"):
+        with pytest.raises(F.FitError, match=r"--dt-cap .* must be a number > 0"):
+            fit_patch_setup(args(dt_cap=bad), data)
     # --patch-size alone keeps the density 1/d0² (n = side²) and the 6 d0 margin, the rule
     # a condition's width_um uses
     su = fit_patch_setup(args(patch_size=5.0), data)

@@ -11,6 +11,8 @@ Checks, on a tiny free patch (N = 36 cells, 6 × 6 d0, 1.5 h, leap τ = 0.5):
   it is biased for the event-driven model.
 """
 
+import math
+
 import numpy as np
 import pytest
 
@@ -127,7 +129,7 @@ def test_exact_mode_estimator_is_finite_unbiased_and_its_score_has_mean_zero():
     * the estimator agrees with the exact-mode reference :data:`REF_GRAD_EXACT` within
       |Z| < 4 of the combined standard error.
     """
-    setup = SETUP._replace(leap_tau=0.0)
+    setup = SETUP._replace(leap_tau=0.0, dt_cap=math.inf)  # the reference's: no cap
     seeds = list(range(900, 932))
     est = rate_and_gradient(THETA, seeds, setup)
     sc = est.d_log_p
@@ -218,17 +220,24 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
     # single evaluation at the start, a factor 3 away, has not converged (a flag that is
     # always True fails)
     assert lm.converged, lm.message
-    # the errors' Jacobian comes from 4·n_seeds = 16 seeds at the reported point (the fit's
-    # 4, then 12 further ones, in one ensemble); written out from its definition, the
+    # the errors' Jacobian comes from 4·n_seeds = 16 seeds (the fit's 4, then 12 further
+    # ones, in one ensemble) where the LM ended. Written out from its definition, the
     # Fisher error of log F* is sqrt(σ² + s²)/|ĝ| with s the fit's own 4-seed error and ĝ
-    # the 16-seed mean
-    # (catches the fit's 4-seed ĝ kept in the errors, overlapping seeds, or s taken from
-    # the larger ensemble)
+    # the 16-seed mean; the sandwich with one condition is sqrt(σ² + v/4)/|ĝ|, v the
+    # 16 seeds' rate variance (catches the fit's 4-seed ĝ kept in the errors, overlapping
+    # seeds, s taken from the larger ensemble, or Σ's 1/S missing)
     assert lm.jacobian_seeds == tuple(range(16)) and lm.jacobian_grads.shape == (1, 16, 1)
-    g16 = rate_and_gradient({"F_star": lm.values["F_star"]}, range(16), SETUP).grad[0]
-    assert lm.jacobian[0, 0] == pytest.approx(g16, rel=1e-10)
-    eff = np.hypot(0.05 * float(y[0]), lm.prediction_se[0])
-    assert lm.stderr_log["F_star"] == pytest.approx(eff / abs(g16), rel=1e-10)
+    est16 = rate_and_gradient(lm.jacobian_at, range(16), SETUP)
+    assert lm.jacobian[0, 0] == pytest.approx(est16.grad[0], rel=1e-10)
+    sig = 0.05 * float(y[0])
+    g16 = abs(est16.grad[0])
+    eff = np.hypot(sig, lm.prediction_se[0])
+    assert lm.stderr_log_fisher["F_star"] == pytest.approx(eff / g16, rel=1e-10)
+    v16 = np.var(est16.rates, ddof=1)
+    assert lm.stderr_log["F_star"] == pytest.approx(np.sqrt(sig**2 + v16 / 4) / g16, rel=1e-10)
+    # the final Gauss-Newton step is one more evaluation, kept only if it lowers χ²
+    assert len(lm.loss_history) == 7
+    assert lm.polished == (lm.loss_history[-1] < min(lm.loss_history[:-1]))
     start = fit_particle(
         data,
         fit="F_star",
@@ -238,6 +247,7 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         steps=1,
         progress=False,
         jacobian_seeds=4,
+        polish=False,
     )
     assert not start.converged, start.message
     # χ² weights each condition by 1/(σ² + s²), s the model's Monte-Carlo error
@@ -294,6 +304,7 @@ def test_particle_route_fit_moves_a_far_start_toward_the_truth():
         progress=False,
         n_bootstrap=0,
         jacobian_seeds=4,
+        polish=False,
     )
     assert far.dof == 1 and far.chi2_pvalue < 1e-3 and "local minimum" in far.message
     assert far.ci95_bootstrap == {}  # n_bootstrap=0 switches it off

@@ -31,10 +31,12 @@ from ._model import _table_arrays as _table_arrays
 from ._model import continuum_rate as continuum_rate
 from ._model import continuum_rates as continuum_rates
 from ._model import simulate_condition as simulate_condition
+from ._particle_errors import finish_fit as finish_fit
 from ._particle_errors import particle_fit_errors as particle_fit_errors
 from ._particle_fit import ParticleFitResult as ParticleFitResult
 from ._particle_fit import _halton as _halton
 from ._particle_fit import fit_particle as fit_particle
+from ._particle_grad import PATCH_DT_CAP as PATCH_DT_CAP
 from ._particle_grad import PatchSetup as PatchSetup
 from ._particle_grad import finite_difference_gradient as finite_difference_gradient
 from ._particle_grad import patch_rate as patch_rate

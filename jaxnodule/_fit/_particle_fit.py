@@ -7,13 +7,14 @@ score-function estimator of :func:`jaxnodule.rates_and_gradients`
 (conditions that differ only in their rate window share one simulation per seed). The
 loss χ²/2 = ½ Σ_c ((R̄_c − y_c)/σ_c)² is minimised over log θ. Default: one fixed seed
 set, so that the sample-average objective is deterministic, minimised by
-Levenberg–Marquardt with the estimated Jacobian; the lowest-χ² evaluation is returned.
-Alternatives: optax Adam on the same objective (``method="adam"``), or fresh seeds every
-iteration with a 1/t step decay and Polyak averaging of the last third
-(``resample=True``, Adam). Uncertainties come from the Fisher (Gauss–Newton)
-information F = Σ_c ĝ_c ĝ_cᵀ/σ_c² at that point; its eigenvectors say which parameter
-combinations the rates identify. The Monte-Carlo error of the model rates is reported
-with the predictions.
+Levenberg–Marquardt with the estimated Jacobian; the lowest-χ² evaluation, after a final
+Gauss–Newton step with a 4× larger ensemble's Jacobian, is returned. Alternatives: optax
+Adam on the same objective (``method="adam"``), or fresh seeds every iteration with a 1/t
+step decay and Polyak averaging of the last third (``resample=True``, Adam).
+Uncertainties (:mod:`._particle_errors`): the sandwich covariance of the weighted least
+squares, with the Jacobian and the model's Monte-Carlo covariance between conditions
+from that larger ensemble, the Fisher errors beside it, and a seed-set bootstrap. The
+Fisher matrix's eigenvectors say which parameter combinations the rates identify.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import numpy as np
 
 from .._core import Params
 from .._errors import FitError
-from ._particle_errors import particle_fit_errors
+from ._particle_errors import finish_fit
 from ._particle_grad import FITTABLE, PatchSetup
 from ._particle_rates import particle_rates
 
@@ -47,14 +48,17 @@ class ParticleFitResult(NamedTuple):
         names: fitted parameters.
         values: fitted values (the lowest-χ² evaluation on the fixed seeds; with
             ``resample=True`` the average of the last third of the iterates).
-        stderr_log, stderr: Fisher standard errors of log θ and of θ (delta method);
-            inf for a parameter with a component along a direction the data do not
-            identify (Fisher eigenvalue below 1e-10 of the largest).
-        cov_log: covariance of log θ (inverse of the Fisher information on the identified
-            subspace; inf variance, NaN covariances along the rest). The Fisher
-            information and χ² weight each condition by 1/(σ² + s²): σ the data error,
-            s the model rate's Monte-Carlo standard error over the seeds. It overstates
-            the information by ``fisher_noise``, the estimated gradients' own noise
+        stderr_log, stderr: standard errors of log θ and of θ (delta method), from
+            ``cov_log``; inf for a parameter with a component along a direction the data
+            do not identify (Fisher eigenvalue below 1e-10 of the largest).
+        cov_log: covariance of log θ, the sandwich A⁺ĝᵀWΣWĝA⁺ of the weighted least
+            squares the fit solves: A = ĝᵀWĝ the Fisher information, W = diag 1/(σ² + s²)
+            (σ the data error, s the model rate's Monte-Carlo standard error over the
+            fit's seeds, as in χ²), Σ = diag σ² + Cov(per-seed rates)/S, the model's
+            Monte-Carlo covariance between conditions that share their S seeds (the
+            per-seed covariance from the Jacobian ensemble). inf variance, NaN
+            covariances along unidentified directions. ``fisher_noise`` is the part of A
+            that is the estimated gradients' own noise
             (:func:`~jaxnodule.internal.jacobian_noise`); the message warns where that is
             more than half of a direction's information.
         fisher_eigvals, fisher_eigvecs: the identified (large eigenvalue) and poorly
@@ -72,7 +76,7 @@ class ParticleFitResult(NamedTuple):
         converged: a Gauss–Newton step from the reported point would lower χ² by less
             than 1, i.e. it stays inside the 1-σ region of every identified direction.
         message: the convergence verdict and the predicted χ² drop.
-        ci95: Fisher 95 % intervals, name → (lo, hi) = exp(log θ ± 1.96 s.e.).
+        ci95: 95 % intervals, name → (lo, hi) = exp(log θ ± 1.96 s.e.).
         ci95_bootstrap: seed-set bootstrap 95 % percentile intervals, name → (lo, hi)
             (:func:`~jaxnodule.internal.seed_bootstrap`: the fit's seeds resampled with
             replacement and the data redrawn at the fit, linearised at θ̂); (0, inf) for a
@@ -93,6 +97,14 @@ class ParticleFitResult(NamedTuple):
         jacobian_grads: (M, len(jacobian_seeds), P) its per-seed gradient terms (its
             own leave-one-out baseline, so the first ``len(seeds)`` columns differ from
             ``seed_grads`` when the ensemble is larger).
+        jacobian_rates: (M, len(jacobian_seeds)) its per-seed rates (their covariance
+            across conditions enters ``cov_log``).
+        jacobian_at: the parameters where the Jacobian ensemble ran (``values``, or the
+            point before the final Gauss–Newton step when ``polished``).
+        polished: the final Gauss–Newton step with the ensemble Jacobian was kept (it
+            lowered χ² on the fit's seeds).
+        stderr_log_fisher, ci95_fisher: the Fisher errors and intervals, which treat the
+            model rates' Monte-Carlo errors as independent between conditions.
     """
 
     names: tuple
@@ -127,6 +139,11 @@ class ParticleFitResult(NamedTuple):
     jacobian: np.ndarray | None = None
     jacobian_seeds: tuple = ()
     jacobian_grads: np.ndarray | None = None
+    jacobian_rates: np.ndarray | None = None
+    jacobian_at: dict = {}
+    polished: bool = False
+    stderr_log_fisher: dict = {}
+    ci95_fisher: dict = {}
 
     def summary(self) -> str:
         """Human-readable table of the fit."""
@@ -143,7 +160,10 @@ class ParticleFitResult(NamedTuple):
                 f"(log s.e. {self.stderr_log[k]:.2g})"
             )
             if k in self.ci95:
-                line += f"  95 % Fisher [{self.ci95[k][0]:.4g}, {self.ci95[k][1]:.4g}]"
+                line += f"  95 % [{self.ci95[k][0]:.4g}, {self.ci95[k][1]:.4g}]"
+            if k in self.ci95_fisher:
+                lo, hi = self.ci95_fisher[k]
+                line += f", Fisher [{lo:.4g}, {hi:.4g}]"
             if k in self.ci95_bootstrap:
                 lo, hi = self.ci95_bootstrap[k]
                 line += f", seed bootstrap [{lo:.4g}, {hi:.4g}]"
@@ -175,6 +195,9 @@ class ParticleFitResult(NamedTuple):
             "converged": self.converged,
             "message": self.message,
             "ci95": {k: [_num(a), _num(b)] for k, (a, b) in self.ci95.items()},
+            "stderr_log_fisher": {k: _num(v) for k, v in self.stderr_log_fisher.items()},
+            "ci95_fisher": {k: [_num(a), _num(b)] for k, (a, b) in self.ci95_fisher.items()},
+            "polished": self.polished,
             "ci95_bootstrap": {k: [_num(a), _num(b)] for k, (a, b) in self.ci95_bootstrap.items()},
             "stderr_log_bootstrap": {k: _num(v) for k, v in self.stderr_log_bootstrap.items()},
             "n_bootstrap": self.n_bootstrap,
@@ -221,6 +244,7 @@ def fit_particle(
     n_bootstrap: int = 2000,
     jacobian_seeds: int | None = None,
     jacobian_seed: int | None = None,
+    polish: bool = True,
 ) -> ParticleFitResult:
     """Fit θ ⊂ {F*, α, C} to measured contraction rates through the particle model.
 
@@ -264,6 +288,9 @@ def fit_particle(
             per seed and condition group). The fit is the same either way.
         n_bootstrap: replicates of the seed-set bootstrap at the reported point
             (``ci95_bootstrap``; no new simulations); 0 switches it off.
+        polish: LM only: after the last LM evaluation, one Gauss–Newton step with the
+            ensemble Jacobian (``jacobian_seeds``), kept if it lowers χ² on the fit's
+            seeds (one more evaluation).
         jacobian_seeds: size of the ensemble whose mean gradient is the Jacobian behind
             the errors (Fisher, bootstrap, convergence test), evaluated at the reported
             point: its seeds plus ``jacobian_seeds − len(seeds)`` further ones (default
@@ -353,9 +380,8 @@ def fit_particle(
         evals.append((pred, pred_se, g, r_s, g_s))
         if progress:
             vals = ", ".join(f"{k}={v:.4g}" for k, v in theta.items())
-            print(
-                f"[particle fit] step {it + 1}/{steps}: chi2/2={loss:.4g}  {vals}", file=sys.stderr
-            )
+            label = f"step {it + 1}/{steps}" if it < steps else "final Gauss-Newton step"
+            print(f"[particle fit] {label}: chi2/2={loss:.4g}  {vals}", file=sys.stderr)
         return loss, r, g / eff[:, None]
 
     history, path, evals = [], [], []
@@ -443,28 +469,35 @@ def fit_particle(
             best = int(np.argmin(history))
             z_fit, seeds = path[best], seeds_at(0)
             pred, pred_se, g, r_s, g_s = evals[best]
-    path = np.asarray(path)
-    values = {k: float(np.exp(z_fit[i])) for i, k in enumerate(names)}
-    # The Jacobian behind the errors, from a larger ensemble at the reported point: one
-    # joint evaluation of the fit's seeds and the further ones (joint, so that every
-    # seed's score term has the whole ensemble's leave-one-out baseline). The prediction,
-    # χ² and s stay the fit's own seeds' (θ̂ follows their noise); only the slope, an
-    # expectation, is better estimated by more seeds.
-    first = max(seeds) + 1 if jacobian_seed is None else int(jacobian_seed)
-    jac_seeds = tuple(seeds) + tuple(range(first, first + n_jac - len(seeds)))
-    g_j = g_s
-    if len(jac_seeds) > len(seeds):
-        g_j = particle_rates(
-            values, data, fixed=base, setup=setup, seeds=jac_seeds, executor=executor, per_seed=True
-        )[4]
-    errors = particle_fit_errors(
-        names, z_fit, y, err, pred, pred_se, r_s, g_s, g_j, n_bootstrap=n_bootstrap, seed=seed
+    if method != "lm":
+        polish = False
+
+    def evaluate_final(z):
+        loss = evaluate(z, steps)[0]
+        pred, pred_se, _, r_s, g_s = evals[-1]
+        return loss, (pred, pred_se, r_s, g_s)
+
+    fin = finish_fit(
+        data,
+        names,
+        z_fit,
+        (pred, pred_se, r_s, g_s),
+        seeds,
+        fixed=base,
+        setup=setup,
+        jacobian_seeds=n_jac,
+        jacobian_seed=jacobian_seed,
+        polish=polish,
+        max_step=max_step,
+        best_loss=min(history),
+        evaluate=evaluate_final,
+        executor=executor,
+        n_bootstrap=n_bootstrap,
+        seed=seed,
     )
+    path = np.asarray(path)
     return ParticleFitResult(
         names=names,
-        values=values,
-        predictions=pred,
-        prediction_se=pred_se,
         loss_history=history,
         path=np.exp(path),
         seeds=seeds,
@@ -472,9 +505,5 @@ def fit_particle(
         route="particle",
         conditions=tuple(data.condition),
         method=method,
-        seed_rates=r_s,
-        seed_grads=g_s,
-        jacobian_seeds=jac_seeds,
-        jacobian_grads=g_j,
-        **errors,
+        **fin,
     )

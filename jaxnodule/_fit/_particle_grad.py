@@ -36,6 +36,7 @@ aggregate along a kymograph line through its centre, the quantity users measure.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -74,6 +75,17 @@ FITTABLE = ("F_star", "alpha", "C")
 D0_UM = 10.0  # d0 in µm
 
 
+#: Exact mode's default step cap on the patch, time units. The paper's scheme freezes the
+#: rest lengths' lengths and the rates over each waiting time. In a 400-cell layer that
+#: time is about 1/60 unit, far below the rest-length relaxation time F*/(C d0 k) ≈ 1.2
+#: units. A 36-cell patch waits about 9 times longer, and longer still at the start,
+#: before the links are loaded. Measured over 16 paired seeds on the fit design's 8 rates
+#: (docs/fitting.md, "Step size"): with no cap the rates are 12.9 % below those at a cap
+#: of 0.0125 on average (up to 26 % for an onset rate); at caps of 0.1, 0.05 and 0.025,
+#: 2.6, 0.7 and 0.2 % below. 0.025 costs 2.3 times the uncapped run.
+PATCH_DT_CAP = 0.025
+
+
 class PatchSetup(NamedTuple):
     """A free square patch of cells contracting on the substrate (static).
 
@@ -90,7 +102,12 @@ class PatchSetup(NamedTuple):
             Fisher errors: ``benchmarks/particle_leap_bias.py``, ``docs/fitting.md``.
         mechanisms: switches (default: everything on except the fixed boundary band).
         dt_cap: largest step between equilibria, time units (``SimConfig.dt_cap``; a
-            step cut by it has no event); ``None``: no cap, the paper's scheme.
+            step cut by it has no event and refreshes the rates). ``None`` (default):
+            :data:`PATCH_DT_CAP` = 0.025 in exact mode, none in leap mode (the window is
+            the step); ``math.inf``: no cap, the paper's literal scheme (rest lengths
+            and rates frozen over each waiting time), which on a 36-cell patch lowers
+            the fit design's rates by 13 % on average against the converged limit
+            (``benchmarks/particle_leap_bias.py --dt-cap``, docs/fitting.md).
     """
 
     n: int = 36
@@ -102,6 +119,14 @@ class PatchSetup(NamedTuple):
     mechanisms: Mechanisms = Mechanisms(fixed_boundary=False)
     dt_cap: float | None = None
 
+    def step_cap(self) -> float | None:
+        """The ``SimConfig.dt_cap`` this setup runs with (``None``: no cap)."""
+        if self.dt_cap is None:
+            return PATCH_DT_CAP if self.leap_tau == 0 else None
+        if not self.dt_cap > 0:
+            raise ValueError(f"PatchSetup.dt_cap={self.dt_cap} must be > 0, None or math.inf")
+        return None if math.isinf(self.dt_cap) else float(self.dt_cap)
+
     def config(self) -> SimConfig:
         # a patch can compact far beyond the layer's density (measured: at F* = 7.9 F0 and
         # C = 0.62 the default 4 soft-core pairs per cell overflowed), so 8 pair slots
@@ -110,7 +135,7 @@ class PatchSetup(NamedTuple):
             mechanisms=self.mechanisms,
             leap_tau=self.leap_tau,
             pair_capacity=8,
-            dt_cap=self.dt_cap,
+            dt_cap=self.step_cap(),
         )
 
     def n_frames(self) -> int:

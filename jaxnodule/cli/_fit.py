@@ -116,6 +116,13 @@ def build_parser() -> argparse.ArgumentParser:
         "docs/fitting.md)",
     )
     par.add_argument(
+        "--dt-cap",
+        default=None,
+        help="largest step between equilibria, time units (default 0.025 in exact mode: "
+        "'none' is the paper's literal scheme, 13 %% slower rates on the patch; "
+        "docs/fitting.md)",
+    )
+    par.add_argument(
         "--patch-cells",
         type=int,
         default=None,
@@ -182,7 +189,7 @@ def _setup(args):
 
 # options that only one route reads: given with the other route they would be ignored
 _CONTINUUM_ONLY = ("n_cells", "n_frames", "domain_um", "width_um", "cfl")
-_PARTICLE_ONLY = ("hours", "leap_tau", "patch_cells", "patch_size")
+_PARTICLE_ONLY = ("hours", "leap_tau", "dt_cap", "patch_cells", "patch_size")
 
 
 def _check_route_options(args) -> None:
@@ -228,6 +235,17 @@ def patch_setup(args, data):
         raise FitError(f"--leap-tau {tau} must be a finite number >= 0 (0 = exact mode)")
     if kw.get("n", 4) < 4:
         raise FitError(f"--patch-cells {kw['n']} must be >= 4")
+    if args.dt_cap is not None:
+        text = str(args.dt_cap).strip().lower()
+        try:
+            cap = math.inf if text == "none" else float(text)
+        except ValueError:
+            cap = math.nan
+        if not cap > 0:  # NaN fails this too
+            raise FitError(
+                f"--dt-cap {args.dt_cap!r} must be a number > 0 (time units) or 'none' (no cap)"
+            )
+        kw["dt_cap"] = cap
     setup = base._replace(**kw)
     if args.patch_size is not None:
         setup = setup.with_patch(float(args.patch_size), n=kw.get("n"))
