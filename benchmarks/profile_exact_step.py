@@ -111,7 +111,7 @@ def main(argv=None):
     solve = jax.jit(lambda s, nb: _equilibrate(s, params, asm, nb))
     auto = SimConfig(solver=jn.NewtonCG(hessian="autodiff"))  # the default
     solve_auto = jax.jit(lambda s, nb: _equilibrate(s, params, auto, nb))
-    p_after, info, _ = solve(st_noise, nb)
+    p_after, info, _, _ = solve(st_noise, nb)
     st_after = st_noise._replace(particles=p_after)
     move = float(jnp.max(jnp.linalg.norm(p_after.r - st.particles.r, axis=1)))
 

@@ -36,6 +36,13 @@ from ._energy import unpack as unpack
 from ._equilibrium import TangentSolve as TangentSolve
 from ._equilibrium import equilibrate as equilibrate
 from ._equilibrium import solve_equilibrium as solve_equilibrium
+from ._factor import Factor as Factor
+from ._factor import apply_factor as apply_factor
+from ._factor import clear_memo as clear_memo
+from ._factor import ensure_factor as ensure_factor
+from ._factor import factor_misses as factor_misses
+from ._factor import factorise as factorise
+from ._factor import restricted_coo as restricted_coo
 from ._hessian import HessianBlocks as HessianBlocks
 from ._hessian import assembled_hessian as assembled_hessian
 from ._hessian import hessian_blocks as hessian_blocks
@@ -84,4 +91,5 @@ from ._step_geometry import make_grid as make_grid
 from ._step_geometry import step_geometry as step_geometry
 from ._step_solve import PAIR_MARGIN as PAIR_MARGIN
 from ._step_solve import _equilibrate as _equilibrate
+from ._step_solve import empty_factor as empty_factor
 from ._step_solve import repulsion_pairs as repulsion_pairs

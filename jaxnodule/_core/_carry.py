@@ -15,6 +15,7 @@ from .._errors import RESULTS
 from .._geometry import NeighborList, Triangulation
 from ._config import SimConfig
 from ._density import density_std
+from ._factor import Factor
 from ._state import State
 
 # Status bits (Status.error); the same values as RESULTS, kept as names for the loop
@@ -124,7 +125,8 @@ class Carry(NamedTuple):
 
     ``nbrs`` is the witness list (soft core, and the certified insertion geometry);
     ``tri`` the kinetic Delaunay triangulation (``SimConfig.geometry == "kinetic"`` with
-    insertion on). Both are ``None`` where a scene does not need them.
+    insertion on); ``factor`` the LU preconditioner (``NewtonCG(preconditioner="lu")``,
+    :mod:`._factor`). Each is ``None`` where a scene does not need it.
     """
 
     state: State
@@ -134,6 +136,7 @@ class Carry(NamedTuple):
     residual: jax.Array
     counters: Counters
     status: Status
+    factor: Factor | None = None
 
 
 def save_frame(frames: Frames, k, carry: Carry, config: SimConfig, save) -> Frames:

@@ -70,22 +70,22 @@ def _restricted_hessian(hess, free, x_hold, args):
 
 
 @partial(jax.custom_jvp, nondiff_argnums=(0, 1, 2, 3, 4))
-def _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, args):
+def _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, args, lu):
     fun_free, mask = _restricted(energy, free, x0, args)
     diag_free = hess_free = None
     if diag is not None:
         diag_free, _ = _restricted(diag, free, x0, args)
     if hess is not None:
         hess_free = _restricted_hessian(hess, free, x0, args)
-    y, info = solver.minimise(fun_free, x0, diag_free, hess_free)
+    y, info = solver.minimise(fun_free, x0, diag_free, hess_free, lu)
     return mask * y + (1 - mask) * x0, info
 
 
 @_equilibrium_core.defjvp
 def _equilibrium_core_jvp(energy, diag, hess, solver, tangent, primals, tangents):
-    x0, free, args = primals
-    dx0, _, dargs = tangents
-    y, info = _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, args)
+    x0, free, args, lu = primals
+    dx0, _, dargs, _ = tangents
+    y, info = _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, args, lu)
     # Implicit function theorem: (∂F/∂z) dy = −(∂F/∂x0 dx0 + ∂F/∂args dargs).
     _, rhs = jax.jvp(lambda xh, a: _root_fn(energy, free, xh, a, y), (x0, args), (dx0, dargs))
 
@@ -125,6 +125,7 @@ def solve_equilibrium(
     tangent: TangentSolve = TangentSolve(),
     diag=None,
     hess=None,
+    lu=None,
 ) -> tuple[jax.Array, SolverInfo]:
     """Minimise ``energy(x, *args)`` over the free rows of ``x``, holding the others.
 
@@ -148,12 +149,15 @@ def solve_equilibrium(
             (:func:`jaxnodule.internal.assembled_hessian`), used by :class:`NewtonCG`
             with ``hessian="assembled"``; static. The tangent solve of implicit
             differentiation keeps autodiff products.
+        lu: optional () int32 token of a host LU factor of the restricted Hessian
+            (:mod:`jaxnodule._core._factor`), used by :class:`NewtonCG` with
+            ``preconditioner="lu"``; not differentiated.
 
     Returns:
         (x, info): the equilibrium (N, 3) and :class:`SolverInfo`. Non-convergence is
         reported by ``info.converged``; callers decide whether to stop.
     """
-    return _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, tuple(args))
+    return _equilibrium_core(energy, diag, hess, solver, tangent, x0, free, tuple(args), lu)
 
 
 def _assembled_for(mechanisms: Mechanisms, solver, neighbors):
@@ -173,6 +177,7 @@ def equilibrate(
     neighbors: jax.Array | None = None,
     solver=NewtonCG(),
     active: jax.Array | None = None,
+    lu: jax.Array | None = None,
 ) -> tuple[Particles, SolverInfo]:
     """Bring the layer to mechanical equilibrium, warm-started from the current state.
 
@@ -188,6 +193,8 @@ def equilibrate(
         active: optional scalar bool; ``False`` holds every particle (the solve returns
             the input at once). Used for ensemble members that already stopped, whose
             results a batched loop discards anyway.
+        lu: optional token of a host LU factor of the restricted Hessian, the
+            preconditioner of ``NewtonCG(preconditioner="lu")`` (:mod:`._factor`).
 
     Returns:
         (particles with equilibrium r and phi, info).
@@ -209,6 +216,7 @@ def equilibrate(
         solver,
         diag=diagonal_estimate(mechanisms) if getattr(solver, "precondition", False) else None,
         hess=_assembled_for(mechanisms, solver, neighbors),
+        lu=lu,
     )
     r, phi = unpack(x)
     return particles._replace(r=r, phi=phi), info

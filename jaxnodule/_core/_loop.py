@@ -45,6 +45,7 @@ from ._carry import (
 )
 from ._config import SimConfig
 from ._energy import link_tension, pack
+from ._factor import ensure_factor
 from ._leap import leap_events
 from ._params import Params
 from ._rules import (
@@ -61,7 +62,7 @@ from ._rules import (
 )
 from ._state import Links, State
 from ._step_geometry import _build, initial_triangulation, make_grid, step_geometry
-from ._step_solve import _equilibrate
+from ._step_solve import _equilibrate, empty_factor
 
 
 def _link_lengths(r, links: Links):
@@ -73,7 +74,9 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
     """Equilibrate the initial state and set up counters (jittable)."""
     grid = make_grid(config)
     nbrs = _build(state.particles.r, config, grid) if grid else None
-    particles, info, pair_bad = _equilibrate(state, params, config, nbrs)
+    particles, info, pair_bad, factor = _equilibrate(
+        state, params, config, nbrs, factor=empty_factor(state, config)
+    )
     state = state._replace(particles=particles)
     tri = initial_triangulation(particles.r, config)
     x = pack(particles.r, particles.phi)
@@ -99,6 +102,7 @@ def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
             jnp.zeros((), x.dtype),
         ),
         status=Status(err, state.t, info.residual),
+        factor=factor,
     )
 
 
@@ -248,7 +252,9 @@ def run_frames(
 
         st = st._replace(particles=particles, links=links, key=key)
         st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
-        particles, info, pair_bad = _equilibrate(st, params, config, nbrs, active=alive)
+        particles, info, pair_bad, factor = _equilibrate(
+            st, params, config, nbrs, active=alive, factor=carry.factor
+        )
         st = st._replace(particles=particles)
         x = pack(particles.r, particles.phi)
         tension = link_tension(x, st.links, params.k)
@@ -281,14 +287,18 @@ def run_frames(
         ok = err == 0
         new_carry = Carry(st, nbrs, tri, tension, info.residual, counters, carry.status)
         # on failure keep the last good state, so that the report and any saved output
-        # describe a valid configuration
+        # describe a valid configuration; the preconditioner is kept either way (it is
+        # valid for both, and selecting its ~1 MB of COO every step would cost ~0.1 ms)
         new_carry = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(ok, a, b), new_carry, carry
-        )._replace(status=Status(err, st.t, info.residual))
+            lambda a, b: jnp.where(ok, a, b), new_carry, carry._replace(factor=None)
+        )._replace(status=Status(err, st.t, info.residual), factor=factor)
         save = hits_frame & ok
         frames = save_frame(frames, k, new_carry, config, save)
         return new_carry, frames, k + save.astype(k.dtype)
 
+    # the host may have lost the preconditioner's LU (a run resumed in a new process):
+    # rebuild it from the matrix the carry holds, so that the trajectory is unchanged
+    carry = carry._replace(factor=ensure_factor(carry.factor))
     k0 = jnp.zeros((), jnp.int32)
     # a frame due exactly at the current time is saved without stepping
     t_first = jnp.asarray(frame0).astype(carry.state.t.dtype) * save_every

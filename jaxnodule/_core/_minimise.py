@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from ._factor import apply_factor
+
 
 class SolverInfo(NamedTuple):
     """Diagnostics of one equilibrium solve.
@@ -133,6 +135,15 @@ class NewtonCG(NamedTuple):
             Newton step, so a solve is 0.93x as fast in isolation and 1.05x in a run:
             a wash, hence not the default. The blocks are what a factorised
             preconditioner reused over many events would be built from.
+        preconditioner: ``"jacobi"`` (default): CG is scaled by the inverse of the
+            caller's diagonal estimate. ``"lu"``: by a sparse LU factorisation of the
+            Hessian, kept from an earlier solve and reused over many events
+            (:mod:`._factor`; the caller passes its token as ``lu``; the Jacobi scaling
+            where there is none). Needs ``precondition=True``.
+        refresh_evals: with ``preconditioner="lu"``, the factor is rebuilt before a
+            solve when the previous solve took more evaluations than this (the factor
+            has gone stale). Trades refreshes (~2.5 ms each at N = 400) against CG
+            iterations (~0.25 ms each); measured in ``benchmarks/bench_factor.py``.
     """
 
     tol: float = 1e-8
@@ -142,16 +153,23 @@ class NewtonCG(NamedTuple):
     max_backtracks: int = 30
     precondition: bool = True
     hessian: str = "autodiff"
+    preconditioner: str = "jacobi"
+    refresh_evals: int = 30
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)
         return _NewtonState(x0, f, g, jnp.array(0), jnp.array(1))
 
-    def step(self, fun, s: _NewtonState, diag=None, hess=None) -> _NewtonState:
+    def step(self, fun, s: _NewtonState, diag=None, hess=None, lu=None) -> _NewtonState:
         if self.hessian not in ("assembled", "autodiff"):
             raise ValueError(
                 f"NewtonCG(hessian={self.hessian!r}) is not known: use 'autodiff' "
                 "(default) or 'assembled'"
+            )
+        if self.preconditioner not in ("jacobi", "lu"):
+            raise ValueError(
+                f"NewtonCG(preconditioner={self.preconditioner!r}) is not known: use "
+                "'jacobi' (default) or 'lu'"
             )
         if self.hessian == "assembled" and hess is not None:
             hvp = hess(s.x)
@@ -165,6 +183,11 @@ class NewtonCG(NamedTuple):
 
             def psolve(v):
                 return inv * v
+
+            if self.preconditioner == "lu" and lu is not None:
+
+                def psolve(v):
+                    return apply_factor(lu, v, inv)
 
         p, ncg = _steihaug_cg(hvp, s.g, eta, self.cg_max_iter, psolve)
         slope = _dot(s.g, p)
@@ -190,8 +213,8 @@ class NewtonCG(NamedTuple):
     def residual(self, s: _NewtonState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0, diag=None, hess=None):
-        return _run(self, fun, x0, diag, hess)
+    def minimise(self, fun, x0, diag=None, hess=None, lu=None):
+        return _run(self, fun, x0, diag, hess, lu)
 
 
 class _FireState(NamedTuple):
@@ -262,7 +285,7 @@ class FIRE(NamedTuple):
     def residual(self, s: _FireState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0, diag=None, hess=None):
+    def minimise(self, fun, x0, diag=None, hess=None, lu=None):
         return _run(self, fun, x0)
 
 
@@ -308,11 +331,11 @@ class LBFGS(NamedTuple):
     def residual(self, s: _LbfgsState) -> jax.Array:
         return _max_abs(s.g)
 
-    def minimise(self, fun, x0, diag=None, hess=None):
+    def minimise(self, fun, x0, diag=None, hess=None, lu=None):
         return _run(self, fun, x0)
 
 
-def _run(solver, fun, x0, diag=None, hess=None):
+def _run(solver, fun, x0, diag=None, hess=None, lu=None):
     """Drive ``solver.step`` in a while loop until the residual is ≤ tol or max_iter."""
     s0 = solver.init(fun, x0)
 
@@ -320,7 +343,10 @@ def _run(solver, fun, x0, diag=None, hess=None):
         res = solver.residual(s)
         return (res > solver.tol) & (s.it < solver.max_iter) & jnp.isfinite(res)
 
-    s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s, diag, hess), s0)
+    if lu is None:
+        s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s, diag, hess), s0)
+    else:
+        s = jax.lax.while_loop(cond, lambda s: solver.step(fun, s, diag, hess, lu), s0)
     res = solver.residual(s)
     info = SolverInfo(
         iterations=jnp.asarray(s.it),

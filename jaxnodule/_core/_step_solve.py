@@ -6,8 +6,10 @@ import jax
 import jax.numpy as jnp
 
 from ._config import SimConfig
-from ._energy import Pairs
+from ._energy import Pairs, pack
 from ._equilibrium import equilibrate
+from ._factor import Factor, factorise, restricted_coo
+from ._hessian import hessian_blocks
 from ._state import State
 
 PAIR_MARGIN = 0.15
@@ -41,15 +43,64 @@ def repulsion_pairs(r, idx, cutoff, capacity: int):
     return pairs, jnp.sum(keep) > capacity
 
 
-def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None):
+def uses_factor(config: SimConfig) -> bool:
+    """Whether the loop carries an LU preconditioner (``NewtonCG(preconditioner="lu")``)."""
+    solver = config.solver
+    return getattr(solver, "preconditioner", "jacobi") == "lu" and getattr(
+        solver, "precondition", False
+    )
+
+
+def empty_factor(state: State, config: SimConfig) -> Factor | None:
+    """A :class:`Factor` with no LU yet (token 0), of the loop's fixed shapes; or None."""
+    if not uses_factor(config):
+        return None
+    n, m = state.particles.r.shape[0], state.links.i.shape[0]
+    p = config.pair_capacity * n if config.mechanisms.repulsion else 0
+    e = 36 * m + 16 * p + 3 * n
+    dt = state.particles.r.dtype
+    zi = jnp.zeros((e,), jnp.int32)
+    return Factor(jnp.zeros((), jnp.int32), zi, zi, jnp.zeros((e,), dt), jnp.zeros((), jnp.int32))
+
+
+def _refreshed(factor: Factor | None, particles, links, params, config: SimConfig, pairs):
+    """The factor, rebuilt at this configuration if it is missing or went stale."""
+    if factor is None:
+        return None
+    m = config.mechanisms
+    need = (factor.token == 0) | (factor.last > config.solver.refresh_evals)
+
+    def refresh():
+        x = pack(particles.r, particles.phi)
+        h = hessian_blocks(m)(x, particles, links, params, pairs)
+        free = ~particles.fixed if m.fixed_boundary else jnp.ones_like(particles.fixed)
+        rows, cols, vals = restricted_coo(h, free)
+        tok = factorise(jnp.zeros((), jnp.int32), rows, cols, vals)
+        return Factor(tok, rows, cols, vals.astype(factor.vals.dtype), factor.last)
+
+    return jax.lax.cond(need, refresh, lambda: factor)
+
+
+def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None, factor=None):
     """Equilibrium solve; with the soft core, on a compact pair list kept valid.
 
+    Args:
+        factor: the carried LU preconditioner (:func:`empty_factor`), or None. It is
+            refreshed before the solve if missing or stale (:mod:`._factor`).
+
     Returns:
-        (particles, info, pair_problem): ``pair_problem`` flags a pair-list overflow or a
-        solve that kept moving particles farther than the list covers.
+        (particles, info, pair_problem, factor): ``pair_problem`` flags a pair-list
+        overflow or a solve that kept moving particles farther than the list covers;
+        ``factor`` is the (possibly refreshed) preconditioner with ``last`` set to this
+        solve's evaluations.
     """
     m = config.mechanisms
+
+    def done(f, info):
+        return None if f is None else f._replace(last=info.evaluations.astype(jnp.int32))
+
     if not m.repulsion:
+        f = _refreshed(factor, state.particles, state.links, params, config, None)
         particles, info = equilibrate(
             state.particles,
             state.links,
@@ -58,31 +109,41 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None):
             neighbors=None,
             solver=config.solver,
             active=active,
+            lu=None if f is None else f.token,
         )
-        return particles, info, jnp.array(False)
+        return particles, info, jnp.array(False), done(f, info)
     n = state.particles.r.shape[0]
     cap = config.pair_capacity * n
     cutoff = params.d_core + 2 * PAIR_MARGIN
 
-    def solve(particles):
+    def solve(particles, f):
         pairs, over = repulsion_pairs(particles.r, nbrs.idx, cutoff, cap)
+        f = _refreshed(f, particles, state.links, params, config, pairs)
         p2, info = equilibrate(
-            particles, state.links, params, m, neighbors=pairs, solver=config.solver, active=active
+            particles,
+            state.links,
+            params,
+            m,
+            neighbors=pairs,
+            solver=config.solver,
+            active=active,
+            lu=None if f is None else f.token,
         )
         moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
-        return p2, info, over, moved > PAIR_MARGIN**2
+        return p2, info, over, moved > PAIR_MARGIN**2, done(f, info)
 
     def cond(c):
-        _, _, _, stale, tries, _ = c
+        _, _, _, stale, tries, _, _ = c
         return stale & (tries < 5)
 
     def body(c):
-        particles, _, over, _, tries, evals = c
-        p2, info, o2, stale = solve(particles)
-        return p2, info, over | o2, stale, tries + 1, evals + info.evaluations
+        particles, _, over, _, tries, evals, f = c
+        p2, info, o2, stale, f = solve(particles, f)
+        return p2, info, over | o2, stale, tries + 1, evals + info.evaluations, f
 
-    p1, info1, over1, stale1 = solve(state.particles)
-    particles, info, over, stale, _, evals = jax.lax.while_loop(
-        cond, body, (p1, info1, over1, stale1, jnp.ones((), jnp.int32), info1.evaluations)
+    p1, info1, over1, stale1, f1 = solve(state.particles, factor)
+    particles, info, over, stale, _, evals, f = jax.lax.while_loop(
+        cond, body, (p1, info1, over1, stale1, jnp.ones((), jnp.int32), info1.evaluations, f1)
     )
-    return particles, info._replace(evaluations=evals), over | stale
+    f = None if f is None else f._replace(last=evals.astype(jnp.int32))
+    return particles, info._replace(evaluations=evals), over | stale, f

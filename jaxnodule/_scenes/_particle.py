@@ -74,6 +74,9 @@ class Numerics(NamedTuple):
         cell_capacity: particles per grid cell of the neighbour search.
         per_sector: witnesses per angular sector of the neighbour search.
         skin: witness-list rebuild distance, d0.
+        preconditioner: CG preconditioner of ``solver = "newton"``: ``"jacobi"`` (the
+            diagonal estimate) or ``"lu"`` (a sparse LU of the Hessian reused over many
+            events; faster in exact mode on one layer, see docs/speed_accuracy.md).
     """
 
     dtype: str = "float64"
@@ -85,6 +88,7 @@ class Numerics(NamedTuple):
     cell_capacity: int = SIM_DEFAULTS.cell_capacity
     per_sector: int = SIM_DEFAULTS.per_sector
     skin: float = SIM_DEFAULTS.skin
+    preconditioner: str = "jacobi"
 
 
 class KymographLine(NamedTuple):

@@ -8,7 +8,7 @@ scene, scanned and scheduled values included.
 
 from __future__ import annotations
 
-from .._core import TIME_UNIT_MIN, Params, SimConfig
+from .._core import TIME_UNIT_MIN, NewtonCG, Params, SimConfig
 from ._particle import SIM_DEFAULTS, SOLVERS, Scan, Scene
 
 __all__ = ["expand_scan", "scan_points", "sim_config"]
@@ -47,8 +47,9 @@ def sim_config(scene: Scene) -> SimConfig:
     """The :class:`jaxnodule.SimConfig` of a scene.
 
     ``save_every`` = frame_interval_min / 10 time units; the solver is built from
-    ``numerics`` (tol, max_iter); ``grid_cell`` is the default 3 d0, raised to 1.5 d_max
-    if any scanned or scheduled d_max needs it. ``numerics.leap_tau`` is not passed.
+    ``numerics`` (tol, max_iter, and NewtonCG's preconditioner); ``grid_cell`` is the
+    default 3 d0, raised to 1.5 d_max if any scanned or scheduled d_max needs it.
+    ``numerics.leap_tau`` is not passed.
     """
     num = scene.numerics
     d_max = max(
@@ -59,7 +60,9 @@ def sim_config(scene: Scene) -> SimConfig:
     return SimConfig(
         box=scene.box,
         mechanisms=scene.mechanisms,
-        solver=SOLVERS[num.solver](tol=num.tol, max_iter=num.max_iter),
+        solver=SOLVERS[num.solver](tol=num.tol, max_iter=num.max_iter)
+        if num.solver != "newton"
+        else NewtonCG(tol=num.tol, max_iter=num.max_iter, preconditioner=num.preconditioner),
         dt_cap=num.dt_cap,
         save_every=scene.output.frame_interval_min / TIME_UNIT_MIN,
         cell_capacity=num.cell_capacity,

@@ -216,6 +216,12 @@ def _parse_numerics(data: dict) -> Numerics:
     else:
         dt_cap = get_float(data, where, "dt_cap", lo=0.0, lo_incl=False, units="time units 1/B")
     leap_tau = get_float(data, where, "leap_tau", 0.0, lo=0.0, units="time units 1/B; 0 = exact")
+    precond = get_choice(data, where, "preconditioner", ("jacobi", "lu"), "jacobi")
+    if precond != "jacobi" and solver != "newton":
+        raise SceneError(
+            f'{where} preconditioner = "{precond}" needs solver = "newton" (it preconditions '
+            f'NewtonCG\'s conjugate gradients); remove it or set solver = "newton"'
+        )
     return Numerics(
         dtype=dtype,
         solver=solver,
@@ -228,6 +234,7 @@ def _parse_numerics(data: dict) -> Numerics:
         ),
         per_sector=get_int(data, where, "per_sector", SIM_DEFAULTS.per_sector, lo=1, hi=64),
         skin=get_float(data, where, "skin", SIM_DEFAULTS.skin, lo=0.0, lo_incl=False, units="d0"),
+        preconditioner=precond,
     )
 
 

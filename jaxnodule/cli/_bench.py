@@ -49,6 +49,20 @@ def build_parser():
         help="insertion geometries to time exact mode with (repeatable; default kinetic, "
         "the simulation's default; certified is the witness-list search it replaced)",
     )
+    ap.add_argument(
+        "--exact-preconditioner",
+        action="append",
+        choices=("jacobi", "lu"),
+        default=None,
+        help="CG preconditioners to time exact mode with (repeatable; default jacobi and lu: "
+        "the Jacobi scaling, and the sparse LU of the Hessian reused over many events)",
+    )
+    ap.add_argument(
+        "--refresh-evals",
+        type=int,
+        default=None,
+        help="NewtonCG.refresh_evals of the lu variant (default: NewtonCG's)",
+    )
     ap.add_argument("--no-baseline", action="store_true", help="skip the NumPy/SciPy run")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     return ap
@@ -62,17 +76,32 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
 
-    from .._core import PER_HOUR, Params, SimConfig, energy_fn, init_state, pack, simulate
+    from .._core import (
+        PER_HOUR,
+        NewtonCG,
+        Params,
+        SimConfig,
+        energy_fn,
+        init_state,
+        pack,
+        simulate,
+    )
 
     p = Params()
     t_end = args.hours * PER_HOUR
     taus = args.leap_tau if args.leap_tau is not None else [0.2, 0.5]
     geoms = args.exact_geometry or ["kinetic"]
+    preconds = args.exact_preconditioner or ["jacobi", "lu"]
+    lu_solver = NewtonCG(preconditioner="lu")
+    if args.refresh_evals is not None:
+        lu_solver = lu_solver._replace(refresh_evals=args.refresh_evals)
     rows = []
     state = init_state(args.seed, args.n, args.box, p)
-    variants = [(0.0, g) for g in geoms] + [(tau, "kinetic") for tau in taus]
-    for tau, geom in variants:
-        cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom)
+    variants = [(0.0, g, pc) for g in geoms for pc in preconds]
+    variants += [(tau, "kinetic", "jacobi") for tau in taus]
+    for tau, geom, pc in variants:
+        solver = lu_solver if pc == "lu" else NewtonCG()
+        cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom, solver=solver)
         t0 = time.perf_counter()
         simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg)  # compiles init + the chunk loop
         compile_s = time.perf_counter() - t0
@@ -85,7 +114,8 @@ def main(argv=None) -> int:
         rows.append(
             {
                 "variant": ("jax exact" if tau == 0 else f"jax leap {tau:g}")
-                + ("" if geom == "kinetic" else f" ({geom})"),
+                + ("" if geom == "kinetic" else f" ({geom})")
+                + (f" lu{solver.refresh_evals}" if pc == "lu" else ""),
                 "compile_s": compile_s,
                 "wall_s": wall,
                 "events": ev,

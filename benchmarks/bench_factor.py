@@ -1,0 +1,186 @@
+"""The LU preconditioner of exact mode, measured on the late (16 h) default layer.
+
+Two parts, both from the default scene's layer at 16 h (seed 0, leap 0.5 to get there,
+cached in ``--workdir``; N = 400):
+
+1. **How fast an old factor goes stale.** The layer is advanced event by event with
+   synthetic events (a noise step on every rest length, sqrt(D Δt) ξ with Δt = 0.012,
+   the mean waiting time there, and every second event a random link removed), each
+   followed by an equilibrium solve. At k = 1, 2, 5, 10, 20, 50, 100 and 200 events the
+   linear system H p = −g of the next solve is solved by preconditioned CG to a relative
+   residual of 1e-8 (SciPy, dense H from the assembled blocks) with the Jacobi scaling,
+   the LU of the layer at k = 0, and a fresh LU: iterations of each.
+2. **The refresh threshold.** Exact mode runs ``--hours`` from the layer with the
+   Jacobi scaling and with the LU at each ``--refresh-evals``, one after the other in
+   this process: ms per step, evaluations per solve, and the ratio to Jacobi.
+
+Run:  python benchmarks/bench_factor.py [--hours 0.5] [--refresh-evals 20 30 45 60]
+      [--json OUT]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_enable_x64", True)
+
+from exact_late_layer import run_exact  # noqa: E402  (this folder, run as a script)
+from profile_exact_step import late_state  # noqa: E402
+
+import jaxnodule as jn  # noqa: E402
+from jaxnodule.internal import (  # noqa: E402
+    PAIR_MARGIN,
+    SimConfig,
+    _build,
+    _equilibrate,
+    diagonal_estimate,
+    energy_fn,
+    hessian_blocks,
+    link_trig,
+    make_grid,
+    pack,
+    repulsion_pairs,
+    restricted_coo,
+)
+
+
+def _pcg(h, b, psolve, tol=1e-8, max_iter=3000):
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = psolve(r)
+    p = z.copy()
+    rz = r @ z
+    nb = np.linalg.norm(b)
+    for k in range(max_iter):
+        if np.linalg.norm(r) <= tol * nb:
+            return k
+        hp = h @ p
+        a = rz / (p @ hp)
+        x += a * p
+        r -= a * hp
+        z = psolve(r)
+        rz, rz_old = r @ z, rz
+        p = z + (rz / rz_old) * p
+    return max_iter
+
+
+def staleness(st, params, checkpoints):
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    cfg = SimConfig()
+    mech = cfg.mechanisms
+    n = st.particles.r.shape[0]
+    build = jax.jit(lambda r: _build(r, cfg, make_grid(SimConfig(geometry="certified"))))
+    energy = energy_fn(mech)
+    blocks = hessian_blocks(mech)
+    diag = diagonal_estimate(mech)
+
+    @jax.jit
+    def pieces(s, nb):
+        x = pack(s.particles.r, s.particles.phi)
+        pairs, _ = repulsion_pairs(s.particles.r, nb.idx, params.d_core + 2 * PAIR_MARGIN, 4 * n)
+        free = ~s.particles.fixed
+        fd = jnp.repeat(free, 3).astype(x.dtype)
+        args = (s.particles, s.links, params, pairs, link_trig(s.links))
+        g = jax.grad(energy)(x, *args).reshape(-1) * fd
+        coo = restricted_coo(blocks(x, *args[:4]), free)
+        d = diag(x, *args).reshape(-1) * fd + (1 - fd)
+        return coo, g, d
+
+    def matrix(coo):
+        r, c, v = (np.asarray(a) for a in coo)
+        return sp.csc_matrix((v, (r, c)), shape=(3 * n, 3 * n))
+
+    def lu_of(h):
+        return splu(
+            h, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True)
+        )
+
+    solve = jax.jit(lambda s, nb: _equilibrate(s, params, cfg, nb)[0])
+    nb = build(st.particles.r)
+    coo0, _, _ = pieces(st, nb)
+    lu0 = lu_of(matrix(coo0))
+    rng = np.random.default_rng(0)
+    key = jax.random.PRNGKey(5)
+    s, rows = st, []
+    for ev in range(1, max(checkpoints) + 1):
+        key, k1 = jax.random.split(key)
+        xi = jax.random.normal(k1, s.links.ell.shape)
+        ell = jnp.where(s.links.active, s.links.ell + jnp.sqrt(params.D * 0.012) * xi, s.links.ell)
+        act = np.asarray(s.links.active).copy()
+        if ev % 2:
+            act[rng.choice(np.nonzero(act)[0])] = False
+        s = s._replace(links=s.links._replace(ell=ell, active=jnp.asarray(act)))
+        if ev in checkpoints:
+            coo, g, d = (jax.tree_util.tree_map(np.asarray, a) for a in pieces(s, nb))
+            h = matrix(coo)
+            fresh = lu_of(h)
+            row = dict(
+                events=ev,
+                max_force=float(np.abs(g).max()),
+                jacobi=_pcg(h, -g, lambda v, d=d: v / d),
+                stale_lu=_pcg(h, -g, lu0.solve),
+                fresh_lu=_pcg(h, -g, fresh.solve),
+            )
+            rows.append(row)
+            print(
+                f"{ev:6d} {row['max_force']:10.3g} {row['jacobi']:7d} {row['stale_lu']:9d} "
+                f"{row['fresh_lu']:9d}",
+                flush=True,
+            )
+        s = s._replace(particles=solve(s, nb))
+        if ev % 20 == 0:
+            nb = build(s.particles.r)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--hours", type=float, default=0.5)
+    ap.add_argument("--refresh-evals", type=int, nargs="*", default=[20, 30, 45, 60])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workdir", default="/tmp/jaxnodule_profile")
+    ap.add_argument("--skip-staleness", action="store_true")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    params = jn.Params()
+    st = late_state(args.workdir, args.seed)
+    out = dict(seed=args.seed, hours=args.hours)
+    if not args.skip_staleness:
+        print("1. PCG iterations to 1e-8 on the next solve's linear system, k events on")
+        print(f"{'events':>6s} {'max |g|':>10s} {'jacobi':>7s} {'stale LU':>9s} {'fresh LU':>9s}")
+        out["staleness"] = staleness(st, params, (1, 2, 5, 10, 20, 50, 100, 200))
+    print(f"\n2. exact mode, {args.hours} h from the late layer")
+    print(
+        f"{'preconditioner':18s} {'wall s':>7s} {'events':>7s} {'ms/step':>8s} "
+        f"{'evals/solve':>12s} {'vs jacobi':>10s}"
+    )
+    runs = {}
+    variants = {"jacobi": jn.NewtonCG()}
+    for r in args.refresh_evals:
+        variants[f"lu, refresh > {r}"] = jn.NewtonCG(preconditioner="lu", refresh_evals=r)
+    for name, solver in variants.items():
+        row = run_exact(st, params, SimConfig(solver=solver), args.hours)
+        runs[name] = row
+        ratio = runs["jacobi"]["ms_per_step"] / row["ms_per_step"]
+        print(
+            f"{name:18s} {row['wall_s']:7.2f} {row['events']:7d} {row['ms_per_step']:8.2f} "
+            f"{row['evals_per_solve']:12.1f} {ratio:9.2f}x",
+            flush=True,
+        )
+    out["runs"] = runs
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
