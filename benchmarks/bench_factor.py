@@ -10,12 +10,16 @@ cached in ``--workdir``; N = 400):
    linear system H p = −g of the next solve is solved by preconditioned CG to a relative
    residual of 1e-8 (SciPy, dense H from the assembled blocks) with the Jacobi scaling,
    the LU of the layer at k = 0, and a fresh LU: iterations of each.
-2. **The refresh threshold.** Exact mode runs ``--hours`` from the layer with the
+2. **The cost of one application inside a jitted loop** (``--klujax``, needs
+   ``pip install klujax``, not a dependency): 1,000 solves with the layer's LU in a
+   ``fori_loop``, through ``pure_callback`` into SciPy's SuperLU (what the package
+   does) and through klujax's XLA custom call (KLU), against the bare SuperLU solve.
+3. **The refresh threshold.** Exact mode runs ``--hours`` from the layer with the
    Jacobi scaling and with the LU at each ``--refresh-evals``, one after the other in
    this process: ms per step, evaluations per solve, and the ratio to Jacobi.
 
-Run:  python benchmarks/bench_factor.py [--hours 0.5] [--refresh-evals 20 30 45 60]
-      [--json OUT]
+Run:  python benchmarks/bench_factor.py [--hours 0.5] [--refresh-evals 20 30 45]
+      [--klujax] [--json OUT]
 """
 
 from __future__ import annotations
@@ -140,6 +144,61 @@ def staleness(st, params, checkpoints):
     return rows
 
 
+def application_cost(st, params, repeats=1000):
+    """ms per M⁻¹v inside a jitted loop: pure_callback to SuperLU, klujax, bare SuperLU."""
+    import time
+
+    import klujax
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    cfg = SimConfig()
+    n = st.particles.r.shape[0]
+    nb = _build(st.particles.r, cfg, make_grid(SimConfig(geometry="certified")))
+    pairs, _ = repulsion_pairs(st.particles.r, nb.idx, params.d_core + 2 * PAIR_MARGIN, 4 * n)
+    x = pack(st.particles.r, st.particles.phi)
+    h = hessian_blocks(cfg.mechanisms)(x, st.particles, st.links, params, pairs)
+    r, c, v = (np.asarray(a) for a in restricted_coo(h, ~st.particles.fixed))
+    a = sp.coo_matrix((v, (r, c)), shape=(3 * n, 3 * n)).tocsc()
+    a.eliminate_zeros()
+    lu = splu(
+        a, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options=dict(SymmetricMode=True)
+    )
+    coo = a.tocoo()  # duplicate-free, as KLU needs
+    ai, aj = jnp.asarray(coo.row, jnp.int32), jnp.asarray(coo.col, jnp.int32)
+    sym = klujax.analyze(ai, aj, 3 * n)
+    num = klujax.factor(ai, aj, jnp.asarray(coo.data), sym)
+    b = jnp.asarray(np.random.default_rng(0).normal(size=3 * n))
+
+    def host(w):
+        return lu.solve(np.asarray(w))
+
+    def cb(w):
+        return jax.pure_callback(host, jax.ShapeDtypeStruct(w.shape, w.dtype), w)
+
+    def kl(w):
+        return klujax.solve_with_numeric(num, w, sym)
+
+    out = {}
+    for name, f in (("pure_callback to SuperLU", cb), ("klujax custom call", kl)):
+        loop = jax.jit(
+            lambda w, f=f: jax.lax.fori_loop(0, repeats, lambda i, w: 0.5 * (f(w) + w), w)
+        )
+        jax.block_until_ready(loop(b))
+        t0 = time.perf_counter()
+        jax.block_until_ready(loop(b))
+        out[name] = 1e3 * (time.perf_counter() - t0) / repeats
+    bn = np.asarray(b)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        lu.solve(bn)
+    out["bare SuperLU solve (NumPy)"] = 1e3 * (time.perf_counter() - t0) / repeats
+    np.testing.assert_allclose(np.asarray(kl(b)), lu.solve(bn), rtol=1e-8, atol=1e-12)
+    for k, v in out.items():
+        print(f"{k:30s} {v:8.4f} ms")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -148,17 +207,42 @@ def main(argv=None):
     ap.add_argument("--refresh-evals", type=int, nargs="*", default=[20, 30, 45, 60])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workdir", default="/tmp/jaxnodule_profile")
+    ap.add_argument(
+        "--n",
+        type=int,
+        default=None,
+        help="another layer size: N cells at density 1 (box sqrt(N)), made by --prep-hours of "
+        "leap 0.5 from the default initial state (default: the cached 16 h N = 400 layer)",
+    )
+    ap.add_argument("--prep-hours", type=float, default=8.0)
     ap.add_argument("--skip-staleness", action="store_true")
+    ap.add_argument("--klujax", action="store_true", help="time klujax too (pip install klujax)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     params = jn.Params()
-    st = late_state(args.workdir, args.seed)
-    out = dict(seed=args.seed, hours=args.hours)
+    box = 20.0
+    if args.n is None:
+        st = late_state(args.workdir, args.seed)
+    else:
+        box = float(np.sqrt(args.n))
+        st = jn.simulate(
+            params,
+            seed=args.seed,
+            n=args.n,
+            t_end_h=args.prep_hours,
+            config=SimConfig(box=box, leap_tau=0.5),
+        ).final.state
+        if not args.skip_staleness:
+            raise SystemExit("--n: pass --skip-staleness (part 1 is for the N = 400 layer)")
+    out = dict(seed=args.seed, hours=args.hours, n=int(st.particles.r.shape[0]), box=box)
     if not args.skip_staleness:
         print("1. PCG iterations to 1e-8 on the next solve's linear system, k events on")
         print(f"{'events':>6s} {'max |g|':>10s} {'jacobi':>7s} {'stale LU':>9s} {'fresh LU':>9s}")
         out["staleness"] = staleness(st, params, (1, 2, 5, 10, 20, 50, 100, 200))
-    print(f"\n2. exact mode, {args.hours} h from the late layer")
+    if args.klujax:
+        print("\n2. one application of the LU inside a jitted loop")
+        out["application_ms"] = application_cost(st, params)
+    print(f"\n3. exact mode, {args.hours} h from the late layer")
     print(
         f"{'preconditioner':18s} {'wall s':>7s} {'events':>7s} {'ms/step':>8s} "
         f"{'evals/solve':>12s} {'vs jacobi':>10s}"
@@ -168,7 +252,7 @@ def main(argv=None):
     for r in args.refresh_evals:
         variants[f"lu, refresh > {r}"] = jn.NewtonCG(preconditioner="lu", refresh_evals=r)
     for name, solver in variants.items():
-        row = run_exact(st, params, SimConfig(solver=solver), args.hours)
+        row = run_exact(st, params, SimConfig(box=box, solver=solver), args.hours)
         runs[name] = row
         ratio = runs["jacobi"]["ms_per_step"] / row["ms_per_step"]
         print(

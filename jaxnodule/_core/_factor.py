@@ -8,7 +8,13 @@ k events earlier it takes 6 (k = 1), 14 (k = 20), 23 (k = 100) and 31 (k = 200):
 event changes one link and moves the particles by < 0.01 d0, so an old factor stays a
 close inverse (measured: ``benchmarks/bench_factor.py``). SciPy's SuperLU factorises that
 Hessian (15k nonzeros, minimum-degree ordering on AᵀA + A) in ~1.5 ms and solves in
-~0.07 ms, against ~0.1 ms per Hessian-vector product.
+~0.1 ms, against ~0.1 ms per Hessian-vector product.
+
+Measured result: the evaluations per solve fall from 94.5 to 26, but a step is not faster
+(0.8x), because one application through ``pure_callback`` costs 0.21 ms inside the loop,
+against 0.04 ms for KLU's XLA custom call (klujax), which cannot be used yet (see
+docs/speed_accuracy.md). So this is an option, and the scaffold for a factorisation
+inside XLA: everything here but the two callbacks would carry over.
 
 How it is kept:
 

@@ -140,10 +140,14 @@ class NewtonCG(NamedTuple):
             Hessian, kept from an earlier solve and reused over many events
             (:mod:`._factor`; the caller passes its token as ``lu``; the Jacobi scaling
             where there is none). Needs ``precondition=True``.
+            Measured on the 16 h default layer (``benchmarks/bench_factor.py``): 94.5 ->
+            26 evaluations per solve, but 0.8x as fast per step, because each
+            application goes through ``pure_callback`` (0.21 ms against 0.04 ms for an
+            XLA custom call); an option, not the default.
         refresh_evals: with ``preconditioner="lu"``, the factor is rebuilt before a
             solve when the previous solve took more evaluations than this (the factor
-            has gone stale). Trades refreshes (~2.5 ms each at N = 400) against CG
-            iterations (~0.25 ms each); measured in ``benchmarks/bench_factor.py``.
+            has gone stale). Trades refreshes against CG iterations; 20, 30 and 45
+            measured (21.0, 26.0 and 33.8 evaluations per solve).
     """
 
     tol: float = 1e-8

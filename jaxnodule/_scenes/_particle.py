@@ -75,8 +75,9 @@ class Numerics(NamedTuple):
         per_sector: witnesses per angular sector of the neighbour search.
         skin: witness-list rebuild distance, d0.
         preconditioner: CG preconditioner of ``solver = "newton"``: ``"jacobi"`` (the
-            diagonal estimate) or ``"lu"`` (a sparse LU of the Hessian reused over many
-            events; faster in exact mode on one layer, see docs/speed_accuracy.md).
+            diagonal estimate, default) or ``"lu"`` (a sparse LU of the Hessian reused
+            over many events: 3.6x fewer evaluations per solve, but not faster per step,
+            measured in docs/speed_accuracy.md).
     """
 
     dtype: str = "float64"
