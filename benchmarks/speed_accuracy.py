@@ -45,6 +45,10 @@ def variants():
         ("leap 0.05", "f64", dict(leap_tau=0.05)),
         ("leap 0.2", "f64", dict(leap_tau=0.2)),
         ("leap 0.5", "f64", dict(leap_tau=0.5)),
+        ("leap 0.5 K2", "f64", dict(leap_tau=0.5, leap_substeps=2)),
+        ("leap 0.5 K4", "f64", dict(leap_tau=0.5, leap_substeps=4)),
+        ("leap 0.5 K8", "f64", dict(leap_tau=0.5, leap_substeps=8)),
+        ("leap 1.0 K4", "f64", dict(leap_tau=1.0, leap_substeps=4)),
         ("leap 1.0", "f64", dict(leap_tau=1.0)),
         ("f32 exact tol1e-4", "f32", dict(solver=jn.NewtonCG(tol=1e-4))),
         ("f32 exact tol1e-3", "f32", dict(solver=jn.NewtonCG(tol=1e-3))),
@@ -66,6 +70,8 @@ def observables(tr, box, per_hour):
         "tension_q90": float(np.quantile(ten, 0.9)),
         "cluster_count": float(cl.count),
         "cluster_mean_size": float(cl.mean_size) if cl.count else 0.0,
+        "removals": float(tr.final.counters.removals),
+        "insertions": float(tr.final.counters.insertions),
     }
 
 
@@ -126,11 +132,13 @@ def main(argv=None):
         "tension_q90",
         "cluster_count",
         "cluster_mean_size",
+        "removals",
+        "insertions",
     ]
     summary = []
     for name, _, _ in vs:
         r = res[name]
-        errs = {}
+        errs, signed = {}, {}
         if not r["obs"]:
             summary.append({"variant": name, "failed": r.get("failed", [])})
             continue
@@ -138,8 +146,9 @@ def main(argv=None):
             a, b = stack(r["obs"], key), stack(ref, key)
             spread = b.std(axis=0, ddof=1)
             spread = np.where(spread > 0, spread, np.nan)
-            e = np.abs(a.mean(axis=0) - b.mean(axis=0)) / spread
-            errs[key] = float(np.nanmean(e))
+            d = (a.mean(axis=0) - b.mean(axis=0)) / spread
+            errs[key] = float(np.nanmean(np.abs(d)))
+            signed[key] = float(np.nanmean(d))
         summary.append(
             {
                 "variant": name,
@@ -148,6 +157,7 @@ def main(argv=None):
                 "steps_mean": float(np.mean(r["steps"])),
                 "events_mean": float(np.mean(r["events"])),
                 "errors_in_seed_sd": errs,
+                "signed_errors_in_seed_sd": signed,
                 "max_error": float(np.nanmax(list(errs.values()))),
                 "S_end_mean": float(stack(r["obs"], "S")[:, -1].mean()),
                 "n_ok": len(r["obs"]),

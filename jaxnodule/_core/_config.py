@@ -49,6 +49,12 @@ class SimConfig(NamedTuple):
             independent check. Both give the same candidate set; their order differs, so
             a seed gives a different (equally distributed) trajectory in each.
         max_flips: flips per step before the kinetic repair gives up and rebuilds.
+        leap_substeps: leap mode only: the window's rest-length adaptation, noise and
+            anchor drift are integrated in this many sub-steps of τ/K, each followed by
+            an equilibrium solve on the window's geometry (the events are applied after
+            the first). K = 1 (default) is one adaptation over τ, then the events, then
+            one solve. K > 1 shrinks the splitting error between adaptation and
+            mechanics at K solves per window; measured in ``benchmarks/speed_accuracy.py``.
     """
 
     box: float = 20.0
@@ -65,6 +71,7 @@ class SimConfig(NamedTuple):
     pair_capacity: int = 4
     geometry: str = "kinetic"
     max_flips: int = 256
+    leap_substeps: int = 1
 
 
 def n_frames_for(t_end: float, save_every: float) -> int:

@@ -129,6 +129,12 @@ def run_frames(
         after the stop are left zero; check :func:`check_status`.
     """
     mech = config.mechanisms
+    k_sub = config.leap_substeps
+    if isinstance(k_sub, bool) or not isinstance(k_sub, int) or k_sub < 1:
+        raise ValueError(
+            f"SimConfig(leap_substeps={k_sub!r}) must be an integer >= 1 (1 = one solve per "
+            "leap window; 2 is the measured choice at leap_tau = 0.5)"
+        )
     grid = make_grid(config)
     frames = empty_frames(n_frames, carry)
     save_every = config.save_every
@@ -195,18 +201,52 @@ def run_frames(
             comp_rem, comp_ins = r_rem * dt, r_ins * dt
 
         # --- deterministic parts over dt, geometry frozen ---
-        links = st.links
-        particles = st.particles
-        if mech.rest_length_adaptation or mech.noise:
-            ell = links.ell
-            if mech.rest_length_adaptation:
-                ell = adapt_rest_lengths(ell, _link_lengths(r, links), params, dt)
-            if mech.noise:
-                ell = rest_length_noise(ell, params, dt, k_noise)
-            ell = jnp.maximum(ell, params.ell_min)
-            links = links._replace(ell=jnp.where(links.active, ell, links.ell))
-        if mech.anchor_drift and mech.substrate:
-            particles = drift_anchors(particles, params, dt)
+        # In leap mode with leap_substeps = K > 1 they are integrated in K sub-steps of
+        # dt / K, each followed by an equilibrium solve, and the window's events are
+        # applied at its midpoint (after sub-step max(1, K // 2)): the symmetric
+        # (Strang) placement, whose splitting error is second order in dt.
+        n_sub = config.leap_substeps if leap else 1
+        n_pre = max(1, n_sub // 2)
+        h = dt / n_sub
+
+        def deterministic(links, particles, key):
+            r = particles.r
+            if mech.rest_length_adaptation or mech.noise:
+                ell = links.ell
+                if mech.rest_length_adaptation:
+                    ell = adapt_rest_lengths(ell, _link_lengths(r, links), params, h)
+                if mech.noise:
+                    ell = rest_length_noise(ell, params, h, key)
+                ell = jnp.maximum(ell, params.ell_min)
+                links = links._replace(ell=jnp.where(links.active, ell, links.ell))
+            if mech.anchor_drift and mech.substrate:
+                particles = drift_anchors(particles, params, h)
+            return links, particles
+
+        links, particles = deterministic(st.links, st.particles, k_noise)
+        factor = carry.factor
+        sub_evals = jnp.zeros((), jnp.int32)
+        sub_ok = jnp.array(True)
+        sub_bad = jnp.array(False)
+        if n_pre > 1:  # sub-steps before the events: solve, then adapt over the next h
+
+            def pre_event(s, c):
+                links, particles, bad, evals, ok, factor = c
+                p2, info, b2, factor = _equilibrate(
+                    st._replace(links=links, particles=particles),
+                    params,
+                    config,
+                    nbrs,
+                    active=alive,
+                    factor=factor,
+                )
+                links, p2 = deterministic(links, p2, jax.random.fold_in(k_noise, s))
+                evals = evals + info.evaluations.astype(jnp.int32)
+                return links, p2, bad | b2, evals, ok & info.converged, factor
+
+            links, particles, sub_bad, sub_evals, sub_ok, factor = jax.lax.fori_loop(
+                1, n_pre, pre_event, (links, particles, sub_bad, sub_evals, sub_ok, factor)
+            )
 
         # --- the event ---
         removals, insertions = carry.counters.removals, carry.counters.insertions
@@ -253,9 +293,30 @@ def run_frames(
         st = st._replace(particles=particles, links=links, key=key)
         st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
         particles, info, pair_bad, factor = _equilibrate(
-            st, params, config, nbrs, active=alive, factor=carry.factor
+            st, params, config, nbrs, active=alive, factor=factor
         )
         st = st._replace(particles=particles)
+        if n_sub > n_pre:  # sub-steps after the events: adapt over h, then solve
+
+            def post_event(s, c):
+                st, info, bad, evals, ok, factor = c
+                links, p = deterministic(st.links, st.particles, jax.random.fold_in(k_noise, s))
+                st = st._replace(links=links, particles=p)
+                p, info, b2, factor = _equilibrate(
+                    st, params, config, nbrs, active=alive, factor=factor
+                )
+                evals = evals + info.evaluations.astype(jnp.int32)
+                return st._replace(particles=p), info, bad | b2, evals, ok & info.converged, factor
+
+            st, info, sub_bad, sub_evals, sub_ok, factor = jax.lax.fori_loop(
+                n_pre, n_sub, post_event, (st, info, sub_bad, sub_evals, sub_ok, factor)
+            )
+            particles = st.particles
+        if n_sub > 1:
+            pair_bad = pair_bad | sub_bad
+            info = info._replace(
+                evaluations=info.evaluations + sub_evals, converged=info.converged & sub_ok
+            )
         x = pack(particles.r, particles.phi)
         tension = link_tension(x, st.links, params.k)
 
@@ -276,7 +337,7 @@ def run_frames(
             removals=removals,
             insertions=insertions,
             refreshes=c.refreshes + (~event).astype(jnp.int32),
-            solves=c.solves + 1,
+            solves=c.solves + n_sub,
             solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
             geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
             removal_rate_integral=c.removal_rate_integral + comp_rem,

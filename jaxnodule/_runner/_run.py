@@ -94,6 +94,7 @@ def run_one(
         "t_end_hours": sub.output.t_end_h,
         "dtype": sub.numerics.dtype,
         "leap_tau": sub.numerics.leap_tau,
+        "leap_substeps": sub.numerics.leap_substeps,
         "chunk_frames": chunk_frames,
         "params": {k: float(v) for k, v in sub.params._asdict().items()},
         "units": {"length": "d0 = 10 um", "time": "1/B = 10 min", "force": "F0"},

@@ -78,6 +78,11 @@ class Numerics(NamedTuple):
             diagonal estimate, default) or ``"lu"`` (a sparse LU of the Hessian reused
             over many events: 3.6x fewer evaluations per solve, but not faster per step,
             measured in docs/speed_accuracy.md).
+        leap_substeps: leap mode: rest-length adaptation, noise and anchor drift of a
+            window in this many sub-steps, each with its own equilibrium solve, and the
+            window's events at its midpoint (``SimConfig.leap_substeps``). 2 keeps the
+            tension width of leap τ = 0.5 within the seed spread of exact mode
+            (docs/speed_accuracy.md); 1 (default) is one solve per window.
     """
 
     dtype: str = "float64"
@@ -90,6 +95,7 @@ class Numerics(NamedTuple):
     per_sector: int = SIM_DEFAULTS.per_sector
     skin: float = SIM_DEFAULTS.skin
     preconditioner: str = "jacobi"
+    leap_substeps: int = 1
 
 
 class KymographLine(NamedTuple):

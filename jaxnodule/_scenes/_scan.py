@@ -70,4 +70,5 @@ def sim_config(scene: Scene) -> SimConfig:
         s_bin=scene.output.s_bin,
         grid_cell=max(SIM_DEFAULTS.grid_cell, 1.5 * float(d_max)),
         skin=num.skin,
+        leap_substeps=num.leap_substeps,
     )

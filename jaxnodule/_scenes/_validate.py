@@ -235,6 +235,7 @@ def _parse_numerics(data: dict) -> Numerics:
         per_sector=get_int(data, where, "per_sector", SIM_DEFAULTS.per_sector, lo=1, hi=64),
         skin=get_float(data, where, "skin", SIM_DEFAULTS.skin, lo=0.0, lo_incl=False, units="d0"),
         preconditioner=precond,
+        leap_substeps=get_int(data, where, "leap_substeps", 1, lo=1, hi=64),
     )
 
 

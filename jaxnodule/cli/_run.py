@@ -63,6 +63,15 @@ def build_parser() -> argparse.ArgumentParser:
         "docs/speed_accuracy.md)",
     )
     ap.add_argument(
+        "--leap-substeps",
+        type=int,
+        default=None,
+        help="leap mode: sub-steps of rest-length adaptation and equilibrium per window, "
+        "with the window's events at its midpoint, as [numerics] leap_substeps (default 1; "
+        "2 keeps the tension width of --leap-tau 0.5 within the seed spread of exact mode, "
+        "see docs/speed_accuracy.md)",
+    )
+    ap.add_argument(
         "--chunk-frames",
         type=int,
         default=None,
@@ -122,6 +131,8 @@ def _scene_from_args(args):
         num = num._replace(dtype="float32", tol=max(num.tol, 1e-3))
     if args.leap_tau is not None:
         num = num._replace(leap_tau=args.leap_tau)
+    if args.leap_substeps is not None:
+        num = num._replace(leap_substeps=args.leap_substeps)
     overrides = parse_assignments(args.set, names=Params._fields)
     params = scene.params._replace(**overrides) if overrides else scene.params
     return validate_scene(scene._replace(output=out, numerics=num, params=params, **size))
@@ -134,7 +145,17 @@ def _run_continuum(args, scene) -> int:
 
     unused = [
         f"--{k.replace('_', '-')}"
-        for k in ("t_end", "seed", "seeds", "n", "box", "leap_tau", "chunk_frames", "resume")
+        for k in (
+            "t_end",
+            "seed",
+            "seeds",
+            "n",
+            "box",
+            "leap_tau",
+            "leap_substeps",
+            "chunk_frames",
+            "resume",
+        )
         if getattr(args, k, None) is not None
     ]
     if unused:
