@@ -63,6 +63,13 @@ def build_parser():
         default=None,
         help="NewtonCG.refresh_evals of the lu variant (default: NewtonCG's)",
     )
+    ap.add_argument(
+        "--leap-substeps",
+        type=int,
+        action="append",
+        default=None,
+        help="SimConfig.leap_substeps to time each leap window with (repeatable; default 1)",
+    )
     ap.add_argument("--no-baseline", action="store_true", help="skip the NumPy/SciPy run")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     return ap
@@ -98,10 +105,12 @@ def main(argv=None) -> int:
     rows = []
     state = init_state(args.seed, args.n, args.box, p)
     variants = [(0.0, g, pc) for g in geoms for pc in preconds]
-    variants += [(tau, "kinetic", "jacobi") for tau in taus]
-    for tau, geom, pc in variants:
+    variants = [(tau, g, pc, 1) for tau, g, pc in variants]
+    ks = args.leap_substeps or [1]
+    variants += [(tau, "kinetic", "jacobi", k) for tau in taus for k in ks]
+    for tau, geom, pc, k in variants:
         solver = lu_solver if pc == "lu" else NewtonCG()
-        cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom, solver=solver)
+        cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom, solver=solver, leap_substeps=k)
         t0 = time.perf_counter()
         simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg)  # compiles init + the chunk loop
         compile_s = time.perf_counter() - t0
@@ -115,7 +124,8 @@ def main(argv=None) -> int:
             {
                 "variant": ("jax exact" if tau == 0 else f"jax leap {tau:g}")
                 + ("" if geom == "kinetic" else f" ({geom})")
-                + (f" lu{solver.refresh_evals}" if pc == "lu" else ""),
+                + (f" lu{solver.refresh_evals}" if pc == "lu" else "")
+                + (f" K{k}" if k > 1 else ""),
                 "compile_s": compile_s,
                 "wall_s": wall,
                 "events": ev,
