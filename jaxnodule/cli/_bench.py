@@ -54,8 +54,9 @@ def build_parser():
         action="append",
         choices=("jacobi", "lu"),
         default=None,
-        help="CG preconditioners to time exact mode with (repeatable; default jacobi and lu: "
-        "the Jacobi scaling, and the sparse LU of the Hessian reused over many events)",
+        help="CG preconditioners to time exact mode with (repeatable; default jacobi, the "
+        "simulation's default; lu is the sparse LU of the Hessian reused over many events, "
+        "measured slower, docs/speed_accuracy.md)",
     )
     ap.add_argument(
         "--refresh-evals",
@@ -98,7 +99,7 @@ def main(argv=None) -> int:
     t_end = args.hours * PER_HOUR
     taus = args.leap_tau if args.leap_tau is not None else [0.2, 0.5]
     geoms = args.exact_geometry or ["kinetic"]
-    preconds = args.exact_preconditioner or ["jacobi", "lu"]
+    preconds = args.exact_preconditioner or ["jacobi"]
     lu_solver = NewtonCG(preconditioner="lu")
     if args.refresh_evals is not None:
         lu_solver = lu_solver._replace(refresh_evals=args.refresh_evals)
