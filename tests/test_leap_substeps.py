@@ -9,7 +9,8 @@ midpoint. Two checks:
   its Δt capped at τ/K = 0.125 (the same sequence of adaptation over 0.125 and solve):
   positions and tensions to 1e-9. Mutants it catches (each changes the frames by far
   more): the sub-step length dt instead of dt/K, the tensions computed from the first
-  sub-step's positions (a bug this test was written after), a sub-step without its solve.
+  sub-step's positions (a bug this test was written after), a sub-step without its solve,
+  a window's evaluations counted without its main solve (a second bug found with it).
 * **The tension width of leap τ = 0.5 with K = 2 is exact mode's** (the issue's accuracy
   target; ``benchmarks/speed_accuracy.py`` measured 0.24 seed s.d. at 32 seeds against
   2.74 for K = 1). Per-seed standard deviation of the final frame's link tensions, 12
@@ -45,6 +46,10 @@ def test_substeps_without_events_are_exact_mode_at_the_sub_step_cap():
     one = simulate(p, st, t_end_h=1.0, config=base._replace(leap_tau=0.5))
     # the initial equilibrium, then 6 time units x 8 sub-steps of 0.125
     assert int(leap.final.counters.solves) == int(exact.final.counters.solves) == 1 + 48
+    # the same solves, so the same evaluations: every sub-step's solve is counted once
+    assert int(leap.final.counters.solver_evaluations) == int(
+        exact.final.counters.solver_evaluations
+    )
     np.testing.assert_allclose(leap.frames.r, exact.frames.r, atol=1e-9, rtol=0)
     np.testing.assert_allclose(leap.frames.tension, exact.frames.tension, atol=1e-9, rtol=0)
     # the comparison has power: one sub-step per window is visibly different

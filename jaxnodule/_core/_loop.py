@@ -203,8 +203,8 @@ def run_frames(
         # --- deterministic parts over dt, geometry frozen ---
         # In leap mode with leap_substeps = K > 1 they are integrated in K sub-steps of
         # dt / K, each followed by an equilibrium solve, and the window's events are
-        # applied at its midpoint (after sub-step max(1, K // 2)): the symmetric
-        # (Strang) placement, whose splitting error is second order in dt.
+        # applied at its midpoint (after sub-step max(1, K // 2)), the symmetric placement
+        # (measured in docs/speed_accuracy.md); the rates stay frozen at the window start.
         n_sub = config.leap_substeps if leap else 1
         n_pre = max(1, n_sub // 2)
         h = dt / n_sub
@@ -296,6 +296,7 @@ def run_frames(
             st, params, config, nbrs, active=alive, factor=factor
         )
         st = st._replace(particles=particles)
+        main_evals, main_ok = info.evaluations, info.converged
         if n_sub > n_pre:  # sub-steps after the events: adapt over h, then solve
 
             def post_event(s, c):
@@ -314,9 +315,9 @@ def run_frames(
             particles = st.particles
         if n_sub > 1:
             pair_bad = pair_bad | sub_bad
-            info = info._replace(
-                evaluations=info.evaluations + sub_evals, converged=info.converged & sub_ok
-            )
+            # info is the last sub-step's (its residual is the final state's); the counts
+            # and the convergence flag cover every solve of the window
+            info = info._replace(evaluations=main_evals + sub_evals, converged=main_ok & sub_ok)
         x = pack(particles.r, particles.phi)
         tension = link_tension(x, st.links, params.k)
 
