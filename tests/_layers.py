@@ -8,6 +8,7 @@ from scipy.spatial import Delaunay, cKDTree
 
 import jaxnodule as jn
 from jaxnodule.internal import (
+    Pairs,
     Particles,
     boundary_mask,
     default_capacity,
@@ -35,6 +36,29 @@ def small_layer(seed=0, n=100, box=10.0, band=1.0, d_max=2.0, extra_slots=20):
     links, _ = make_links(rj, phi, e[:, 0], e[:, 1], len(e) + extra_slots)
     particles = Particles(rj, phi, rj, phi, jnp.asarray(boundary_mask(r, box, band)))
     return particles, links
+
+
+def squeezed_layer():
+    """A 64-cell layer squeezed so that soft cores overlap, with rotated cells and perturbed
+    rest lengths, and its soft-core pair list (every pair closer than 0.9 d0, padded with
+    N): every Hessian block type carries weight.
+
+    Returns:
+        (particles, links, pairs).
+    """
+    particles, links = small_layer(seed=5, n=64, box=8.0)
+    rng = np.random.default_rng(0)
+    n = particles.r.shape[0]
+    r = particles.r * 0.62 + 0.05 * rng.normal(size=(n, 2))
+    phi = 0.4 * rng.normal(size=n)
+    ell = links.ell * (1 + 0.3 * rng.normal(size=links.ell.shape))
+    particles = particles._replace(r=jnp.asarray(r), phi=jnp.asarray(phi))
+    links = links._replace(ell=jnp.asarray(ell))
+    d = np.linalg.norm(r[:, None] - r[None], axis=-1)
+    ii, jj = np.nonzero(np.triu(d < 0.9, 1))
+    pad = 3 * n - ii.size
+    pairs = Pairs(jnp.asarray(np.r_[ii, np.full(pad, n)]), jnp.asarray(np.r_[jj, np.full(pad, n)]))
+    return particles, links, pairs
 
 
 def triangular_layer(nx=20, ny=20, a=1.0, band=2):

@@ -23,11 +23,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from _layers import small_layer
+from _layers import squeezed_layer
 
 import jaxnodule as jn
 from jaxnodule import internal as jni
-from jaxnodule.internal import Pairs, SimConfig, energy_fn, equilibrate, pack
+from jaxnodule.internal import SimConfig, energy_fn, equilibrate, pack
 
 jax.config.update("jax_enable_x64", True)
 
@@ -37,18 +37,8 @@ LU = jn.NewtonCG(preconditioner="lu")
 @pytest.fixture(scope="module")
 def layer():
     """A squeezed layer: overlapping soft cores, stretched links, rotated cells."""
-    particles, links = small_layer(seed=5, n=64, box=8.0)
-    rng = np.random.default_rng(0)
+    particles, links, pairs = squeezed_layer()
     n = particles.r.shape[0]
-    r = particles.r * 0.62 + 0.05 * rng.normal(size=(n, 2))
-    phi = 0.4 * rng.normal(size=n)
-    ell = links.ell * (1 + 0.3 * rng.normal(size=links.ell.shape))
-    particles = particles._replace(r=jnp.asarray(r), phi=jnp.asarray(phi))
-    links = links._replace(ell=jnp.asarray(ell))
-    d = np.linalg.norm(r[:, None] - r[None], axis=-1)
-    ii, jj = np.nonzero(np.triu(d < 0.9, 1))
-    pad = 3 * n - ii.size
-    pairs = Pairs(jnp.asarray(np.r_[ii, np.full(pad, n)]), jnp.asarray(np.r_[jj, np.full(pad, n)]))
     assert 0 < int(np.sum(particles.fixed)) < n  # some held rows: the restriction matters
     return particles, links, jn.Params(), pairs
 

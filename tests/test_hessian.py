@@ -15,12 +15,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _layers import small_layer
+from _layers import squeezed_layer
 
 import jaxnodule as jn
 from jaxnodule import internal as hess_mod
 from jaxnodule.internal import (
-    Pairs,
     energy_fn,
     equilibrate,
     link_trig,
@@ -32,21 +31,11 @@ jax.config.update("jax_enable_x64", True)
 
 @pytest.fixture(scope="module")
 def layer():
-    particles, links = small_layer(seed=5, n=64, box=8.0)
-    rng = np.random.default_rng(0)
-    n = particles.r.shape[0]
-    # squeeze the layer (soft cores overlap), rotate the cells, perturb rest lengths
-    r = particles.r * 0.62 + 0.05 * rng.normal(size=(n, 2))
-    phi = 0.4 * rng.normal(size=n)
-    ell = links.ell * (1 + 0.3 * rng.normal(size=links.ell.shape))
-    particles = particles._replace(r=jnp.asarray(r), phi=jnp.asarray(phi))
-    links = links._replace(ell=jnp.asarray(ell))
-    d = np.linalg.norm(r[:, None] - r[None], axis=-1)
-    ii, jj = np.nonzero(np.triu(d < 0.9, 1))
-    pad = 3 * n - ii.size
-    pairs = Pairs(jnp.asarray(np.r_[ii, np.full(pad, n)]), jnp.asarray(np.r_[jj, np.full(pad, n)]))
+    particles, links, pairs = squeezed_layer()
     params = jn.Params()
-    assert int(np.sum(d[ii, jj] < params.d_core)) > 10  # overlapping cores exist
+    r = np.asarray(particles.r)
+    d = np.linalg.norm(r[:, None] - r[None], axis=-1)
+    assert int(np.sum(np.triu(d < params.d_core, 1))) > 10  # overlapping cores exist
     return particles, links, params, pairs
 
 
