@@ -37,7 +37,10 @@ import jaxnodule as jn  # noqa: E402
 def run_size(n: int, hours: float, leap_tau: float, seed: int) -> dict:
     box = float(np.sqrt(n))
     p = jn.Params()
-    cfg = jn.SimConfig(box=box, leap_tau=leap_tau, save_every=jn.PER_HOUR / 2)
+    # exact mode at large N runs for minutes of model time only: one frame spans the run,
+    # so that the warm-up (one frame, the same compiled chunk) costs no more than it
+    frame = jn.PER_HOUR / 2 if leap_tau > 0 else min(jn.PER_HOUR / 2, hours * jn.PER_HOUR)
+    cfg = jn.SimConfig(box=box, leap_tau=leap_tau, save_every=frame)
     t0 = time.perf_counter()
     state = jn.init_state(seed, n, box, p)
     t_init = time.perf_counter() - t0

@@ -43,7 +43,10 @@ def variants():
         ("tol 1e-4", "f64", dict(solver=jn.NewtonCG(tol=1e-4))),
         ("dt_cap 0.1", "f64", dict(dt_cap=0.1)),
         ("leap 0.05", "f64", dict(leap_tau=0.05)),
+        ("leap 0.1", "f64", dict(leap_tau=0.1)),
+        ("leap 0.1 K2", "f64", dict(leap_tau=0.1, leap_substeps=2)),
         ("leap 0.2", "f64", dict(leap_tau=0.2)),
+        ("leap 0.2 K2", "f64", dict(leap_tau=0.2, leap_substeps=2)),
         ("leap 0.5", "f64", dict(leap_tau=0.5)),
         ("leap 0.5 K2", "f64", dict(leap_tau=0.5, leap_substeps=2)),
         ("leap 0.5 K4", "f64", dict(leap_tau=0.5, leap_substeps=4)),
@@ -197,6 +200,17 @@ def main(argv=None):
                 "seeds": args.seeds,
                 "noise_level": float(np.sqrt(2 / args.seeds)),
                 "summary": summary,
+                # per-seed observables and wall times, so that a later reading (or a
+                # reviewer) can recompute any error without rerunning
+                "runs": {
+                    name: {
+                        "wall": r["wall"],
+                        "obs": [
+                            {k: np.asarray(v).tolist() for k, v in o.items()} for o in r["obs"]
+                        ],
+                    }
+                    for name, r in res.items()
+                },
             },
             fh,
             indent=1,

@@ -107,9 +107,11 @@ from ._core import repulsion_pairs as repulsion_pairs
 from ._core import rest_length_noise as rest_length_noise
 from ._core import restricted_coo as restricted_coo
 from ._core import run_frames as run_frames
+from ._core import solve_equilibrium as solve_equilibrium
 from ._core import state_from_positions as state_from_positions
 from ._core import step_geometry as step_geometry
 from ._core import waiting_time as waiting_time
+from ._core._minimise import _steihaug_cg as steihaug_cg
 from ._errors import RESULTS as RESULTS
 from ._errors import FitError as FitError
 from ._errors import GeometryError as GeometryError
@@ -215,6 +217,7 @@ from ._runner import enable_compile_cache as enable_compile_cache
 from ._runner import is_complete as is_complete
 from ._runner import machine_key as machine_key
 from ._runner import make_executor as make_executor
+from ._runner import mode_description as mode_description
 from ._runner import modulus_ensemble as modulus_ensemble
 from ._runner import output_paths as output_paths
 from ._runner import run_modulus_task as run_modulus_task
@@ -241,6 +244,8 @@ from .cli._dispersion import main as dispersion_main
 from .cli._fit import main as fit_main
 from .cli._fit import patch_setup as fit_patch_setup
 from .cli._rate import main as rate_main
+from .cli._run import _scene_from_args as scene_from_args
+from .cli._run import build_parser as run_build_parser
 from .cli._run import main as run_main
 
 

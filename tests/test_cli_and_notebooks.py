@@ -38,9 +38,24 @@ def test_cli_run_writes_npz_and_png(tmp_path):
     meta = json.loads(str(data["meta"]))
     assert meta["seed"] == 3 and meta["params"]["F_star"] == 3.0
     assert "platform" in meta and "jax" in meta
+    # the default scene runs in leap mode; the metadata and the last lines must say so
+    assert (meta["leap_tau"], meta["leap_substeps"]) == (0.2, 2)
+    assert meta["mode"].startswith("leap (approximate): windows of tau = 0.2 (2 min), 2 sub")
+    assert "--leap-tau 0 runs exact mode" in meta["mode"]
+    assert f"mode: {meta['mode']}" in proc.stdout
     assert data["S"].shape == (4,)  # frames at 0, 10, 20, 30 min
     assert np.all(np.isfinite(data["r"]))
     assert (tmp_path / "run.png").stat().st_size > 10_000
+
+
+def test_cli_exact_mode_is_named_and_drops_the_scenes_substeps():
+    from jaxnodule.internal import mode_description, run_build_parser, scene_from_args
+
+    scene = scene_from_args(run_build_parser().parse_args(["--leap-tau", "0"]))
+    assert (scene.numerics.leap_tau, scene.numerics.leap_substeps) == (0.0, 1)
+    assert mode_description(scene.numerics).startswith("exact")
+    kept = scene_from_args(run_build_parser().parse_args(["--leap-tau", "0.5"]))
+    assert (kept.numerics.leap_tau, kept.numerics.leap_substeps) == (0.5, 2)
 
 
 def test_cli_rejects_unknown_parameter(tmp_path):

@@ -71,7 +71,9 @@ def test_default_scene_is_the_paper_default():
     assert s.output.t_end_h == 16.0 and s.output.frame_interval_min == 10.0
     assert s.schedule == () and s.scan is None
     assert s.numerics.dtype == "float64" and s.numerics.dt_cap is None
-    assert s.numerics.leap_tau == 0.0
+    # leap mode with sub-steps, so that the README's first run takes about a minute: the
+    # setting docs/speed_accuracy.md measured within one seed s.d. of exact mode
+    assert (s.numerics.leap_tau, s.numerics.leap_substeps) == (0.2, 2)
 
 
 def test_builtin_specifics():

@@ -15,6 +15,7 @@ from ._executor import InProcessExecutor as InProcessExecutor
 from ._executor import make_executor as make_executor
 from ._run import Interrupted as Interrupted
 from ._run import is_complete as is_complete
+from ._run import mode_description as mode_description
 from ._run import on_sigterm as on_sigterm
 from ._run import output_paths as output_paths
 from ._run import run_one as run_one

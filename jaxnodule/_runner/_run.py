@@ -47,6 +47,29 @@ def output_paths(scene, runs, out_arg):
     ]
 
 
+def mode_description(numerics) -> str:
+    """Say in words which time-stepping a run used: exact, or leap with its window.
+
+    The default scene runs in leap mode (``[numerics] leap_tau = 0.2``, ``leap_substeps =
+    2``) so that the README's first command finishes in well under 90 s; the run's
+    metadata and its last line must say so, since exact mode is the paper's scheme.
+
+    Args:
+        numerics: the scene's :class:`jaxnodule.internal.Numerics`.
+
+    Returns:
+        One line, e.g. ``"exact (one event, then mechanical equilibrium)"``.
+    """
+    if numerics.leap_tau <= 0:
+        return "exact (one event, then mechanical equilibrium: the paper's scheme)"
+    minutes = numerics.leap_tau * 10.0  # one model time unit 1/B = 10 min
+    return (
+        f"leap (approximate): windows of tau = {numerics.leap_tau:g} ({minutes:g} min), "
+        f"{numerics.leap_substeps} sub-step(s) each; --leap-tau 0 runs exact mode "
+        "(accuracy: docs/speed_accuracy.md)"
+    )
+
+
 def is_complete(path: str) -> bool:
     from .._io import read_run
 
@@ -95,6 +118,7 @@ def run_one(
         "dtype": sub.numerics.dtype,
         "leap_tau": sub.numerics.leap_tau,
         "leap_substeps": sub.numerics.leap_substeps,
+        "mode": mode_description(sub.numerics),
         "chunk_frames": chunk_frames,
         "params": {k: float(v) for k, v in sub.params._asdict().items()},
         "units": {"length": "d0 = 10 um", "time": "1/B = 10 min", "force": "F0"},
@@ -120,6 +144,8 @@ def run_one(
         chunks.append(resume_file.frames)
         wall_before = float(resume_file.meta.get("wall_seconds", 0.0))
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    if not quiet:
+        sys.stderr.write(f"mode: {meta['mode']}\n")
     t0 = time.time()
 
     def write(carry, complete):
@@ -174,5 +200,6 @@ def run_one(
         f"{wall:.1f} s; removals {int(c.removals)}, insertions {int(c.insertions)}, "
         f"links {int(frames.n_links[-1])}, S = {float(frames.S[-1]):.3f}"
     )
+    print(f"mode: {meta['mode']}")
     print(f"wrote {out} and {png}")
     return {"out": out, "wall_seconds": wall, "S_final": float(frames.S[-1])}

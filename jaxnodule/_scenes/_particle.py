@@ -80,9 +80,10 @@ class Numerics(NamedTuple):
             measured in docs/speed_accuracy.md).
         leap_substeps: leap mode: rest-length adaptation, noise and anchor drift of a
             window in this many sub-steps, each with its own equilibrium solve, and the
-            window's events at its midpoint (``SimConfig.leap_substeps``). 2 keeps the
-            tension width of leap τ = 0.5 within the seed spread of exact mode
-            (docs/speed_accuracy.md); 1 (default) is one solve per window.
+            window's events at its midpoint (``SimConfig.leap_substeps``). 1 (default) is
+            one solve per window. The default scene uses τ = 0.2 with 2, the fastest
+            setting measured within one seed s.d. of exact mode on it
+            (docs/speed_accuracy.md).
     """
 
     dtype: str = "float64"

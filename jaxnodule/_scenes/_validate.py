@@ -437,7 +437,10 @@ def _parse_scan(data: dict) -> Scan | None:
 
 def _check_packing(n: int, box: float, params: Params, where: str) -> None:
     d_min = params.d_min
-    coverage = n * math.pi * (d_min * d_min) / 4.0 / (box * box)
+    # (d_min / box)² and not d_min² / box²: a subnormal box (the fuzz test's 5e-324) makes
+    # box² underflow to 0, while the ratio overflows to inf, which the check rejects
+    ratio = d_min / box
+    coverage = n * math.pi / 4.0 * (ratio * ratio)
     if coverage > RSA_JAMMING_COVERAGE:
         n_max = int(RSA_JAMMING_COVERAGE * box * box / (math.pi * d_min * d_min / 4.0))
         fix = (

@@ -67,9 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="leap mode: sub-steps of rest-length adaptation and equilibrium per window, "
-        "with the window's events at its midpoint, as [numerics] leap_substeps (default 1; "
-        "2 keeps the tension width of --leap-tau 0.5 within the seed spread of exact mode, "
-        "see docs/speed_accuracy.md)",
+        "with the window's events at its midpoint, as [numerics] leap_substeps (1 when a "
+        "scene does not set it; the default scene runs --leap-tau 0.2 --leap-substeps 2, "
+        "within the seed spread of exact mode there, see docs/speed_accuracy.md)",
     )
     ap.add_argument(
         "--chunk-frames",
@@ -131,6 +131,10 @@ def _scene_from_args(args):
         num = num._replace(dtype="float32", tol=max(num.tol, 1e-3))
     if args.leap_tau is not None:
         num = num._replace(leap_tau=args.leap_tau)
+        if args.leap_tau == 0 and args.leap_substeps is None:
+            # exact mode has no windows: do not carry the scene's sub-step count into
+            # the metadata of an exact run
+            num = num._replace(leap_substeps=1)
     if args.leap_substeps is not None:
         num = num._replace(leap_substeps=args.leap_substeps)
     overrides = parse_assignments(args.set, names=Params._fields)
