@@ -12,8 +12,11 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # jaxlib's CPU LU calls scipy's OpenBLAS; on a small shared machine its threads oversubscribe
 # the cores and make the implicit diffrax solvers ~100x slower (see continuum/_threads.py).
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-# No persistent compilation cache: with jax 0.10.2 on CPU a cache write segfaulted
-# (compilation_cache.put_executable_and_time) in a CI trial run.
+# No persistent compilation cache (`jaxnodule run` turns it on by default; "off" keeps it
+# off here and in the CLI subprocesses, which inherit the environment): with jax 0.10.2 on
+# CPU a cache write segfaulted (compilation_cache.put_executable_and_time) in a CI trial
+# run. test_cli_and_notebooks checks the default-on cache in a subprocess of its own.
+os.environ.setdefault("JAXNODULE_COMPILE_CACHE", "off")
 
 import jax  # noqa: E402
 

@@ -1,6 +1,7 @@
 """End-to-end: the CLI writes a self-describing output; notebooks execute at small size."""
 
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -32,8 +33,14 @@ def test_cli_run_writes_npz_and_png(tmp_path):
         "--set",
         "F_star=3",
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    # the persistent compile cache is on by default in process (conftest switches it off
+    # for the suite; here it points at a folder of this test's own)
+    cache = tmp_path / "xla"
+    env = dict(os.environ, JAXNODULE_COMPILE_CACHE=str(cache))
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr
+    entries = [p for p in cache.rglob("*") if p.is_file()]
+    assert entries and max(p.stat().st_size for p in entries) > 100_000  # the event loop
     data = np.load(out)
     meta = json.loads(str(data["meta"]))
     assert meta["seed"] == 3 and meta["params"]["F_star"] == 3.0

@@ -67,15 +67,27 @@ def machine_key(cpu: str | None = None) -> str:
     return f"{platform.machine()}-{digest}"
 
 
-def default_cache_root() -> str:
-    """``$JAXNODULE_COMPILE_CACHE``, else ``$XDG_CACHE_HOME/jaxnodule/xla`` (``~/.cache``)."""
+#: Values of ``$JAXNODULE_COMPILE_CACHE`` that switch the cache off (the test suite sets
+#: one: a cache write segfaulted once in a CI trial with jax 0.10.2 on CPU).
+OFF_VALUES = ("off", "none", "0")
+
+
+def default_cache_root() -> str | None:
+    """``$JAXNODULE_COMPILE_CACHE``, else ``$XDG_CACHE_HOME/jaxnodule/xla`` (``~/.cache``).
+
+    Returns ``None`` (no cache) when the variable is one of :data:`OFF_VALUES`.
+    """
     if os.environ.get(ENV_VAR):
+        if os.environ[ENV_VAR].strip().lower() in OFF_VALUES:
+            return None
         return os.environ[ENV_VAR]
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(base, "jaxnodule", "xla")
 
 
-def enable_compile_cache(root: str | None = None, *, min_compile_seconds: float = 1.0) -> str:
+def enable_compile_cache(
+    root: str | None = None, *, min_compile_seconds: float = 1.0
+) -> str | None:
     """Point JAX's persistent compilation cache at ``root/machine_key()``.
 
     Call it before the first compilation of the process (a worker calls it at the start of
@@ -87,11 +99,15 @@ def enable_compile_cache(root: str | None = None, *, min_compile_seconds: float 
         min_compile_seconds: the smallest compile time worth caching.
 
     Returns:
-        The folder used.
+        The folder used, or ``None`` when no root is given and ``$JAXNODULE_COMPILE_CACHE``
+        switches the cache off.
     """
     import jax
 
-    path = os.path.join(root or default_cache_root(), machine_key())
+    root = root or default_cache_root()
+    if root is None:
+        return None
+    path = os.path.join(root, machine_key())
     os.makedirs(path, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))

@@ -97,8 +97,9 @@ def add_executor_args(ap, description: str) -> None:
         metavar="DIR",
         default=None,
         help="persistent XLA compilation cache root, one folder per kind of CPU under it "
-        "(default for Dask workers: ~/.cache/jaxnodule/xla or $JAXNODULE_COMPILE_CACHE; "
-        "in process: off unless given)",
+        "(default, in this process and on Dask workers: $JAXNODULE_COMPILE_CACHE, else "
+        "$XDG_CACHE_HOME/jaxnodule/xla or ~/.cache/jaxnodule/xla); a second run of the "
+        "same scene then loads its compiled loop instead of compiling it",
     )
     ex.add_argument(
         "--no-compile-cache", action="store_true", help="no persistent compilation cache"
@@ -119,6 +120,8 @@ def executor_from_args(args):
         compile_cache=cache,
         connect_timeout=args.connect_timeout,
     )
-    if executor.name == "inprocess" and args.compile_cache and not args.no_compile_cache:
-        enable_compile_cache(args.compile_cache)
+    if executor.name == "inprocess" and cache is not None:
+        # on by default in this process too (issue 16: the README's second run skips the
+        # event loop's compile); before the first compilation, which run_scan triggers
+        enable_compile_cache(None if cache == "default" else cache)
     return executor

@@ -275,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
             "--executor/--scheduler/--jobqueue apply to --route particle only (the continuum "
             "route runs in one process)"
         )
-    executor = executor_from_args(args)  # in process: enables --compile-cache if given
+    executor = executor_from_args(args)  # in process: enables the compile cache
     executor = None if executor.name == "inprocess" else executor
     data = load_inputs(
         args.inputs,
