@@ -39,8 +39,11 @@ def test_cli_run_writes_npz_and_png(tmp_path):
     env = dict(os.environ, JAXNODULE_COMPILE_CACHE=str(cache))
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr
+    # Executables of at least 1 s of compile are written (the initial packing's is ~260 kB).
+    # The event loop is not among them: it holds a host callback (the kinetic
+    # triangulation's Qhull rebuild), and JAX does not persist such executables.
     entries = [p for p in cache.rglob("*") if p.is_file()]
-    assert entries and max(p.stat().st_size for p in entries) > 100_000  # the event loop
+    assert entries and max(p.stat().st_size for p in entries) > 100_000
     data = np.load(out)
     meta = json.loads(str(data["meta"]))
     assert meta["seed"] == 3 and meta["params"]["F_star"] == 3.0
