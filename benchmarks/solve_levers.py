@@ -37,7 +37,8 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from profile_exact_step import late_state  # noqa: E402  (this folder, run as a script)
+from bench_factor import _pcg as _pcg_iterations  # noqa: E402  (this folder, as a script)
+from profile_exact_step import late_state  # noqa: E402
 
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
@@ -105,23 +106,6 @@ def to_ell(h, n: int, width: int):
 def ell_matvec(e, v):
     diag, cols, vals, _ = e
     return jnp.einsum("nab,nb->na", diag, v) + jnp.einsum("nkab,nkb->na", vals, v[cols])
-
-
-def _pcg_iterations(h, b, psolve, tol=1e-8, max_iter=3000):
-    x, r = np.zeros_like(b), b.copy()
-    z = psolve(r)
-    p, rz, nb = z.copy(), r @ z, np.linalg.norm(b)
-    for k in range(max_iter):
-        if np.linalg.norm(r) <= tol * nb:
-            return k
-        hp = h @ p
-        a = rz / (p @ hp)
-        x += a * p
-        r -= a * hp
-        z = psolve(r)
-        rz, rz_old = r @ z, rz
-        p = z + (rz / rz_old) * p
-    return max_iter
 
 
 def main(argv=None):
