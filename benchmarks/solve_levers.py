@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
@@ -38,7 +36,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from bench_factor import _pcg as _pcg_iterations  # noqa: E402  (this folder, as a script)
-from profile_exact_step import late_state  # noqa: E402
+from profile_exact_step import late_state, timed  # noqa: E402
 
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
@@ -61,15 +59,8 @@ from jaxnodule.internal import (  # noqa: E402
 
 
 def _median_ms(fns: dict, repeats: int, per: dict | None = None) -> dict:
-    for f in fns.values():
-        jax.block_until_ready(f())
-    ts = {k: [] for k in fns}
-    for _ in range(repeats):
-        for k, f in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(f())
-            ts[k].append((time.perf_counter() - t0) / (per or {}).get(k, 1))
-    return {k: 1e3 * statistics.median(v) for k, v in ts.items()}
+    """profile_exact_step's interleaved medians (ms per call), divided by ``per[k]``."""
+    return {k: ms / (per or {}).get(k, 1) for k, ms in timed(fns, repeats).items()}
 
 
 def to_ell(h, n: int, width: int):

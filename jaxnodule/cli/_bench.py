@@ -105,8 +105,7 @@ def main(argv=None) -> int:
         lu_solver = lu_solver._replace(refresh_evals=args.refresh_evals)
     rows = []
     state = init_state(args.seed, args.n, args.box, p)
-    variants = [(0.0, g, pc) for g in geoms for pc in preconds]
-    variants = [(tau, g, pc, 1) for tau, g, pc in variants]
+    variants = [(0.0, g, pc, 1) for g in geoms for pc in preconds]
     ks = args.leap_substeps or [1]
     variants += [(tau, "kinetic", "jacobi", k) for tau in taus for k in ks]
     for tau, geom, pc, k in variants:
