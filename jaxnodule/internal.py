@@ -122,8 +122,11 @@ from ._errors import PackingError as PackingError
 from ._errors import SceneError as SceneError
 from ._errors import SimulationError as SimulationError
 from ._errors import geometry_result as geometry_result
+from ._fit import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
+from ._fit import MEASURED_BRIDGE as MEASURED_BRIDGE
 from ._fit import MODEL_NAMES as MODEL_NAMES
 from ._fit import PATCH_DT_CAP as PATCH_DT_CAP
+from ._fit import Aggregate as Aggregate
 from ._fit import ContinuumSetup as ContinuumSetup
 from ._fit import PatchSetup as PatchSetup
 from ._fit import _cond_table as _cond_table
@@ -144,6 +147,7 @@ from ._fit import jacobian_noise as jacobian_noise
 from ._fit import kymograph_identifiability as kymograph_identifiability
 from ._fit import model_kymograph as model_kymograph
 from ._fit import parse_rates_csv as parse_rates_csv
+from ._fit import particle_condition as particle_condition
 from ._fit import particle_fit_errors as particle_fit_errors
 from ._fit import particle_rates as particle_rates
 from ._fit import patch_rate as patch_rate

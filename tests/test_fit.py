@@ -26,8 +26,10 @@ continuum.limit_blas_threads(1)
 TRUE = {"F_star": 2.0, "alpha": 0.1, "C": 1.0 / 6.0}
 # ≥ factor 3 away in every parameter.
 FAR = {"F_star": 6.0, "alpha": 0.1 / 3.0, "C": 0.5}
-# cfl=2 (default 1) halves the steps; still stable (limit 3.4) and self-consistent.
-SETUP = F.ContinuumSetup(n_cells=32, n_frames=13, cfl=2.0)
+# cfl=2 (default 1) halves the steps; still stable (limit 3.4) and self-consistent. The
+# design below is written for a 100 µm band over 0-4 h (the continuum route's default
+# before both routes shared DEFAULT_AGGREGATE), so the setup names that aggregate.
+SETUP = F.ContinuumSetup(n_cells=32, n_frames=13, cfl=2.0, width_um=100.0, t0_h=0.0, t1_h=4.0)
 # Control and a 4-fold F* inhibitor, two aggregate sizes, early and late windows: the
 # early windows see the tension build-up (rate 1/C̃ = F*/(C k)) that separates α from F*.
 CONDITIONS = {
@@ -438,6 +440,7 @@ def test_cli_json(tmp_path, synthetic, capsys):
     p = tmp_path / "rates.csv"
     _write_csv(p, synthetic)
     argv = [str(p), "--json", "--quiet", "--n-cells", "32", "--n-frames", "13", "--cfl", "2"]
+    argv += ["--width-um", "100", "--window", "0", "4"]  # the aggregate of SETUP
     argv += ["--init", "F_star=6,alpha=0.0333", "--init", "C=0.5"]
     assert fit_main(argv) == 0
     out = json.loads(capsys.readouterr().out)
@@ -454,7 +457,7 @@ def test_cli_text_and_errors(tmp_path, synthetic, capsys):
     p = tmp_path / "rates.csv"
     _write_csv(p, synthetic)
     argv = [str(p), "--quiet", "--n-cells", "32", "--n-frames", "13", "--cfl", "2"]
-    argv += ["--steps", "3"]
+    argv += ["--width-um", "100", "--window", "0", "4", "--steps", "3"]
     assert fit_main(argv) == 0
     out = capsys.readouterr().out
     assert "identified combinations" in out and "Y27632" in out
@@ -484,7 +487,13 @@ def test_cli_route_options_are_checked_and_the_particle_run_covers_every_window(
 
     def args(**kw):
         base = dict(
-            window=None, hours=None, leap_tau=None, dt_cap=None, patch_cells=None, patch_size=None
+            window=None,
+            hours=None,
+            leap_tau=None,
+            dt_cap=None,
+            patch_cells=None,
+            patch_size=None,
+            width_um=None,
         )
         return argparse.Namespace(**{**base, **kw})
 
@@ -516,3 +525,61 @@ def test_cli_route_options_are_checked_and_the_particle_run_covers_every_window(
     # a condition's width_um uses
     su = fit_patch_setup(args(patch_size=5.0), data)
     assert (su.n, su.patch, su.box) == (25, 5.0, 11.0)
+    # --width-um sets the aggregate on both routes: here the patch, in µm
+    su = fit_patch_setup(args(width_um=80.0), data)
+    assert (su.n, su.patch, su.box) == (64, 8.0, 14.0)
+    with pytest.raises(F.FitError, match="--width-um 80.0 and --patch-size 5.0 both set"):
+        fit_patch_setup(args(width_um=80.0, patch_size=5.0), data)
+
+
+def test_an_empty_row_means_the_same_aggregate_and_window_on_both_routes():
+    """A CSV row with empty width_um, t0_h, t1_h describes one experiment: the continuum
+    band and the particle patch start equally wide, and both routes fit the rate over the
+    same window. Before DEFAULT_AGGREGATE the continuum route read it as a 100 µm band over
+    0-4 h and the particle route as a 60 µm patch over 0.5-2 h: the mutant with
+    ContinuumSetup.width_um = 100 (or t1_h = 4) fails here."""
+    row = F.parse_rates_csv("condition,rate,error,width_um,t0_h,t1_h\na,10,1,,,\n")
+    ov = dict(row.overrides[0])
+    assert ov == {}  # empty cells are no overrides
+    _, _, _, width, t0, t1 = F._cond_table([ov], F.ContinuumSetup())
+    _, _, patch, _ = F.particle_condition(dict(TRUE), F.Params(), ov, F.PatchSetup())
+    assert (float(t0[0]), float(t1[0])) == tuple(patch.window_h) == (0.5, 2.0)
+    # the initial extents, measured in each model's own state (not read off the setups):
+    # the band's extent at half height, and the patch's sqrt(12 Var x) (the side of a
+    # uniform square) over 4 packings, in µm
+    sol = F.simulate_condition(TRUE, ov, F.ContinuumSetup(), times_h=[0.0, 0.01])
+    rho0 = np.asarray(sol.rho[0])
+    dx = float(sol.x[1] - sol.x[0]) * 10.0
+    band = float(np.sum(rho0 > 0.5)) * dx
+    assert band == pytest.approx(float(width[0]), abs=dx) and band == pytest.approx(60.0, abs=dx)
+    widths = [float(F.patch_width(F.patch_state(s, patch).particles.r)) * 10.0 for s in range(4)]
+    assert np.mean(widths) == pytest.approx(band, rel=0.08)
+    # and a row's own width_um moves both the same way
+    _, _, _, w80, _, _ = F._cond_table([{"width_um": 80.0}], F.ContinuumSetup())
+    _, _, p80, _ = F.particle_condition(dict(TRUE), F.Params(), {"width_um": 80.0}, F.PatchSetup())
+    assert float(w80[0]) == 80.0 and p80.patch * 10.0 == 80.0 and p80.n == 64
+
+
+def test_bridge_factors_are_the_bridge_at_rescaled_parameters():
+    """ContinuumSetup.bridge multiplies (Ẽ, C̃, α̃, σ*'ρ0). From the bridge formulas
+    (Ẽ = k d0, C̃ = C k d0/F*, α̃ = F0 ρ0/(α d0), σ* ∝ F*), factors c are the plain bridge
+    at F* c_σ, α/c_α, C c_C c_σ/c_E and k c_E. A factor applied to the wrong coefficient,
+    or σ*'s factor left out of C̃'s F*, fails this."""
+    c = (0.8, 1.3, 0.7, 1.2)  # c_E, c_C, c_α, c_σ, far from 1 and from each other
+    ovs = [{}, {"F_star_factor": 0.5, "t0_h": 0.0, "t1_h": 1.0}]
+    th = {"F_star": 2.0, "alpha": 0.1, "C": 1 / 6, "k": 10.0}
+    scaled = {
+        "F_star": th["F_star"] * c[3],
+        "alpha": th["alpha"] / c[2],
+        "C": th["C"] * c[1] * c[3] / c[0],
+        "k": th["k"] * c[0],
+    }
+    with_factors = F.continuum_rates(th, ovs, SETUP._replace(bridge=c))
+    plain = F.continuum_rates(scaled, ovs, SETUP)
+    np.testing.assert_allclose(np.asarray(with_factors), np.asarray(plain), rtol=1e-9)
+    assert abs(float(with_factors[0]) / float(F.continuum_rates(th, ovs, SETUP)[0]) - 1) > 0.05
+    for bad in ((1.0, 1.0, 1.0), (1.0, 1.0, 0.0, 1.0), (1.0, float("nan"), 1.0, 1.0)):
+        with pytest.raises(F.FitError, match="bridge=.* must be 4 finite factors > 0"):
+            SETUP._replace(bridge=bad).validate()
+    assert F.ContinuumSetup().bridge == (1.0, 1.0, 1.0, 1.0)  # the assumed bridge
+    assert len(F.MEASURED_BRIDGE) == 4

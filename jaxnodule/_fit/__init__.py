@@ -15,7 +15,9 @@ from ._api import identifiability as identifiability
 from ._bootstrap import jacobian_noise as jacobian_noise
 from ._bootstrap import percentile_interval as percentile_interval
 from ._bootstrap import seed_bootstrap as seed_bootstrap
+from ._data import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
 from ._data import MODEL_NAMES as MODEL_NAMES
+from ._data import Aggregate as Aggregate
 from ._data import RateData as RateData
 from ._data import concat_rate_data as concat_rate_data
 from ._data import parse_rates_csv as parse_rates_csv
@@ -25,6 +27,7 @@ from ._data import read_rates_csv as read_rates_csv
 from ._kymograph import fit_kymograph as fit_kymograph
 from ._kymograph import kymograph_identifiability as kymograph_identifiability
 from ._kymograph import model_kymograph as model_kymograph
+from ._model import MEASURED_BRIDGE as MEASURED_BRIDGE
 from ._model import ContinuumSetup as ContinuumSetup
 from ._model import _cond_table as _cond_table
 from ._model import _table_arrays as _table_arrays
@@ -45,6 +48,7 @@ from ._particle_grad import patch_width as patch_width
 from ._particle_grad import rate_and_gradient as rate_and_gradient
 from ._particle_grad import rates_and_gradients as rates_and_gradients
 from ._particle_grad import window_weights as window_weights
+from ._particle_rates import particle_condition as particle_condition
 from ._particle_rates import particle_rates as particle_rates
 from ._result import FitResult as FitResult
 from ._result import Identifiability as Identifiability

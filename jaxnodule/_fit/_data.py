@@ -33,6 +33,8 @@ __all__ = [
     "MODEL_NAMES",
     "DEFAULT_FIT",
     "SETUP_COLUMNS",
+    "Aggregate",
+    "DEFAULT_AGGREGATE",
 ]
 
 #: Particle-model parameters that enter the continuum bridge (fit or fix any of them).
@@ -41,6 +43,36 @@ MODEL_NAMES = ("F_star", "alpha", "C", "k")
 DEFAULT_FIT = ("F_star", "alpha", "C")
 #: Per-condition columns that change the experiment rather than a parameter.
 SETUP_COLUMNS = ("width_um", "t0_h", "t1_h")
+
+
+class Aggregate(NamedTuple):
+    """What a data row's empty setup columns mean, on either fit route.
+
+    The same CSV row must describe the same experiment whichever route fits it: the
+    continuum route's band (:class:`ContinuumSetup`) and the particle route's patch
+    (:class:`PatchSetup`) both take their defaults from :data:`DEFAULT_AGGREGATE`.
+    Before 2026-12-24 they did not: an empty row meant a 100 µm band over 0–4 h on the
+    continuum route and a 60 µm patch over 0.5–2 h on the particle route.
+
+    Why 60 µm over 0.5–2 h: the particle route's patch of 36 cells at the paper's density
+    (a 100 µm patch has 100 cells and costs about three times as much per simulation),
+    and the window its identifiability design was measured on (docs/fitting.md). The
+    window starts 0.5 h after the aggregate formed, when the links have built up their
+    tension (the continuum's stress reaches σ* within 1/C̃ ≈ 12 min at the defaults).
+
+    Attributes:
+        width_um: initial width of the aggregate along the kymograph line, µm.
+        t0_h: start of the rate window, hours after the aggregate formed.
+        t1_h: end of the rate window, hours.
+    """
+
+    width_um: float = 60.0
+    t0_h: float = 0.5
+    t1_h: float = 2.0
+
+
+#: The aggregate and window of a row with empty ``width_um``, ``t0_h``, ``t1_h``.
+DEFAULT_AGGREGATE = Aggregate()
 _REQUIRED = ("condition", "rate", "error")
 _FACTOR = "_factor"
 

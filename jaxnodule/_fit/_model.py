@@ -29,6 +29,7 @@ recovery benchmark are in ``docs/fitting.md``.
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
@@ -39,9 +40,10 @@ import numpy as np
 from .._core import D0_UM, PER_HOUR, Params
 from .._errors import FitError
 from .._misc import is_concrete, renamed
-from ._data import _FACTOR, MODEL_NAMES, SETUP_COLUMNS
+from ._data import _FACTOR, DEFAULT_AGGREGATE, MODEL_NAMES, SETUP_COLUMNS
 
 __all__ = [
+    "MEASURED_BRIDGE",
     "ContinuumSetup",
     "continuum_rate",
     "continuum_rates",
@@ -52,8 +54,9 @@ __all__ = [
 class ContinuumSetup(NamedTuple):
     """Static configuration of the continuum forward model (hashable: one compile each).
 
-    Geometry and initial state: a band of width ``width_um`` (µm; per-condition override
-    ``width_um``) with density ``rho_band`` cells/d0 and tanh edges of half-width
+    Geometry and initial state: a band of width ``width_um`` (µm, default the shared
+    :data:`DEFAULT_AGGREGATE`'s 60 µm, as the particle route's patch; per-condition
+    override ``width_um``) with density ``rho_band`` cells/d0 and tanh edges of half-width
     ``edge_um`` on a background ``rho_background`` × rho_band, centred in a no-flux domain
     of length ``domain_um`` on ``n_cells`` cells (the same grid for every condition, so
     conditions differ only physically; a band must leave ``min_margin_um`` free on each
@@ -65,9 +68,16 @@ class ContinuumSetup(NamedTuple):
     instead of shrinking them steadily).
 
     Observable: :func:`jaxnodule.soft_contraction_rate` of the kymograph ρ(x, t) at
-    ``n_frames`` equispaced times in [``t0_h``, ``t1_h``] (hours; overrides ``t0_h``,
-    ``t1_h``), linearly interpolated ``upsample``-fold along x, soft threshold
-    ``threshold`` × rho_band with sharpness ``sharpness`` / rho_band.
+    ``n_frames`` equispaced times in [``t0_h``, ``t1_h``] (hours, default the shared
+    0.5–2 h; overrides ``t0_h``, ``t1_h``), linearly interpolated ``upsample``-fold along
+    x, soft threshold ``threshold`` × rho_band with sharpness ``sharpness`` / rho_band.
+
+    Bridge: ``bridge`` = (c_E, c_C, c_α, c_σ) multiplies the single-chain estimates of
+    Ẽ, C̃, α̃ and σ*'ρ0 (default 1: the assumed bridge). :data:`MEASURED_BRIDGE` holds the
+    ratios measured on the remodelled particle layer (docs/bridge.md). Because the four
+    coefficients are a one-to-one function of (F*, α, C, k), factors on σ*, α̃ and C̃ at
+    fixed Ẽ are the same model as fitted values scaled by constants: a fit with factors
+    c returns F*/c_σ, α c_α and C c_E/(c_C c_σ) of the fit without them.
 
     Solver: ``solver`` "tsit5" (default) with ``dt="auto"``: constant steps at
     ``cfl`` / λ_max, λ_max = 4Ẽ/(α̃ dx²) + C̃ the fastest (stress-diffusion) rate of the
@@ -86,15 +96,15 @@ class ContinuumSetup(NamedTuple):
     """
 
     n_cells: int = 128
-    width_um: float = 100.0
+    width_um: float = DEFAULT_AGGREGATE.width_um
     domain_um: float = 200.0
     min_margin_um: float = 20.0
     edge_um: float = 10.0
     rho_band: float = 1.0
     rho_background: float = 1e-3
     rho_sat: float | None = 1.0
-    t0_h: float = 0.0
-    t1_h: float = 4.0
+    t0_h: float = DEFAULT_AGGREGATE.t0_h
+    t1_h: float = DEFAULT_AGGREGATE.t1_h
     n_frames: int = 25
     threshold: float = 0.5
     sharpness: float = 8.0
@@ -106,6 +116,7 @@ class ContinuumSetup(NamedTuple):
     rtol: float = 1e-6
     atol: float = 1e-9
     max_steps: int = 200_000
+    bridge: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
 
     def validate(self) -> ContinuumSetup:
         """Checks the values; returns self."""
@@ -139,6 +150,11 @@ class ContinuumSetup(NamedTuple):
             ),
             ("cfl", 0 < self.cfl <= 3.0, "in (0, 3] (tsit5 is unstable above ~3.4)"),
             ("dt_max", self.dt_max > 0, "> 0"),
+            (
+                "bridge",
+                len(self.bridge) == 4 and all(math.isfinite(b) and b > 0 for b in self.bridge),
+                "4 finite factors > 0 on (Ẽ, C̃, α̃, σ*), e.g. MEASURED_BRIDGE",
+            ),
         ]
         for name, ok, want in checks:
             if not ok:
@@ -147,6 +163,11 @@ class ContinuumSetup(NamedTuple):
 
 
 _DEFAULT_SETUP = ContinuumSetup()
+
+#: Measured/assumed ratios of (Ẽ, C̃, α̃, σ*'ρ0) on the remodelled particle layer at the
+#: defaults (docs/bridge.md, "The bridge in one call": N = 144, 4 seeds, 8 h):
+#: 9.88/10, 0.726/0.833, 9.77/10 and 2.09/2. Their seed errors are 7 %, 3 %, 4 % and 10 %.
+MEASURED_BRIDGE = (0.988, 0.871, 0.977, 1.045)
 
 
 def _defaults() -> dict[str, float]:
@@ -214,12 +235,13 @@ def _maxwell(values, setup: ContinuumSetup):
     else:
         law = continuum.SaturatingStress(float(setup.rho_sat))
         f_eff = F_star * (1.0 + rho0 / setup.rho_sat)
+    c_e, c_c, c_a, c_s = setup.bridge
     return continuum.MaxwellParams(
-        E=k * 1.0,  # Ẽ = k d0 (d0 = 1)
-        C=C * k / F_star,  # C̃ = C k d0 / F*
-        alpha=rho0 / alpha,  # α̃ = F0 ρ0 / (α d0) (F0 = 1)
+        E=c_e * k,  # Ẽ = k d0 (d0 = 1)
+        C=c_c * C * k / F_star,  # C̃ = C k d0 / F*
+        alpha=c_a * rho0 / alpha,  # α̃ = F0 ρ0 / (α d0) (F0 = 1)
         rho0=rho0,
-        F_star=f_eff,
+        F_star=c_s * f_eff,  # σ*'ρ0 = F* ρ0
         stress_law=law,
     )
 

@@ -45,6 +45,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._core import (
+    D0_UM,
     PER_HOUR,
     Mechanisms,
     Params,
@@ -55,6 +56,7 @@ from .._core import (
     run_frames,
 )
 from .._errors import SimulationError
+from ._data import DEFAULT_AGGREGATE
 
 __all__ = [
     "FITTABLE",
@@ -71,8 +73,6 @@ __all__ = [
 
 #: Parameters the estimator differentiates (in log space).
 FITTABLE = ("F_star", "alpha", "C")
-
-D0_UM = 10.0  # d0 in µm
 
 
 #: Exact mode's default step cap on the patch, time units. The paper's scheme freezes the
@@ -92,6 +92,9 @@ class PatchSetup(NamedTuple):
     Attributes:
         n: number of cells.
         patch: initial side of the patch, d0 (density n/patch², as the paper's 1/d0²).
+            The defaults of ``n``, ``patch``, ``box`` and ``window_h`` are the shared
+            :data:`~._data.DEFAULT_AGGREGATE` (60 µm, 0.5–2 h), which the continuum
+            route's :class:`~._model.ContinuumSetup` uses too.
         box: side of the simulation box, d0; the patch is centred with room to move.
         hours: simulated time, h.
         window_h: (start, end) of the rate fit, h.
@@ -110,11 +113,12 @@ class PatchSetup(NamedTuple):
             (``benchmarks/particle_leap_bias.py --dt-cap``, docs/fitting.md).
     """
 
-    n: int = 36
-    patch: float = 6.0
-    box: float = 12.0
-    hours: float = 2.0
-    window_h: tuple[float, float] = (0.5, 2.0)
+    # the shared default aggregate: a 60 µm patch at the paper's density, 0.5-2 h
+    n: int = round((DEFAULT_AGGREGATE.width_um / D0_UM) ** 2)
+    patch: float = DEFAULT_AGGREGATE.width_um / D0_UM
+    box: float = DEFAULT_AGGREGATE.width_um / D0_UM + 6.0
+    hours: float = max(2.0, DEFAULT_AGGREGATE.t1_h)
+    window_h: tuple[float, float] = (DEFAULT_AGGREGATE.t0_h, DEFAULT_AGGREGATE.t1_h)
     leap_tau: float = 0.0
     mechanisms: Mechanisms = Mechanisms(fixed_boundary=False)
     dt_cap: float | None = None

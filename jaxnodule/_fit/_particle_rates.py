@@ -17,11 +17,14 @@ from .._errors import FitError
 from ._data import _FACTOR
 from ._particle_grad import PatchSetup, rates_and_gradients
 
-__all__ = ["particle_rates"]
+__all__ = ["particle_rates", "particle_condition"]
 
 
-def _condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
-    """Per-condition parameters, base and setup; and which fitted names it overrides."""
+def particle_condition(theta: dict, fixed: Params, ov: dict, setup: PatchSetup):
+    """Per-condition parameters, base and setup; and which fitted names it overrides.
+
+    An empty ``width_um``, ``t0_h``, ``t1_h`` keeps ``setup``'s patch and window, whose
+    defaults are the shared :data:`~._data.DEFAULT_AGGREGATE`."""
     th = dict(theta)
     base = fixed
     absolute = set()
@@ -78,7 +81,7 @@ def particle_rates(
     # conditions that differ only in their rate window share one simulation per seed
     groups: dict = {}
     for c, ov in enumerate(data.overrides):
-        th, base, st, absolute = _condition(theta, fixed, dict(ov), setup)
+        th, base, st, absolute = particle_condition(theta, fixed, dict(ov), setup)
         key = (
             tuple(float(th[k]) for k in names),
             tuple(float(np.asarray(v)) for v in base),

@@ -77,21 +77,27 @@ def build_parser() -> argparse.ArgumentParser:
     img.add_argument(
         "--dark", action="store_true", default=None, help="aggregate darker than background"
     )
-    mod = ap.add_argument_group("continuum model (ContinuumSetup)")
-    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 128)")
-    mod.add_argument("--n-frames", type=int, default=None, help="frames per rate window (25)")
-    mod.add_argument("--domain-um", type=float, default=None, help="domain length, µm (200)")
-    mod.add_argument(
-        "--width-um", type=float, default=None, help="default aggregate width, µm (100)"
+    agg = ap.add_argument_group(
+        "the aggregate of a row whose width_um, t0_h, t1_h are empty (both routes)"
     )
-    mod.add_argument(
+    agg.add_argument(
+        "--width-um",
+        type=float,
+        default=None,
+        help="initial aggregate width, µm (60; --route particle: the patch side)",
+    )
+    agg.add_argument(
         "--window",
         nargs=2,
         type=float,
         default=None,
         metavar=("T0_H", "T1_H"),
-        help="default rate window, hours after formation (0 4)",
+        help="rate window, hours after formation (0.5 2)",
     )
+    mod = ap.add_argument_group("continuum model (ContinuumSetup)")
+    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 128)")
+    mod.add_argument("--n-frames", type=int, default=None, help="frames per rate window (25)")
+    mod.add_argument("--domain-um", type=float, default=None, help="domain length, µm (200)")
     mod.add_argument(
         "--cfl", type=float, default=None, help="time step / stability limit factor (1)"
     )
@@ -188,7 +194,7 @@ def _setup(args):
 
 
 # options that only one route reads: given with the other route they would be ignored
-_CONTINUUM_ONLY = ("n_cells", "n_frames", "domain_um", "width_um", "cfl")
+_CONTINUUM_ONLY = ("n_cells", "n_frames", "domain_um", "cfl")
 _PARTICLE_ONLY = ("hours", "leap_tau", "dt_cap", "patch_cells", "patch_size")
 
 
@@ -215,6 +221,7 @@ def patch_setup(args, data):
     whichever is longer (before, a window past 2 h failed with "lengthen the simulation"
     and there was no option to do so).
     """
+    from .._core import D0_UM
     from .._fit import PatchSetup
 
     base = PatchSetup()
@@ -247,8 +254,18 @@ def patch_setup(args, data):
             )
         kw["dt_cap"] = cap
     setup = base._replace(**kw)
-    if args.patch_size is not None:
-        setup = setup.with_patch(float(args.patch_size), n=kw.get("n"))
+    if args.width_um is not None and args.patch_size is not None:
+        raise FitError(
+            f"--width-um {args.width_um} and --patch-size {args.patch_size} both set the "
+            "patch; give one (--width-um in µm, --patch-size in d0 = 10 µm)"
+        )
+    side = args.patch_size
+    if args.width_um is not None:
+        if not (math.isfinite(args.width_um) and args.width_um > 0):
+            raise FitError(f"--width-um {args.width_um} must be a finite number > 0")
+        side = float(args.width_um) / D0_UM
+    if side is not None:
+        setup = setup.with_patch(float(side), n=kw.get("n"))
     return setup
 
 
