@@ -21,7 +21,7 @@ Phases (each writes its JSON after every finished unit; a rerun continues):
   the substrate spring in series makes.
 * ``--phase bridge``: the bridge itself calibrated: the four factors (c_E, c_C, c_α,
   c_σ) of ``ContinuumSetup.bridge`` that bring the continuum's rates at the 9 truths
-  closest to the particle data (Gauss–Newton on χ² of all 72 rates, in log c, from
+  closest to the particle data (Levenberg–Marquardt on χ² of all 72 rates in log c, from
   ``MEASURED_BRIDGE``). If no factors reach χ² near its 68 degrees of freedom, the
   routes differ by more than miscalibrated coefficients.
 * ``--phase fit``: the continuum route (``fit(data, route="continuum")``) on every data
@@ -168,8 +168,22 @@ def k0_phase(args) -> None:
 
     ovs = [{"width_um": WIDTH_UM, "t0_h": w0, "t1_h": w1} for w0, w1 in WINDOWS]
     proto = rate_data([f"control [{w0:g}-{w1:g} h]" for w0, w1 in WINDOWS], [1, 1], [1, 1], ovs)
+    from jaxnodule.internal import ContinuumSetup
+
     out = {"continuum": [float(r) for r in continuum_rates(DEFAULT, ovs)], "particle": {}}
     print(f"continuum (assumed bridge, 128 cells): {out['continuum']}")
+    # the continuum aggregate's own choices: its edge (tanh half-width; the particle
+    # patch's edge is one cell sharp) and its stress law
+    out["continuum_variants"] = {}
+    for label, kw in (
+        ("edge 5 um, 256 cells", {"edge_um": 5.0, "n_cells": 256}),
+        ("edge 2 um, 256 cells", {"edge_um": 2.0, "n_cells": 256}),
+        ("edge 2 um, 512 cells", {"edge_um": 2.0, "n_cells": 512}),
+        ("edge 2 um, 256 cells, linear law", {"edge_um": 2.0, "n_cells": 256, "rho_sat": None}),
+    ):
+        r = [float(v) for v in continuum_rates(DEFAULT, ovs, ContinuumSetup(**kw))]
+        out["continuum_variants"][label] = r
+        print(f"continuum, {label}: {[round(v, 2) for v in r]}", flush=True)
     seeds = range(args.data_seed + 100_000, args.data_seed + 100_000 + args.data_seeds)
     for k0 in (5.0, 50.0, 500.0):
         t0 = time.perf_counter()
@@ -214,8 +228,41 @@ def bridge_phase(args) -> None:
             [continuum_rates(scaled_theta(p["truth"], logc), p["overrides"], setup) for p in pts]
         )
 
-    jac = jax.jit(jax.jacfwd(rates))
-    f = jax.jit(rates)
+    def f(logc):
+        return np.asarray(rates(jnp.asarray(logc)))
+
+    def jac(logc, h=1e-3):
+        # central differences: the continuum route's adjoint is reverse mode only, and a
+        # Jacobian of 72 rates in 4 factors costs 8 evaluations this way (the rates'
+        # step-count jitter, ~3e-8 relative, is far below h^2)
+        cols = []
+        for i in range(logc.size):
+            d = np.zeros_like(logc)
+            d[i] = h
+            cols.append((f(logc + d) - f(logc - d)) / (2 * h))
+        return np.stack(cols, axis=1)
+
+    # first, no fitting: the rates at the truths with the measured bridge, for the
+    # default continuum aggregate and for one with a sharp edge (the particle patch's
+    # edge is one cell) and the paper's linear stress law
+    variants = {}
+    for label, kw in (
+        ("default", {}),
+        ("edge 2 um, 256 cells", {"edge_um": 2.0, "n_cells": 256}),
+        ("edge 2 um, 256 cells, linear law", {"edge_um": 2.0, "n_cells": 256, "rho_sat": None}),
+    ):
+        su = ContinuumSetup(bridge=tuple(MEASURED_BRIDGE), **kw)
+        m = np.concatenate(
+            [np.asarray(continuum_rates(p["truth"], p["overrides"], su)) for p in pts]
+        )
+        ratio = m / y
+        moving = np.abs(y) > 1.0  # a stalled rate (point 6, alpha/3 late) has no ratio
+        variants[label] = {
+            "chi2": float(np.sum(((m - y) / e) ** 2)),
+            "ratio_onset": np.percentile(ratio[0::2], [0, 50, 100]).tolist(),
+            "ratio_late": np.percentile(ratio[1::2][moving[1::2]], [0, 50, 100]).tolist(),
+        }
+        print(f"at the truths, {label}: {variants[label]}", flush=True)
     logc = np.log(np.asarray(MEASURED_BRIDGE))
     history = []
     lam = 1e-3
@@ -223,7 +270,7 @@ def bridge_phase(args) -> None:
     chi2 = float(r @ r)
     for it in range(args.steps):
         t0 = time.perf_counter()
-        J = np.asarray(jac(logc)) / e[:, None]
+        J = jac(logc) / e[:, None]
         A = J.T @ J
         g = J.T @ r
         while True:
@@ -238,6 +285,8 @@ def bridge_phase(args) -> None:
             if lam > 1e6:
                 break
         history.append({"iteration": it, "chi2": chi2, "factors": np.exp(logc).tolist()})
+        with open(args.out, "w") as fh:  # a long calibration keeps its finished iterations
+            json.dump({"variants_at_truth": variants, "history": history}, fh, indent=1)
         print(
             f"iteration {it}: chi2 {chi2:.1f}, factors (E, C, alpha, sigma) "
             f"{np.exp(logc).round(3).tolist()} ({time.perf_counter() - t0:.0f} s)",
@@ -247,6 +296,7 @@ def bridge_phase(args) -> None:
             break
     pred = np.asarray(f(logc))
     out = {
+        "variants_at_truth": variants,
         "n_cells": args.n_cells,
         "start": list(MEASURED_BRIDGE),
         "factors": np.exp(logc).tolist(),
@@ -300,9 +350,12 @@ def fit_phase(args) -> None:
     out["init"] = DEFAULT
     out["n_cells"] = args.n_cells
     out["steps"] = args.steps
+    points = [int(p) for p in args.points.split(",")] if args.points else None
     for bname, factors in bridges.items():
         setup = ContinuumSetup(n_cells=args.n_cells, bridge=factors)
         for pt in data["points"]:
+            if points is not None and pt["point"] not in points:
+                continue
             key = f"{bname}/{pt['point']}"
             if key in out["fits"]:
                 continue
@@ -333,6 +386,8 @@ def fit_phase(args) -> None:
                 + f"  chi2 {f['chi2']:.1f}/{f['dof']}  ({f['wall_s']:.0f} s)",
                 flush=True,
             )
+    if points is not None:
+        return  # the calibration needs every point
     last = list(bridges)[-1]
     out["calibrated_from"] = last
     out["calibrated"] = calibrate([out["fits"][f"{last}/{p['point']}"] for p in data["points"]])
@@ -469,6 +524,7 @@ def main() -> None:
     ap.add_argument("--bridges", default="measured", help="assumed,measured or one of them")
     ap.add_argument("--n-cells", type=int, default=64, help="ContinuumSetup.n_cells")
     ap.add_argument("--steps", type=int, default=40, help="L-BFGS step limit per fit")
+    ap.add_argument("--points", default=None, help="phase fit: only these points (e.g. 0,1)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     if args.phase == "data":
