@@ -180,6 +180,16 @@ def k0_phase(args) -> None:
         ("edge 2 um, 256 cells", {"edge_um": 2.0, "n_cells": 256}),
         ("edge 2 um, 512 cells", {"edge_um": 2.0, "n_cells": 512}),
         ("edge 2 um, 256 cells, linear law", {"edge_um": 2.0, "n_cells": 256, "rho_sat": None}),
+        ("spring k0 = 5", {"k0": 5.0}),
+        ("spring k0 = 5, edge 2 um, 256 cells", {"k0": 5.0, "edge_um": 2.0, "n_cells": 256}),
+        (
+            "spring k0 = 5, edge 2 um, 256 cells, linear law",
+            {"k0": 5.0, "edge_um": 2.0, "n_cells": 256, "rho_sat": None},
+        ),
+        (
+            "spring k0 = 500, edge 2 um, 256 cells, linear law",
+            {"k0": 500.0, "edge_um": 2.0, "n_cells": 256, "rho_sat": None},
+        ),
     ):
         r = [float(v) for v in continuum_rates(DEFAULT, ovs, ContinuumSetup(**kw))]
         out["continuum_variants"][label] = r
@@ -211,6 +221,23 @@ def scaled_theta(th: dict, logc):
     }
 
 
+#: continuum aggregates compared at the truths: the default one, a sharp edge (the
+#: particle patch's edge is one cell), the paper's linear stress law, and the substrate
+#: spring in series (``ContinuumSetup.k0`` = the particle model's 5 F0/d0)
+VARIANTS = {
+    "default": {},
+    "edge 2 um, 256 cells": {"edge_um": 2.0, "n_cells": 256},
+    "edge 2 um, 256 cells, linear law": {"edge_um": 2.0, "n_cells": 256, "rho_sat": None},
+    "spring k0 = 5": {"k0": 5.0},
+    "spring k0 = 5, edge 2 um, 256 cells, linear law": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "rho_sat": None,
+    },
+}
+
+
 def bridge_phase(args) -> None:
     import jax.numpy as jnp
 
@@ -218,7 +245,7 @@ def bridge_phase(args) -> None:
 
     with open(args.data) as fh:
         data = json.load(fh)
-    setup = ContinuumSetup(n_cells=args.n_cells)
+    setup = ContinuumSetup(**{"n_cells": args.n_cells, **VARIANTS[args.variant]})
     pts = data["points"]
     y = np.concatenate([p["rates"] for p in pts])
     e = np.concatenate([p["errors"] for p in pts])
@@ -246,11 +273,7 @@ def bridge_phase(args) -> None:
     # default continuum aggregate and for one with a sharp edge (the particle patch's
     # edge is one cell) and the paper's linear stress law
     variants = {}
-    for label, kw in (
-        ("default", {}),
-        ("edge 2 um, 256 cells", {"edge_um": 2.0, "n_cells": 256}),
-        ("edge 2 um, 256 cells, linear law", {"edge_um": 2.0, "n_cells": 256, "rho_sat": None}),
-    ):
+    for label, kw in VARIANTS.items():
         su = ContinuumSetup(bridge=tuple(MEASURED_BRIDGE), **kw)
         m = np.concatenate(
             [np.asarray(continuum_rates(p["truth"], p["overrides"], su)) for p in pts]
@@ -297,6 +320,8 @@ def bridge_phase(args) -> None:
     pred = np.asarray(f(logc))
     out = {
         "variants_at_truth": variants,
+        "variant": args.variant,
+        "setup": setup._asdict(),
         "n_cells": args.n_cells,
         "start": list(MEASURED_BRIDGE),
         "factors": np.exp(logc).tolist(),
@@ -525,6 +550,13 @@ def main() -> None:
     ap.add_argument("--n-cells", type=int, default=64, help="ContinuumSetup.n_cells")
     ap.add_argument("--steps", type=int, default=40, help="L-BFGS step limit per fit")
     ap.add_argument("--points", default=None, help="phase fit: only these points (e.g. 0,1)")
+    ap.add_argument(
+        "--variant",
+        default="default",
+        choices=sorted(VARIANTS),
+        help="phase bridge: the continuum aggregate whose factors are calibrated (its "
+        "n_cells wins over --n-cells)",
+    )
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     if args.phase == "data":

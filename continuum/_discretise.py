@@ -24,6 +24,16 @@ Why this scheme:
   linearisation is the 3-point Laplacian in every term; see
   :func:`continuum.semi_discrete_dispersion_relation`.
 
+Substrate spring (``params.k0`` set): the face velocities solve
+
+    v_f − ℓ² (v_{f+1} − 2 v_f + v_{f−1})/dx² = (σ_f − σ_{f−1})/(α̃ dx)
+                                              − (R_f − R_{f−1})/(k0 ρ0 dx),
+
+R = C̃ (σ − σ*(ρ)), ℓ² = Ẽ/(k0 ρ0): the continuous (1 − ℓ²∂²)v on the same 3-point
+stencil, so the semi-discrete dispersion relation is the continuous one at the discrete
+wavenumber again. Periodic: diagonal in the discrete Fourier basis (an FFT); no-flux:
+tridiagonal on the interior faces with v = 0 at the walls.
+
 Boundary conditions: ``"periodic"`` (wrap-around ghost cells) or ``"noflux"`` (mirror
 ghost cells: v = 0, ∂ρ/∂x = 0 and zero flux at both walls).
 """
@@ -117,9 +127,37 @@ def face_velocity(sigma, params: MaxwellParams, grid: Grid):
     return (sp[..., 1:] - sp[..., :-1]) / (params.alpha * grid.dx)
 
 
-def _stress_laplacian_and_v(sigma, params, grid):
+def _screened(b, params, grid):
+    """Solves (1 − ℓ² δ²/dx²) v = b on the N + 1 faces, ℓ² = Ẽ/(k0 ρ0)."""
+    n = grid.n
+    c = params.E / (params.k0 * params.rho0) / grid.dx**2  # ℓ²/dx²
+    if grid.bc == "periodic":
+        # faces 0..N−1 are the unknowns (face N is face 0); the stencil's eigenvalues in
+        # the discrete Fourier basis are 1 + 4c sin²(πk/N)
+        k = jnp.arange(n // 2 + 1, dtype=b.dtype)
+        lam = 1.0 + 4.0 * c * jnp.sin(jnp.pi * k / n) ** 2
+        v = jnp.fft.irfft(jnp.fft.rfft(b[:-1]) / lam, n=n)
+        return jnp.concatenate([v, v[:1]])
+    # no-flux: v = 0 at both walls, tridiagonal on the interior faces 1..N−1
+    m = n - 1
+    off = -c * jnp.ones(m, b.dtype)
+    dl = off.at[0].set(0.0)
+    du = off.at[-1].set(0.0)
+    d = (1.0 + 2.0 * c) * jnp.ones(m, b.dtype)
+    v = jax.lax.linalg.tridiagonal_solve(dl, d, du, b[1:-1, None])[:, 0]
+    zero = jnp.zeros(1, b.dtype)
+    return jnp.concatenate([zero, v, zero])
+
+
+def _stress_laplacian_and_v(sigma, params, grid, relax=None):
+    """Face velocities (N + 1,) and their divergence (N,).
+
+    ``relax`` = C̃(σ − σ*(ρ)) (N,) is needed only with the substrate spring."""
     sp = _pad(sigma, 1, grid.bc)  # length N + 2
     v = (sp[1:] - sp[:-1]) / (params.alpha * grid.dx)  # N + 1 faces
+    if params.k0 is not None:
+        rp = _pad(relax, 1, grid.bc)
+        v = _screened(v - (rp[1:] - rp[:-1]) / (params.k0 * params.rho0 * grid.dx), params, grid)
     div_v = (v[1:] - v[:-1]) / grid.dx
     return v, div_v
 
@@ -149,6 +187,8 @@ def rhs_explicit(t, y, args):
     """
     params, grid = args
     rho, sigma = y
+    if params.k0 is not None:
+        raise ValueError("the IMEX split needs an explicit velocity; with k0 use tsit5 or kvaerno5")
     v, _ = _stress_laplacian_and_v(sigma, params, grid)
     flux = _advective_flux(rho, v, grid) - jnp.mean(rho) * v
     drho = -(flux[1:] - flux[:-1]) / grid.dx
@@ -187,10 +227,11 @@ def rhs(t, y, args):
     """
     params, grid = args
     rho, sigma = y
-    v, div_v = _stress_laplacian_and_v(sigma, params, grid)
+    relax = params.C * (sigma - params.sigma_star(rho))
+    v, div_v = _stress_laplacian_and_v(sigma, params, grid, relax)
     flux = _advective_flux(rho, v, grid)
     if params.D_rho is not None:
         flux = flux + _diffusive_flux(rho, params, grid)
     drho = -(flux[1:] - flux[:-1]) / grid.dx
-    dsigma = params.E * div_v - params.C * (sigma - params.sigma_star(rho))
+    dsigma = params.E * div_v - relax
     return drho, dsigma

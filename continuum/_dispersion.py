@@ -107,6 +107,49 @@ def _rates(qa, params: MaxwellParams):
     return s_plus, s_minus
 
 
+def _rates_spring(qa, params: MaxwellParams):
+    """Roots with the substrate spring in series (``params.k0``; ``docs/continuum.md``).
+
+    With ℓ² = Ẽ/(k0ρ0), D(q) = 1 + ℓ²q² and g = q²/D (written 1/(1/q² + ℓ²), finite at
+    q = inf), the linear system s(σ̂, ρ̂) = M(σ̂, ρ̂) has
+
+        M11 = −C̃ − g (Ẽ/α̃ − C̃ℓ²),         M12 = C̃σ*'/D,
+        M21 = ρ0 g (1/α̃ − C̃/(k0ρ0)),       M22 = g C̃σ*'/k0 − D_ρ q²,
+
+    det M = −C̃σ*'ρ0 g/α̃ (for D_ρ = 0): the quasi-static relation with α̃ → α̃ D(q),
+    which is the drag law measured on the particle layer (docs/bridge.md). k0 → ∞
+    gives back :func:`_rates`. Roots from the discriminant (M11 − M22)²/4 + M12 M21,
+    which does not cancel, and s+ = det/s− (Vieta); complex roots return their real part.
+    """
+    dtype = qa.dtype
+    E = params.E.astype(dtype)
+    C = params.C.astype(dtype)
+    alpha = params.alpha.astype(dtype)
+    rho0 = params.rho0.astype(dtype)
+    k0 = params.k0.astype(dtype)
+    sp = params.dsigma_star(rho0).astype(dtype)
+    D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
+    ell2 = E / (k0 * rho0)
+    q2 = qa * qa
+    inv_q2 = jnp.where(q2 > 0, 1.0 / jnp.where(q2 > 0, q2, 1.0), jnp.inf)
+    g = jnp.where(q2 > 0, 1.0 / (inv_q2 + ell2), 0.0)  # q²/D
+    inv_d = 1.0 / (1.0 + ell2 * q2)
+    m11 = -C - g * (E / alpha - C * ell2)
+    m12 = C * sp * inv_d
+    m21 = rho0 * g * (1.0 / alpha - C / (k0 * rho0))
+    m22 = g * C * sp / k0 - jnp.where(D == 0, 0.0, D * q2)
+    half_tr = 0.5 * (m11 + m22)
+    disc = 0.25 * (m11 - m22) ** 2 + m12 * m21
+    real = disc >= 0
+    r = jnp.sqrt(jnp.where(real, disc, 0.0))
+    s_minus = half_tr - r
+    det = m11 * m22 - m12 * m21
+    s_plus = jnp.where(s_minus != 0, det / jnp.where(s_minus != 0, s_minus, 1.0), half_tr + r)
+    # q = inf with D_ρ > 0: det and s− are both infinite; the finite root tends to M11
+    s_plus = jnp.where(jnp.isinf(s_minus) & jnp.isinf(det), m11, s_plus)
+    return jnp.where(real, s_plus, half_tr), jnp.where(real, s_minus, half_tr)
+
+
 def _as_q(q, params):
     q = jnp.asarray(q)
     if not jnp.issubdtype(q.dtype, jnp.floating):
@@ -121,7 +164,8 @@ def dispersion_relation(q, params: MaxwellParams):
         q: wavenumber(s), 1/length, any shape; the output dtype follows ``q`` (pass float32
             ``q`` and float32 params for float32 evaluation).
         params: model parameters. ``D_rho`` (if set) and the stress law's slope σ*'(ρ0)
-            enter the extended relation.
+            enter the extended relation; with ``k0`` set, the substrate spring in series
+            (see :func:`_rates_spring`).
 
     Returns:
         ``(s_plus, s_minus)``, 1/time, same shape as ``q``: the roots of
@@ -129,6 +173,8 @@ def dispersion_relation(q, params: MaxwellParams):
         For D = 0 and σ*' > 0, s+ > 0 for all q > 0 and s+ → C̃σ*'(ρ0)ρ0/Ẽ as q → ∞.
     """
     q = _as_q(q, params)
+    if params.k0 is not None:
+        return _rates_spring(jnp.abs(q), params)
     return _rates(jnp.abs(q), params)
 
 
@@ -164,7 +210,8 @@ def semi_discrete_dispersion_relation(q, params: MaxwellParams, dx):
         ``(s_plus, s_minus)`` as in :func:`dispersion_relation`.
     """
     q = _as_q(q, params)
-    return _rates(jnp.abs(_discrete_wavenumber(q, dx)), params)
+    qh = jnp.abs(_discrete_wavenumber(q, dx))
+    return _rates_spring(qh, params) if params.k0 is not None else _rates(qh, params)
 
 
 def growth_rate_plateau(params: MaxwellParams):

@@ -6,6 +6,13 @@ The model (paper eqs. for σ, v and ρ; symbols with a tilde are macroscopic):
     ∂σ/∂x = α̃ v
     ∂ρ/∂t + ∂(vρ)/∂x = D_ρ ∂²ρ/∂x²       (D_ρ = 0 in the paper; optional here)
 
+Optional substrate spring in series (``k0``; the paper's drag is its quasi-static
+limit k0 → ∞): each cell sits at an offset f/k0 from an anchor that drifts at the
+quasi-static velocity, f = (∂σ/∂x)/ρ0 the net force per cell, so
+
+    v = ∂σ/∂x / α̃ + (1/(k0 ρ0)) ∂²σ/∂x∂t,   i.e.
+    (1 − ℓ² ∂²/∂x²) v = ∂σ/∂x / α̃ − (C̃/(k0 ρ0)) ∂(σ − σ*(ρ))/∂x,   ℓ² = Ẽ/(k0 ρ0).
+
 Units: 1D stress σ is a force (tension carried through a cross-section); ρ is cells per
 length; Ẽ is a force; C̃ a rate; α̃ a friction per length (force·time/length²); D_ρ a
 diffusivity (length²/time). The default values are the particle-model bridge of
@@ -57,7 +64,7 @@ class SaturatingStress:
 
 
 #: Names accepted by ``MaxwellParams.replace`` / the CLI ``--set``.
-PARAM_NAMES = ("E", "C", "alpha", "rho0", "F_star", "D_rho")
+PARAM_NAMES = ("E", "C", "alpha", "rho0", "F_star", "D_rho", "k0")
 
 _RANGES = {
     "E": ("finite and >= 0", lambda x: np.isfinite(x) and x >= 0),
@@ -66,6 +73,7 @@ _RANGES = {
     "rho0": ("finite and > 0", lambda x: np.isfinite(x) and x > 0),
     "F_star": ("finite", lambda x: np.isfinite(x)),
     "D_rho": ("finite and >= 0", lambda x: np.isfinite(x) and x >= 0),
+    "k0": ("finite and > 0 (None: the quasi-static drag)", lambda x: np.isfinite(x) and x > 0),
 }
 
 
@@ -93,6 +101,11 @@ class MaxwellParams(eqx.Module):
             law). Negative values give an extensile, stable fluid.
         D_rho: cell diffusivity D_ρ (length²/time), or ``None`` (static: the term is not
             built at all, as in the paper).
+        k0: substrate spring per cell (force/length), in series with the drag, or
+            ``None`` (static: the paper's quasi-static drag). In the particle model's
+            units it is ``Params.k0`` (5 F0/d0): then the anchors relax at α k0 and the
+            spring screens the stress over ℓ = (Ẽ/(k0 ρ0))^(1/2) = 1.4 d0. Not with the
+            IMEX solvers (their split assumes an explicit velocity).
         stress_law: static callable ``sigma_star(rho, F_star)``; default
             :class:`LinearStress` (σ* = F*ρ). Must be hashable (e.g. a frozen dataclass).
     """
@@ -103,6 +116,7 @@ class MaxwellParams(eqx.Module):
     rho0: jax.Array
     F_star: jax.Array
     D_rho: jax.Array | None
+    k0: jax.Array | None
     stress_law: Callable = eqx.field(static=True)
 
     def __init__(
@@ -114,12 +128,15 @@ class MaxwellParams(eqx.Module):
         F_star=2.0,
         D_rho=None,
         stress_law: Callable | None = None,
+        k0=None,
     ):
         for name, val in (("E", E), ("C", C), ("alpha", alpha), ("rho0", rho0)):
             _check(name, val)
         _check("F_star", F_star)
         if D_rho is not None:
             _check("D_rho", D_rho)
+        if k0 is not None:
+            _check("k0", k0)
         if stress_law is None:
             stress_law = LinearStress()
         if not callable(stress_law):
@@ -137,6 +154,7 @@ class MaxwellParams(eqx.Module):
         self.rho0 = jnp.asarray(rho0)
         self.F_star = jnp.asarray(F_star)
         self.D_rho = None if D_rho is None else jnp.asarray(D_rho)
+        self.k0 = None if k0 is None else jnp.asarray(k0)
         self.stress_law = stress_law
 
     def sigma_star(self, rho):
@@ -169,6 +187,7 @@ class MaxwellParams(eqx.Module):
             "rho0": self.rho0,
             "F_star": self.F_star,
             "D_rho": self.D_rho,
+            "k0": self.k0,
             "stress_law": self.stress_law,
         }
         kw.update(changes)

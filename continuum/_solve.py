@@ -365,6 +365,11 @@ def solve(
             if np.any(np.diff(t_np) < 0) or t_np[0] < 0 or t_np[-1] > float(t_end) * (1 + 1e-12):
                 raise ValueError("solve: ts must be non-decreasing and lie in [0, t_end].")
     solver_obj = make_solver(solver, rtol, atol, dtype)
+    if params.k0 is not None and isinstance(solver_obj, _IMEX):
+        raise ValueError(
+            f"solve: params.k0 (the substrate spring) needs a non-IMEX solver, got {solver!r}: "
+            "the IMEX split treats the velocity explicitly; use solver='tsit5' or 'kvaerno5'."
+        )
     if stepsize_controller is None:
         dtm = 1e-10 * t_end_a if dtmin is None else dtmin
         # Stepping exactly to the save times keeps saved states off the dense

@@ -583,3 +583,17 @@ def test_bridge_factors_are_the_bridge_at_rescaled_parameters():
             SETUP._replace(bridge=bad).validate()
     assert F.ContinuumSetup().bridge == (1.0, 1.0, 1.0, 1.0)  # the assumed bridge
     assert len(F.MEASURED_BRIDGE) == 4
+
+
+def test_the_substrate_spring_reaches_the_continuum_route():
+    """ContinuumSetup.k0 puts the particle model's substrate spring in series with the
+    drag. The particle model's k0 = 5 speeds up the onset, where the anchors have not yet
+    relaxed (docs/fitting.md, cross-validation; the k0 → ∞ limit is checked on the
+    dispersion relation in tests/test_continuum_spring.py). The mutant that drops k0 on
+    the way to MaxwellParams fails here."""
+    ovs = [{"t0_h": 0.0, "t1_h": 0.5}]
+    plain = float(F.continuum_rates(TRUE, ovs, SETUP)[0])
+    soft = float(F.continuum_rates(TRUE, ovs, SETUP._replace(k0=5.0))[0])
+    assert soft > 1.3 * plain
+    with pytest.raises(F.FitError, match="k0=0.0 must be None or > 0"):
+        SETUP._replace(k0=0.0).validate()

@@ -79,6 +79,13 @@ class ContinuumSetup(NamedTuple):
     fixed Ẽ are the same model as fitted values scaled by constants: a fit with factors
     c returns F*/c_σ, α c_α and C c_E/(c_C c_σ) of the fit without them.
 
+    Substrate: ``k0`` (F0/d0 per cell, e.g. the particle model's ``Params.k0`` = 5) puts
+    the substrate spring in series with the drag (``continuum.MaxwellParams.k0``); ``None``
+    (default) is the paper's quasi-static drag. The spring screens the stress over
+    (Ẽ/(k0ρ0))^(1/2) = 1.4 d0 and relaxes at α k0 = 0.5 per unit at the defaults, scales a
+    60 µm aggregate over its first 2 h does not average out (docs/fitting.md,
+    "Cross-validation of the routes").
+
     Solver: ``solver`` "tsit5" (default) with ``dt="auto"``: constant steps at
     ``cfl`` / λ_max, λ_max = 4Ẽ/(α̃ dx²) + C̃ the fastest (stress-diffusion) rate of the
     grid (tsit5 is stable up to λ dt ≈ 3.4; at cfl = 1 the rate's step-count jitter is
@@ -117,6 +124,7 @@ class ContinuumSetup(NamedTuple):
     atol: float = 1e-9
     max_steps: int = 200_000
     bridge: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    k0: float | None = None
 
     def validate(self) -> ContinuumSetup:
         """Checks the values; returns self."""
@@ -150,6 +158,7 @@ class ContinuumSetup(NamedTuple):
             ),
             ("cfl", 0 < self.cfl <= 3.0, "in (0, 3] (tsit5 is unstable above ~3.4)"),
             ("dt_max", self.dt_max > 0, "> 0"),
+            ("k0", self.k0 is None or (math.isfinite(self.k0) and self.k0 > 0), "None or > 0"),
             (
                 "bridge",
                 len(self.bridge) == 4 and all(math.isfinite(b) and b > 0 for b in self.bridge),
@@ -243,6 +252,7 @@ def _maxwell(values, setup: ContinuumSetup):
         rho0=rho0,
         F_star=c_s * f_eff,  # σ*'ρ0 = F* ρ0
         stress_law=law,
+        k0=setup.k0,
     )
 
 
