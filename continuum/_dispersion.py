@@ -29,6 +29,20 @@ __all__ = [
 ]
 
 
+def _coefficients(params: MaxwellParams, dtype):
+    """(Ẽ, C̃, α̃, ρ0, σ*'(ρ0), D_ρ) cast to ``dtype``; D_ρ = 0 where it is not set."""
+    rho0 = params.rho0.astype(dtype)
+    D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
+    return (
+        params.E.astype(dtype),
+        params.C.astype(dtype),
+        params.alpha.astype(dtype),
+        rho0,
+        params.dsigma_star(rho0).astype(dtype),
+        D,
+    )
+
+
 def _rates(qa, params: MaxwellParams):
     """Stable roots of s² + s(b + Dq²) + q²(Db − a) = 0 as functions of |q| (any dtype).
 
@@ -51,13 +65,7 @@ def _rates(qa, params: MaxwellParams):
     keeps the term 2 sqrt|a| |q| that dominates when Ẽ = D = 0 (there s+ grows like
     sqrt(a) |q| without bound; a scale of q² would underflow it to 0).
     """
-    dtype = qa.dtype
-    E = params.E.astype(dtype)
-    C = params.C.astype(dtype)
-    alpha = params.alpha.astype(dtype)
-    rho0 = params.rho0.astype(dtype)
-    sp = params.dsigma_star(rho0).astype(dtype)
-    D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
+    E, C, alpha, rho0, sp, D = _coefficients(params, qa.dtype)
     kappa = E / alpha  # elastic stress diffusivity Ẽ/α̃, length²/time
     a = C * sp * rho0 / alpha
     sqrt_abs_a = jnp.sqrt(jnp.abs(a))
@@ -121,14 +129,8 @@ def _rates_spring(qa, params: MaxwellParams):
     gives back :func:`_rates`. Roots from the discriminant (M11 − M22)²/4 + M12 M21,
     which does not cancel, and s+ = det/s− (Vieta); complex roots return their real part.
     """
-    dtype = qa.dtype
-    E = params.E.astype(dtype)
-    C = params.C.astype(dtype)
-    alpha = params.alpha.astype(dtype)
-    rho0 = params.rho0.astype(dtype)
-    k0 = params.k0.astype(dtype)
-    sp = params.dsigma_star(rho0).astype(dtype)
-    D = jnp.zeros((), dtype) if params.D_rho is None else params.D_rho.astype(dtype)
+    E, C, alpha, rho0, sp, D = _coefficients(params, qa.dtype)
+    k0 = params.k0.astype(qa.dtype)
     ell2 = E / (k0 * rho0)
     q2 = qa * qa
     inv_q2 = jnp.where(q2 > 0, 1.0 / jnp.where(q2 > 0, q2, 1.0), jnp.inf)
