@@ -67,6 +67,7 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
+from particle_fit_coverage import wilson  # noqa: E402  (this folder, as a script)
 
 from jaxnodule.internal import PatchSetup, particle_rates, rate_data  # noqa: E402
 
@@ -346,14 +347,6 @@ def bridge_phase(args) -> None:
         f" continuum/particle rate ratio median {np.median(ratio):.2f}, "
         f"range {ratio.min():.2f}-{ratio.max():.2f}"
     )
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion k/n."""
-    p = k / n
-    c = (p + z * z / (2 * n)) / (1 + z * z / n)
-    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return c - h, c + h
 
 
 #: t(0.975, dof) for the leave-one-out prediction intervals (dof = training points − 1)
