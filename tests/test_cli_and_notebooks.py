@@ -39,11 +39,15 @@ def test_cli_run_writes_npz_and_png(tmp_path):
     env = dict(os.environ, JAXNODULE_COMPILE_CACHE=str(cache))
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr
-    # Executables of at least 1 s of compile are written (the initial packing's is ~260 kB).
-    # The event loop is not among them: it holds a host callback (the kinetic
-    # triangulation's Qhull rebuild), and JAX does not persist such executables.
+    # Executables of at least 1 s of compile are written: the initial packing's, and the
+    # event loop's (jit_run) and its start's (jit_init), which hold no host callback
+    # since the kinetic triangulation's Qhull rebuild runs in simulate's driver
+    # (SimConfig.rebuild="auto"; JAX does not persist executables with host callbacks)
     entries = [p for p in cache.rglob("*") if p.is_file()]
     assert entries and max(p.stat().st_size for p in entries) > 100_000
+    names = [p.name for p in entries]
+    assert any(n.startswith("jit_run-") for n in names), names
+    assert any(n.startswith("jit_init-") for n in names), names
     data = np.load(out)
     meta = json.loads(str(data["meta"]))
     assert meta["seed"] == 3 and meta["params"]["F_star"] == 3.0

@@ -5,9 +5,15 @@ from ._api import _as_dtype as _as_dtype
 from ._api import _jitted as _jitted
 from ._api import carry_treedef as carry_treedef
 from ._api import init_ensemble as init_ensemble
+from ._api import rebuild_on_host as rebuild_on_host
 from ._api import simulate as simulate
 from ._api import simulate_ensemble as simulate_ensemble
 from ._api import stack as stack
+from ._blocks import Blocks as Blocks
+from ._blocks import apply_blocks as apply_blocks
+from ._blocks import build_blocks as build_blocks
+from ._blocks import empty_blocks as empty_blocks
+from ._blocks import morton_order as morton_order
 from ._carry import Carry as Carry
 from ._carry import Counters as Counters
 from ._carry import Frames as Frames

@@ -14,8 +14,9 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from .._errors import GeometryWarning, SimulationError
+from .._geometry import BUILD_FAILED, NEEDS_REBUILD, build_code, host_triangulation
 from .._misc import renamed
-from ._carry import Carry, Frames, check_status, empty_frames
+from ._carry import ERR_GEOMETRY, Carry, Frames, Status, check_status, empty_frames
 from ._config import SimConfig, n_frames_for
 from ._init import init_state
 from ._loop import initial_carry, run_frames
@@ -43,6 +44,14 @@ class Trajectory(NamedTuple):
 # vm.max_map_count (65,530), where compilation aborts. 8 configurations stay compiled.
 @lru_cache(maxsize=8)
 def _jitted(config: SimConfig, n_frames: int, batched: bool, mesh=None):
+    if config.rebuild == "auto":  # the host rebuild needs simulate's driver loop
+        config = config._replace(rebuild="callback" if batched else "host")
+    if batched and config.rebuild == "host":
+        raise ValueError(
+            "SimConfig.rebuild='host' needs jaxnodule.simulate's driver loop; ensembles "
+            "rebuild inside the loop: use rebuild='auto' or 'callback'"
+        )
+
     def run(carry, params, frame0, n_valid):
         return run_frames(carry, params, config, n_frames, frame0, n_valid)
 
@@ -69,6 +78,45 @@ def _jitted(config: SimConfig, n_frames: int, batched: bool, mesh=None):
             init, mesh=mesh, in_specs=(batch, batch), out_specs=batch, check_vma=False
         )
     return jax.jit(init), jax.jit(run)
+
+
+def _frames_done(carry: Carry, config: SimConfig, frame0: int, n_valid: int) -> int:
+    """Frames a loop call saved before it stopped early: those due at or before ``t``.
+
+    Frame f is saved with t set to ``f · save_every`` exactly, in the state's dtype (see
+    :func:`run_frames`), so the same product on the host counts them without rounding.
+    """
+    t = np.asarray(carry.state.t)
+    times = np.arange(frame0, frame0 + n_valid).astype(t.dtype) * t.dtype.type(config.save_every)
+    return int(np.sum(times <= t))
+
+
+def rebuild_on_host(carry: Carry) -> Carry | None:
+    """Answer the loop's request for a triangulation rebuild (``SimConfig.rebuild="host"``).
+
+    The flag: with the host rebuild, a step whose flips cannot certify the kinetic
+    triangulation (an inverted triangle, a reflex hull vertex, ``max_flips`` reached; and
+    the first step of a run, whose triangulation is a placeholder) is not taken. The
+    loop ends its call with the state, key included, unchanged and the
+    ``NEEDS_REBUILD`` bit in ``carry.tri.status``. The driver (:func:`simulate`'s chunk
+    loop) then builds the Delaunay triangulation at the carried positions with Qhull,
+    flagged ``FRESH`` so that the next step uses it without repair, and calls the loop
+    again from the next unsaved frame: the step is taken exactly as the in-loop rebuild
+    takes it. Where Qhull fails the geometry bit is set instead, as in the loop.
+
+    Returns:
+        The carry to continue with, or None if no rebuild was requested.
+    """
+    tri = carry.tri
+    if tri is None or not int(tri.status) & NEEDS_REBUILD:
+        return None
+    new = host_triangulation(carry.state.particles.r, tri)
+    carry = carry._replace(tri=jax.tree_util.tree_map(jnp.asarray, new))
+    if int(build_code(new.status)) == BUILD_FAILED:
+        st = carry.status
+        err = jnp.asarray(int(st.error) | ERR_GEOMETRY, jnp.int32)
+        carry = carry._replace(status=Status(err, carry.state.t, st.residual))
+    return carry
 
 
 def carry_treedef(state: State, params: Params, config: SimConfig):
@@ -178,6 +226,7 @@ def simulate(
     else:
         carry, done = resume
     chunks = []
+    last_request = -1  # the step count at the last rebuild request (a guard)
     while done < total and not int(carry.status.error):
         # the segment in force for the steps that lead to frame `done`: a change at
         # frame f applies to the steps after frame f was saved
@@ -187,11 +236,24 @@ def simulate(
         n_valid = min(chunk_frames, last - done + 1)
         p = _as_dtype(segs[seg][1], state)
         carry, frames = run(carry, p, jnp.asarray(done, jnp.int32), n_valid)
-        frames = jax.tree_util.tree_map(lambda a, nv=n_valid: np.asarray(a)[:nv], frames)
-        chunks.append(frames)
-        done += n_valid
-        if on_chunk is not None:
-            on_chunk(frames, carry)
+        got = n_valid
+        rebuilt = rebuild_on_host(carry)
+        if rebuilt is not None:  # the call stopped early, asking for a rebuild
+            got = _frames_done(carry, config, done, n_valid)
+            steps = int(carry.counters.solves)
+            if steps == last_request:  # a FRESH build is always used: a bug, not a state
+                raise SimulationError(
+                    "the kinetic triangulation asked for a rebuild twice at "
+                    f"t = {float(carry.state.t):.6g} with no step between; rerun with "
+                    "SimConfig(rebuild='callback') and report this"
+                )
+            carry, last_request = rebuilt, steps
+        if got:
+            frames = jax.tree_util.tree_map(lambda a, nv=got: np.asarray(a)[:nv], frames)
+            chunks.append(frames)
+            done += got
+            if on_chunk is not None:
+                on_chunk(frames, carry)
     if throw:
         check_status(carry)
     n_unc = int(carry.counters.geometry_uncertain)

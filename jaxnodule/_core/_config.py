@@ -49,6 +49,16 @@ class SimConfig(NamedTuple):
             independent check. Both give the same candidate set; their order differs, so
             a seed gives a different (equally distributed) trajectory in each.
         max_flips: flips per step before the kinetic repair gives up and rebuilds.
+        rebuild: where the kinetic triangulation's Qhull rebuild runs (a few times per
+            run: at the start, and when a triangle inverts). ``"callback"``: inside the
+            compiled loop through ``jax.pure_callback``; works under ``vmap`` and
+            ``grad``, but JAX never writes an executable with a host callback to its
+            persistent compilation cache, so every process compiles the loop again.
+            ``"host"``: the loop stops before the step, :func:`jaxnodule.simulate`
+            rebuilds on the host and re-enters; the loop has no host callback and is
+            cached. The trajectory is the same bit for bit. ``"auto"`` (default):
+            ``"host"`` in :func:`jaxnodule.simulate`, ``"callback"`` in ensembles and
+            wherever the loop is called directly.
         leap_substeps: leap mode only: the window's rest-length adaptation, noise and
             anchor drift are integrated in this many sub-steps of τ/K, each followed by
             an equilibrium solve on the window's geometry (the events are applied after
@@ -71,6 +81,7 @@ class SimConfig(NamedTuple):
     pair_capacity: int = 4
     geometry: str = "kinetic"
     max_flips: int = 256
+    rebuild: str = "auto"
     leap_substeps: int = 1
 
 

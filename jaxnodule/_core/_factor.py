@@ -181,10 +181,14 @@ def factorise(token, rows, cols, vals) -> jax.Array:
     )
 
 
-def ensure_factor(factor: Factor | None) -> Factor | None:
-    """Make sure the host holds ``factor``'s LU (rebuilt from its matrix if not)."""
-    if factor is None:
-        return None
+def ensure_factor(factor):
+    """Make sure the host holds ``factor``'s LU (rebuilt from its matrix if not).
+
+    Anything but a :class:`Factor` (None, or the in-XLA :class:`._blocks.Blocks`, which
+    needs no host state) is returned as it is.
+    """
+    if not isinstance(factor, Factor):
+        return factor
     tok = jax.lax.cond(
         factor.token != 0,
         lambda: factorise(factor.token, factor.rows, factor.cols, factor.vals),

@@ -35,6 +35,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .._geometry import NEEDS_REBUILD
 from ._carry import (
     Carry,
     Counters,
@@ -61,7 +62,13 @@ from ._rules import (
     waiting_time,
 )
 from ._state import Links, State
-from ._step_geometry import _build, initial_triangulation, make_grid, step_geometry
+from ._step_geometry import (
+    _build,
+    host_rebuild,
+    initial_triangulation,
+    make_grid,
+    step_geometry,
+)
 from ._step_solve import _equilibrate, empty_factor
 
 
@@ -142,7 +149,10 @@ def run_frames(
 
     def cond(c):
         carry, frames, k = c
-        return (k < n_valid) & (carry.status.error == 0)
+        go = (k < n_valid) & (carry.status.error == 0)
+        if host_rebuild(config):  # a requested rebuild ends the call (see rebuild_on_host)
+            go = go & ((carry.tri.status & NEEDS_REBUILD) == 0)
+        return go
 
     def body(c):
         carry, frames, k = c
@@ -160,203 +170,214 @@ def run_frames(
         else:
             nbrs, tri, cand = None, None, None
             geom_bad, uncertain = jnp.array(False), jnp.array(False)
-        logs = []
-        zero_rate = jnp.zeros((), r.dtype)
-        r_rem, r_ins = zero_rate, zero_rate
-        if mech.removal:
-            logs.append(log_removal_rates(carry.tension, st.links.active, params))
-            r_rem = bounded_exp(log_total_rate(logs[-1]))
-        if mech.insertion:
-            dij = jnp.sqrt(jnp.sum((r[cand.ij[:, 1]] - r[cand.ij[:, 0]]) ** 2, axis=-1))
-            logs.append(log_insertion_rates(dij, cand.ok, params))
-            r_ins = bounded_exp(log_total_rate(logs[-1]))
-        leap = config.leap_tau > 0
-        dt_limit = t_frame - st.t
-        if config.dt_cap is not None:
-            dt_limit = jnp.minimum(dt_limit, config.dt_cap)
-        if leap:
-            dt_limit = jnp.minimum(dt_limit, config.leap_tau)
-            tau = dt_limit
-        elif logs:
-            tau = waiting_time(jnp.concatenate(logs), k_tau)
-        else:
-            tau = jnp.asarray(jnp.inf, r.dtype)
-        # Under vmap the body also runs for members that already stopped (their result is
-        # discarded by the batched loop). Such a member takes a zero step with no event and
-        # its equilibrium solve holds every particle (exits at once), instead of re-running
-        # the failing step to max_iter and holding up the whole batch.
-        alive = carry.status.error == 0
-        event = (tau < dt_limit) & alive
-        dt = jnp.where(event, tau, jnp.where(alive, dt_limit, 0.0))
-        hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by cap or leap
 
-        # compensators: expected events of the step (exact mode: R Δt; leap mode: the
-        # sum of the per-slot event probabilities 1 − exp(−R Δt))
-        if leap:
-            log_dt = jnp.log(dt)
-            comp = [jnp.sum(-jnp.expm1(-bounded_exp(lg + log_dt))) for lg in logs]
-            comp_rem = comp.pop(0) if mech.removal else zero_rate
-            comp_ins = comp.pop(0) if mech.insertion else zero_rate
-        else:
-            comp_rem, comp_ins = r_rem * dt, r_ins * dt
-
-        # --- deterministic parts over dt, geometry frozen ---
-        # In leap mode with leap_substeps = K > 1 they are integrated in K sub-steps of
-        # dt / K, each followed by an equilibrium solve, and the window's events are
-        # applied at its midpoint (after sub-step max(1, K // 2)), the symmetric placement
-        # (measured in docs/speed_accuracy.md); the rates stay frozen at the window start.
-        n_sub = config.leap_substeps if leap else 1
-        n_pre = max(1, n_sub // 2)
-        h = dt / n_sub
-
-        def deterministic(links, particles, key):
-            r = particles.r
-            if mech.rest_length_adaptation or mech.noise:
-                ell = links.ell
-                if mech.rest_length_adaptation:
-                    ell = adapt_rest_lengths(ell, _link_lengths(r, links), params, h)
-                if mech.noise:
-                    ell = rest_length_noise(ell, params, h, key)
-                ell = jnp.maximum(ell, params.ell_min)
-                links = links._replace(ell=jnp.where(links.active, ell, links.ell))
-            if mech.anchor_drift and mech.substrate:
-                particles = drift_anchors(particles, params, h)
-            return links, particles
-
-        links, particles = deterministic(st.links, st.particles, k_noise)
-        factor = carry.factor
-        sub_evals = jnp.zeros((), jnp.int32)
-        sub_ok = jnp.array(True)
-        sub_bad = jnp.array(False)
-        if n_pre > 1:  # sub-steps before the events: solve, then adapt over the next h
-
-            def pre_event(s, c):
-                links, particles, bad, evals, ok, factor = c
-                p2, info, b2, factor = _equilibrate(
-                    st._replace(links=links, particles=particles),
-                    params,
-                    config,
-                    nbrs,
-                    active=alive,
-                    factor=factor,
-                )
-                links, p2 = deterministic(links, p2, jax.random.fold_in(k_noise, s))
-                evals = evals + info.evaluations.astype(jnp.int32)
-                return links, p2, bad | b2, evals, ok & info.converged, factor
-
-            links, particles, sub_bad, sub_evals, sub_ok, factor = jax.lax.fori_loop(
-                1, n_pre, pre_event, (links, particles, sub_bad, sub_evals, sub_ok, factor)
-            )
-
-        # --- the event ---
-        removals, insertions = carry.counters.removals, carry.counters.insertions
-        overflow = jnp.array(False)
-        # exact mode: survival −R_total Δt here, plus log R of the chosen event below
-        log_path = carry.counters.log_path - (0.0 if leap else (r_rem + r_ins) * dt)
-        if logs and leap:
-            links, n_rem, n_ins, overflow, log_window = leap_events(
-                links, particles, logs, cand, dt, k_evt, mech
-            )
-            log_path = log_path + log_window
-            removals = removals + n_rem
-            insertions = insertions + n_ins
-            event = (n_rem + n_ins) > 0
-        elif logs:
-            all_log = jnp.concatenate(logs)
-            choice = choose_event(all_log, k_evt)
-            log_path = log_path + jnp.where(event, all_log[choice], 0.0)
-            m_slots = links.i.shape[0]
-            n_rem = m_slots if mech.removal else 0
-            is_rem = event & (choice < n_rem)
-            is_ins = event & (choice >= n_rem)
+        def advance(st=st, frames=frames):  # (both rebound below)
+            logs = []
+            zero_rate = jnp.zeros((), r.dtype)
+            r_rem, r_ins = zero_rate, zero_rate
             if mech.removal:
-                slot = jnp.minimum(choice, m_slots - 1)
-                links = links._replace(
-                    active=links.active.at[slot].set(links.active[slot] & ~is_rem)
-                )
-                removals = removals + is_rem.astype(jnp.int32)
+                logs.append(log_removal_rates(carry.tension, st.links.active, params))
+                r_rem = bounded_exp(log_total_rate(logs[-1]))
             if mech.insertion:
-                flat = jnp.clip(choice - n_rem, 0, cand.ij.shape[0] - 1)
-                a, b = cand.ij[flat, 0], cand.ij[flat, 1]
-                free_slot = jnp.argmin(links.active)
-                has_free = ~links.active[free_slot]
-                overflow = is_ins & ~has_free
-                do = is_ins & has_free
-                new = (*new_link(particles, a, b), jnp.array(True))
+                dij = jnp.sqrt(jnp.sum((r[cand.ij[:, 1]] - r[cand.ij[:, 0]]) ** 2, axis=-1))
+                logs.append(log_insertion_rates(dij, cand.ok, params))
+                r_ins = bounded_exp(log_total_rate(logs[-1]))
+            leap = config.leap_tau > 0
+            dt_limit = t_frame - st.t
+            if config.dt_cap is not None:
+                dt_limit = jnp.minimum(dt_limit, config.dt_cap)
+            if leap:
+                dt_limit = jnp.minimum(dt_limit, config.leap_tau)
+                tau = dt_limit
+            elif logs:
+                tau = waiting_time(jnp.concatenate(logs), k_tau)
+            else:
+                tau = jnp.asarray(jnp.inf, r.dtype)
+            # Under vmap the body also runs for members that already stopped (their result is
+            # discarded by the batched loop). Such a member takes a zero step with no event and
+            # its equilibrium solve holds every particle (exits at once), instead of re-running
+            # the failing step to max_iter and holding up the whole batch.
+            alive = carry.status.error == 0
+            event = (tau < dt_limit) & alive
+            dt = jnp.where(event, tau, jnp.where(alive, dt_limit, 0.0))
+            hits_frame = (~event) & (dt_limit >= t_frame - st.t)  # not cut by cap or leap
 
-                def put(arr, v):
-                    return arr.at[free_slot].set(jnp.where(do, v, arr[free_slot]))
+            # compensators: expected events of the step (exact mode: R Δt; leap mode: the
+            # sum of the per-slot event probabilities 1 − exp(−R Δt))
+            if leap:
+                log_dt = jnp.log(dt)
+                comp = [jnp.sum(-jnp.expm1(-bounded_exp(lg + log_dt))) for lg in logs]
+                comp_rem = comp.pop(0) if mech.removal else zero_rate
+                comp_ins = comp.pop(0) if mech.insertion else zero_rate
+            else:
+                comp_rem, comp_ins = r_rem * dt, r_ins * dt
 
-                links = Links(*(put(arr, v) for arr, v in zip(links, new, strict=True)))
-                insertions = insertions + do.astype(jnp.int32)
+            # --- deterministic parts over dt, geometry frozen ---
+            # In leap mode with leap_substeps = K > 1 they are integrated in K sub-steps of
+            # dt / K, each followed by an equilibrium solve, and the window's events are
+            # applied at its midpoint (after sub-step max(1, K // 2)), the symmetric placement
+            # (measured in docs/speed_accuracy.md); the rates stay frozen at the window start.
+            n_sub = config.leap_substeps if leap else 1
+            n_pre = max(1, n_sub // 2)
+            h = dt / n_sub
 
-        st = st._replace(particles=particles, links=links, key=key)
-        st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
-        particles, info, pair_bad, factor = _equilibrate(
-            st, params, config, nbrs, active=alive, factor=factor
-        )
-        st = st._replace(particles=particles)
-        main_evals, main_ok = info.evaluations, info.converged
-        if n_sub > n_pre:  # sub-steps after the events: adapt over h, then solve
+            def deterministic(links, particles, key):
+                r = particles.r
+                if mech.rest_length_adaptation or mech.noise:
+                    ell = links.ell
+                    if mech.rest_length_adaptation:
+                        ell = adapt_rest_lengths(ell, _link_lengths(r, links), params, h)
+                    if mech.noise:
+                        ell = rest_length_noise(ell, params, h, key)
+                    ell = jnp.maximum(ell, params.ell_min)
+                    links = links._replace(ell=jnp.where(links.active, ell, links.ell))
+                if mech.anchor_drift and mech.substrate:
+                    particles = drift_anchors(particles, params, h)
+                return links, particles
 
-            def post_event(s, c):
-                st, info, bad, evals, ok, factor = c
-                links, p = deterministic(st.links, st.particles, jax.random.fold_in(k_noise, s))
-                st = st._replace(links=links, particles=p)
-                p, info, b2, factor = _equilibrate(
-                    st, params, config, nbrs, active=alive, factor=factor
+            links, particles = deterministic(st.links, st.particles, k_noise)
+            factor = carry.factor
+            sub_evals = jnp.zeros((), jnp.int32)
+            sub_ok = jnp.array(True)
+            sub_bad = jnp.array(False)
+            if n_pre > 1:  # sub-steps before the events: solve, then adapt over the next h
+
+                def pre_event(s, c):
+                    links, particles, bad, evals, ok, factor = c
+                    p2, info, b2, factor = _equilibrate(
+                        st._replace(links=links, particles=particles),
+                        params,
+                        config,
+                        nbrs,
+                        active=alive,
+                        factor=factor,
+                    )
+                    links, p2 = deterministic(links, p2, jax.random.fold_in(k_noise, s))
+                    evals = evals + info.evaluations.astype(jnp.int32)
+                    return links, p2, bad | b2, evals, ok & info.converged, factor
+
+                links, particles, sub_bad, sub_evals, sub_ok, factor = jax.lax.fori_loop(
+                    1, n_pre, pre_event, (links, particles, sub_bad, sub_evals, sub_ok, factor)
                 )
-                evals = evals + info.evaluations.astype(jnp.int32)
-                return st._replace(particles=p), info, bad | b2, evals, ok & info.converged, factor
 
-            st, info, sub_bad, sub_evals, sub_ok, factor = jax.lax.fori_loop(
-                n_pre, n_sub, post_event, (st, info, sub_bad, sub_evals, sub_ok, factor)
+            # --- the event ---
+            removals, insertions = carry.counters.removals, carry.counters.insertions
+            overflow = jnp.array(False)
+            # exact mode: survival −R_total Δt here, plus log R of the chosen event below
+            log_path = carry.counters.log_path - (0.0 if leap else (r_rem + r_ins) * dt)
+            if logs and leap:
+                links, n_rem, n_ins, overflow, log_window = leap_events(
+                    links, particles, logs, cand, dt, k_evt, mech
+                )
+                log_path = log_path + log_window
+                removals = removals + n_rem
+                insertions = insertions + n_ins
+                event = (n_rem + n_ins) > 0
+            elif logs:
+                all_log = jnp.concatenate(logs)
+                choice = choose_event(all_log, k_evt)
+                log_path = log_path + jnp.where(event, all_log[choice], 0.0)
+                m_slots = links.i.shape[0]
+                n_rem = m_slots if mech.removal else 0
+                is_rem = event & (choice < n_rem)
+                is_ins = event & (choice >= n_rem)
+                if mech.removal:
+                    slot = jnp.minimum(choice, m_slots - 1)
+                    links = links._replace(
+                        active=links.active.at[slot].set(links.active[slot] & ~is_rem)
+                    )
+                    removals = removals + is_rem.astype(jnp.int32)
+                if mech.insertion:
+                    flat = jnp.clip(choice - n_rem, 0, cand.ij.shape[0] - 1)
+                    a, b = cand.ij[flat, 0], cand.ij[flat, 1]
+                    free_slot = jnp.argmin(links.active)
+                    has_free = ~links.active[free_slot]
+                    overflow = is_ins & ~has_free
+                    do = is_ins & has_free
+                    new = (*new_link(particles, a, b), jnp.array(True))
+
+                    def put(arr, v):
+                        return arr.at[free_slot].set(jnp.where(do, v, arr[free_slot]))
+
+                    links = Links(*(put(arr, v) for arr, v in zip(links, new, strict=True)))
+                    insertions = insertions + do.astype(jnp.int32)
+
+            st = st._replace(particles=particles, links=links, key=key)
+            st = st._replace(t=jnp.where(hits_frame, t_frame, st.t + dt))
+            particles, info, pair_bad, factor = _equilibrate(
+                st, params, config, nbrs, active=alive, factor=factor
             )
-            particles = st.particles
-        if n_sub > 1:
-            pair_bad = pair_bad | sub_bad
-            # info is the last sub-step's (its residual is the final state's); the counts
-            # and the convergence flag cover every solve of the window
-            info = info._replace(evaluations=main_evals + sub_evals, converged=main_ok & sub_ok)
-        x = pack(particles.r, particles.phi)
-        tension = link_tension(x, st.links, params.k)
+            st = st._replace(particles=particles)
+            main_evals, main_ok = info.evaluations, info.converged
+            if n_sub > n_pre:  # sub-steps after the events: adapt over h, then solve
 
-        finite = (
-            jnp.all(jnp.isfinite(x))
-            & jnp.all(jnp.isfinite(tension))
-            & jnp.all(jnp.isfinite(st.links.ell))
-        )
-        err = error_bits(
-            overflow=overflow,
-            geometry=geom_bad,
-            pairs=pair_bad,
-            converged=info.converged,
-            finite=finite,
-        )
-        c = carry.counters
-        counters = Counters(
-            removals=removals,
-            insertions=insertions,
-            refreshes=c.refreshes + (~event).astype(jnp.int32),
-            solves=c.solves + n_sub,
-            solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
-            geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
-            removal_rate_integral=c.removal_rate_integral + comp_rem,
-            insertion_rate_integral=c.insertion_rate_integral + comp_ins,
-            log_path=log_path,
-        )
-        st = st._replace(overflow=st.overflow | overflow)
-        ok = err == 0
-        new_carry = Carry(st, nbrs, tri, tension, info.residual, counters, carry.status)
-        # on failure keep the last good state, so that the report and any saved output
-        # describe a valid configuration; the preconditioner is kept either way (it is
-        # valid for both, and selecting its ~1 MB of COO every step would cost ~0.1 ms)
-        new_carry = jax.tree_util.tree_map(
-            lambda a, b: jnp.where(ok, a, b), new_carry, carry._replace(factor=None)
-        )._replace(status=Status(err, st.t, info.residual), factor=factor)
-        save = hits_frame & ok
-        frames = save_frame(frames, k, new_carry, config, save)
-        return new_carry, frames, k + save.astype(k.dtype)
+                def post_event(s, c):
+                    st, info, bad, evals, ok, factor = c
+                    links, p = deterministic(st.links, st.particles, jax.random.fold_in(k_noise, s))
+                    st = st._replace(links=links, particles=p)
+                    p, info, b2, factor = _equilibrate(
+                        st, params, config, nbrs, active=alive, factor=factor
+                    )
+                    evals = evals + info.evaluations.astype(jnp.int32)
+                    ok = ok & info.converged
+                    return st._replace(particles=p), info, bad | b2, evals, ok, factor
+
+                st, info, sub_bad, sub_evals, sub_ok, factor = jax.lax.fori_loop(
+                    n_pre, n_sub, post_event, (st, info, sub_bad, sub_evals, sub_ok, factor)
+                )
+                particles = st.particles
+            if n_sub > 1:
+                pair_bad = pair_bad | sub_bad
+                # info is the last sub-step's (its residual is the final state's); the counts
+                # and the convergence flag cover every solve of the window
+                info = info._replace(evaluations=main_evals + sub_evals, converged=main_ok & sub_ok)
+            x = pack(particles.r, particles.phi)
+            tension = link_tension(x, st.links, params.k)
+
+            finite = (
+                jnp.all(jnp.isfinite(x))
+                & jnp.all(jnp.isfinite(tension))
+                & jnp.all(jnp.isfinite(st.links.ell))
+            )
+            err = error_bits(
+                overflow=overflow,
+                geometry=geom_bad,
+                pairs=pair_bad,
+                converged=info.converged,
+                finite=finite,
+            )
+            c = carry.counters
+            counters = Counters(
+                removals=removals,
+                insertions=insertions,
+                refreshes=c.refreshes + (~event).astype(jnp.int32),
+                solves=c.solves + n_sub,
+                solver_evaluations=c.solver_evaluations + info.evaluations.astype(jnp.int32),
+                geometry_uncertain=c.geometry_uncertain + uncertain.astype(jnp.int32),
+                removal_rate_integral=c.removal_rate_integral + comp_rem,
+                insertion_rate_integral=c.insertion_rate_integral + comp_ins,
+                log_path=log_path,
+            )
+            st = st._replace(overflow=st.overflow | overflow)
+            ok = err == 0
+            new_carry = Carry(st, nbrs, tri, tension, info.residual, counters, carry.status)
+            # on failure keep the last good state, so that the report and any saved output
+            # describe a valid configuration; the preconditioner is kept either way (it is
+            # valid for both, and selecting its ~1 MB of COO every step would cost ~0.1 ms)
+            new_carry = jax.tree_util.tree_map(
+                lambda a, b: jnp.where(ok, a, b), new_carry, carry._replace(factor=None)
+            )._replace(status=Status(err, st.t, info.residual), factor=factor)
+            save = hits_frame & ok
+            frames = save_frame(frames, k, new_carry, config, save)
+            return new_carry, frames, k + save.astype(k.dtype)
+
+        if host_rebuild(config):
+            # the repair could not certify the triangulation: stop before this step (the
+            # carry, its key included, is unchanged) and let the driver rebuild it at
+            # these positions; the step is then taken as the in-loop rebuild would take it
+            wants = (tri.status & NEEDS_REBUILD) != 0
+            return jax.lax.cond(wants, lambda: (carry._replace(tri=tri), frames, k), advance)
+        return advance()
 
     # the host may have lost the preconditioner's LU (a run resumed in a new process):
     # rebuild it from the matrix the carry holds, so that the trajectory is unchanged

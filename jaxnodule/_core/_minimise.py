@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from ._blocks import apply_blocks
 from ._factor import apply_factor
 
 
@@ -144,10 +145,18 @@ class NewtonCG(NamedTuple):
             26 evaluations per solve, but 0.8x as fast per step, because each
             application goes through ``pure_callback`` (0.21 ms against 0.04 ms for an
             XLA custom call); an option, not the default.
-        refresh_evals: with ``preconditioner="lu"``, the factor is rebuilt before a
-            solve when the previous solve took more evaluations than this (the factor
-            has gone stale). Trades refreshes against CG iterations; 20, 30 and 45
-            measured (21.0, 26.0 and 33.8 evaluations per solve).
+            ``"blocks"``: by inverse dense blocks of the Hessian on groups of
+            ``block_size`` particles along a space-filling curve, built inside XLA and
+            reused over many events like the LU (:mod:`._blocks`; the caller passes
+            the :class:`~jaxnodule.internal.Blocks` as ``lu``).
+        refresh_evals: with ``preconditioner="lu"`` or ``"blocks"``, the factor is
+            rebuilt before a solve when the previous solve took more evaluations than
+            this (the factor has gone stale). Trades refreshes against CG iterations;
+            for the LU 20, 30 and 45 measured (21.0, 26.0 and 33.8 evaluations per
+            solve).
+        block_size: particles per block of ``preconditioner="blocks"`` (static). Larger
+            blocks cut CG iterations (measured on the 16 h layer: 29, 24 and 13 for 16,
+            32 and 64) and cost more per application and per rebuild.
     """
 
     tol: float = 1e-8
@@ -159,6 +168,7 @@ class NewtonCG(NamedTuple):
     hessian: str = "autodiff"
     preconditioner: str = "jacobi"
     refresh_evals: int = 30
+    block_size: int = 32
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)
@@ -170,10 +180,10 @@ class NewtonCG(NamedTuple):
                 f"NewtonCG(hessian={self.hessian!r}) is not known: use 'autodiff' "
                 "(default) or 'assembled'"
             )
-        if self.preconditioner not in ("jacobi", "lu"):
+        if self.preconditioner not in ("jacobi", "lu", "blocks"):
             raise ValueError(
                 f"NewtonCG(preconditioner={self.preconditioner!r}) is not known: use "
-                "'jacobi' (default) or 'lu'"
+                "'jacobi' (default), 'lu' or 'blocks'"
             )
         if self.hessian == "assembled" and hess is not None:
             hvp = hess(s.x)
@@ -192,6 +202,11 @@ class NewtonCG(NamedTuple):
 
                 def psolve(v):
                     return apply_factor(lu, v, inv)
+
+            elif self.preconditioner == "blocks" and lu is not None:
+
+                def psolve(v):
+                    return apply_blocks(lu, v, inv)
 
         p, ncg = _steihaug_cg(hvp, s.g, eta, self.cg_max_iter, psolve)
         slope = _dot(s.g, p)

@@ -23,9 +23,12 @@ from .._geometry import (
     CellGrid,
     NeighborList,
     Triangulation,
+    build_code,
     cell_grid,
     delaunay_triangulation,
     neighbor_list,
+    pending_triangulation,
+    repair_or_request,
     repair_triangulation,
     triangulation_edges,
     voronoi_candidates,
@@ -42,7 +45,17 @@ def uses_kinetic(config: SimConfig) -> bool:
             f"SimConfig.geometry={config.geometry!r} is not known: use 'kinetic' (the "
             "default, a maintained Delaunay triangulation) or 'certified'"
         )
+    if config.rebuild not in ("auto", "callback", "host"):
+        raise ValueError(
+            f"SimConfig.rebuild={config.rebuild!r} is not known: use 'auto' (the default), "
+            "'callback' (Qhull inside the loop) or 'host' (the driver rebuilds between calls)"
+        )
     return config.mechanisms.insertion and config.geometry == "kinetic"
+
+
+def host_rebuild(config: SimConfig) -> bool:
+    """Whether the loop leaves the triangulation's rebuild to the host driver."""
+    return uses_kinetic(config) and config.rebuild == "host"
 
 
 def uses_witness_list(config: SimConfig) -> bool:
@@ -52,7 +65,12 @@ def uses_witness_list(config: SimConfig) -> bool:
 
 
 def initial_triangulation(r, config: SimConfig) -> Triangulation | None:
-    """The run's first triangulation (``None`` unless :func:`uses_kinetic`)."""
+    """The run's first triangulation (``None`` unless :func:`uses_kinetic`).
+
+    With the host rebuild, a placeholder that makes the first step request the build.
+    """
+    if host_rebuild(config):
+        return pending_triangulation(r.shape[0])
     return delaunay_triangulation(r) if uses_kinetic(config) else None
 
 
@@ -118,12 +136,13 @@ def step_geometry(
     if not config.mechanisms.insertion:
         return nbrs, tri, None, bad, jnp.array(False)
     if uses_kinetic(config):
-        tri, ch = repair_triangulation(r, tri, config.max_flips)
+        repair = repair_or_request if host_rebuild(config) else repair_triangulation
+        tri, ch = repair(r, tri, config.max_flips)
         ij, own = triangulation_edges(tri)
         dij = jnp.sqrt(jnp.sum((r[ij[:, 1]] - r[ij[:, 0]]) ** 2, axis=-1))
         valid = own & (dij < params.d_max)
         ok = valid & ~_linked(ij[:, 0], ij[:, 1], state.links, n)
-        uncertain = jnp.any(ch.near.reshape(-1) & valid) | (tri.status != 0)
+        uncertain = jnp.any(ch.near.reshape(-1) & valid) | (build_code(tri.status) != 0)
         return nbrs, tri, Candidates(ij, ok), bad | ~ch.valid, uncertain
 
     def pairs(nb):

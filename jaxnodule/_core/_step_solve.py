@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._blocks import Blocks, build_blocks, empty_blocks
 from ._config import SimConfig
 from ._energy import Pairs, pack
 from ._equilibrium import equilibrate
@@ -44,17 +45,24 @@ def repulsion_pairs(r, idx, cutoff, capacity: int):
 
 
 def uses_factor(config: SimConfig) -> bool:
-    """Whether the loop carries an LU preconditioner (``NewtonCG(preconditioner="lu")``)."""
+    """Whether the loop carries a preconditioner (``NewtonCG(preconditioner=...)`` "lu" or
+    "blocks")."""
     solver = config.solver
-    return getattr(solver, "preconditioner", "jacobi") == "lu" and getattr(
+    return getattr(solver, "preconditioner", "jacobi") in ("lu", "blocks") and getattr(
         solver, "precondition", False
     )
 
 
-def empty_factor(state: State, config: SimConfig) -> Factor | None:
-    """A :class:`Factor` with no LU yet (token 0), of the loop's fixed shapes; or None."""
+def empty_factor(state: State, config: SimConfig) -> Factor | Blocks | None:
+    """The carried preconditioner with nothing built yet, of the loop's fixed shapes.
+
+    A :class:`Factor` (token 0) for ``"lu"``, a :class:`Blocks` for ``"blocks"``, or None.
+    """
     if not uses_factor(config):
         return None
+    if config.solver.preconditioner == "blocks":
+        r = state.particles.r
+        return empty_blocks(r.shape[0], config.solver.block_size, r.dtype)
     n, m = state.particles.r.shape[0], state.links.i.shape[0]
     p = config.pair_capacity * n if config.mechanisms.repulsion else 0
     e = 36 * m + 16 * p + 3 * n
@@ -68,17 +76,35 @@ def _refreshed(factor: Factor | None, particles, links, params, config: SimConfi
     if factor is None:
         return None
     m = config.mechanisms
-    need = (factor.token == 0) | (factor.last > config.solver.refresh_evals)
+    is_blocks = isinstance(factor, Blocks)
+    missing = ~factor.built if is_blocks else factor.token == 0
+    need = missing | (factor.last > config.solver.refresh_evals)
+
+    def coo():
+        # the preconditioner is not differentiated (only CG's directions use it)
+        p = jax.lax.stop_gradient(particles)
+        x = pack(p.r, p.phi)
+        h = hessian_blocks(m)(x, p, jax.lax.stop_gradient(links), params, pairs)
+        free = ~p.fixed if m.fixed_boundary else jnp.ones_like(p.fixed)
+        return restricted_coo(jax.lax.stop_gradient(h), free)
 
     def refresh():
-        x = pack(particles.r, particles.phi)
-        h = hessian_blocks(m)(x, particles, links, params, pairs)
-        free = ~particles.fixed if m.fixed_boundary else jnp.ones_like(particles.fixed)
-        rows, cols, vals = restricted_coo(h, free)
+        rows, cols, vals = coo()
+        if is_blocks:
+            b = config.solver.block_size
+            new = build_blocks(rows, cols, vals, jax.lax.stop_gradient(particles.r), b, factor.last)
+            return new._replace(inv=new.inv.astype(factor.inv.dtype))
         tok = factorise(jnp.zeros((), jnp.int32), rows, cols, vals)
         return Factor(tok, rows, cols, vals.astype(factor.vals.dtype), factor.last)
 
     return jax.lax.cond(need, refresh, lambda: factor)
+
+
+def _precond_arg(f):
+    """What the minimiser's ``lu`` argument takes: the LU token, or the blocks."""
+    if f is None:
+        return None
+    return f if isinstance(f, Blocks) else f.token
 
 
 def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None, factor=None):
@@ -109,7 +135,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None, fac
             neighbors=None,
             solver=config.solver,
             active=active,
-            lu=None if f is None else f.token,
+            lu=_precond_arg(f),
         )
         return particles, info, jnp.array(False), done(f, info)
     n = state.particles.r.shape[0]
@@ -127,7 +153,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None, fac
             neighbors=pairs,
             solver=config.solver,
             active=active,
-            lu=None if f is None else f.token,
+            lu=_precond_arg(f),
         )
         moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
         return p2, info, over, moved > PAIR_MARGIN**2, done(f, info)

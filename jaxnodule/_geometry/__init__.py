@@ -64,9 +64,16 @@ from ._cells import CellGrid as CellGrid
 from ._cells import cell_grid as cell_grid
 from ._complete import VoronoiCandidates as VoronoiCandidates
 from ._complete import voronoi_candidates as voronoi_candidates
+from ._kinetic import BUILD_FAILED as BUILD_FAILED
+from ._kinetic import FRESH as FRESH
+from ._kinetic import NEEDS_REBUILD as NEEDS_REBUILD
 from ._kinetic import Triangulation as Triangulation
+from ._kinetic import build_code as build_code
 from ._kinetic import check_triangulation as check_triangulation
 from ._kinetic import delaunay_triangulation as delaunay_triangulation
+from ._kinetic import host_triangulation as host_triangulation
+from ._kinetic import pending_triangulation as pending_triangulation
+from ._kinetic import repair_or_request as repair_or_request
 from ._kinetic import repair_triangulation as repair_triangulation
 from ._kinetic import triangulation_edges as triangulation_edges
 from ._mask import DelaunayMask as DelaunayMask

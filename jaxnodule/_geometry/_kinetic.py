@@ -21,6 +21,16 @@ Sussman 2017) exploit this; so does this module:
    by Qhull instead; either way the result is the Delaunay triangulation of the current
    positions.
 
+Where the Qhull build runs (``SimConfig.rebuild``): inside the compiled loop through
+``pure_callback`` (:func:`repair_triangulation`; works under ``vmap`` and ``grad``), or on
+the host between loop calls (:func:`repair_or_request`): the repair only *requests* a
+rebuild (the ``NEEDS_REBUILD`` bit of ``status``), the loop stops before the step, the
+driver builds the triangulation at the same positions (:func:`host_triangulation`, which
+sets the ``FRESH`` bit) and re-enters, and the step then runs on it as the callback would
+have. The trajectories are the same bit for bit; the host variant keeps every host
+callback out of the loop, which is what lets JAX's persistent compilation cache hold it
+(JAX never writes an executable with a host callback to that cache).
+
 Predicates are floating point with Shewchuk's a-priori error bounds (scaled by a safety
 factor): a flip happens only where the in-circle determinant exceeds its bound, so the
 flips terminate (each strictly lowers the lifted surface) and never flip back and forth.
@@ -45,6 +55,9 @@ import numpy as np
 BUILD_OK = 0
 BUILD_FAILED = 1  # Qhull raised (fewer than 3 points, all collinear, non-finite input)
 BUILD_MISSING = 2  # some particles are not vertices (exact duplicates): flagged uncertain
+_BUILD_CODE = 3  # the bits above; the two below are flags of the host-rebuild protocol
+FRESH = 4  # built on the host at exactly the current positions: use as is, no repair
+NEEDS_REBUILD = 8  # the repair could not certify the result: the host must rebuild
 
 # Safety factors on Shewchuk's first-stage error bounds, (3 + 16ε)ε for orientation and
 # (10 + 96ε)ε for in-circle, both relative to the permanent of the determinant.
@@ -60,7 +73,9 @@ class Triangulation(NamedTuple):
         nbr: (T, 3) int32 triangle across the edge opposite vertex k; −1 on the hull and
             in padding rows.
         ok: (T,) bool, the triangle exists.
-        status: () int32, the last Qhull build's code (``BUILD_OK`` …).
+        status: () int32, the last Qhull build's code (``BUILD_OK`` …), plus the
+            ``FRESH`` and ``NEEDS_REBUILD`` flags of the host rebuild (:func:`build_code`
+            strips them).
         flips: () int32, total edge flips applied since the run started (diagnostic).
         rebuilds: () int32, total Qhull builds (diagnostic).
     """
@@ -71,6 +86,11 @@ class Triangulation(NamedTuple):
     status: jax.Array
     flips: jax.Array
     rebuilds: jax.Array
+
+
+def build_code(status):
+    """The Qhull build's code (``BUILD_OK``, ``BUILD_FAILED``, ``BUILD_MISSING``) of a status."""
+    return status & _BUILD_CODE
 
 
 def _qhull_host(r: np.ndarray):
@@ -206,7 +226,8 @@ def check_triangulation(r: jax.Array, t: Triangulation) -> Check:
     interior = (t.nbr >= 0) & t.ok[:, None]
     flip = interior & (det > err)
     near = interior & (jnp.abs(det) <= err)
-    return Check(flip, near, jnp.all(ccw) & jnp.all(convex) & (t.status != BUILD_FAILED))
+    built = build_code(t.status) != BUILD_FAILED
+    return Check(flip, near, jnp.all(ccw) & jnp.all(convex) & built)
 
 
 def _flip(t: Triangulation, r, s, k):
@@ -238,6 +259,29 @@ def _flip(t: Triangulation, r, s, k):
     return t._replace(tri=tri, nbr=nbr, flips=t.flips + done.astype(jnp.int32)), done
 
 
+def _lawson(r: jax.Array, t: Triangulation, max_flips: int):
+    """Lawson flips of ``t`` at ``r`` until no edge fails; (triangulation, check, need).
+
+    ``need`` is True when the result is not certified Delaunay: an invalid triangulation
+    (an inverted triangle, a reflex hull vertex), a flip that was not possible, or
+    ``max_flips`` reached.
+    """
+    ch = check_triangulation(r, t)
+
+    def cond(c):
+        _, ch, n, stuck = c
+        return ch.valid & jnp.any(ch.flip) & (n < max_flips) & ~stuck
+
+    def body(c):
+        t, ch, n, _ = c
+        flat = jnp.argmax(ch.flip.reshape(-1)).astype(jnp.int32)
+        t2, done = _flip(t, r, flat // 3, flat % 3)
+        return t2, check_triangulation(r, t2), n + 1, ~done
+
+    t, ch, _, _ = jax.lax.while_loop(cond, body, (t, ch, jnp.zeros((), jnp.int32), False))
+    return t, ch, ~ch.valid | jnp.any(ch.flip)
+
+
 def repair_triangulation(r: jax.Array, t: Triangulation, max_flips: int):
     """Make ``t`` the Delaunay triangulation of positions ``r`` (jittable).
 
@@ -256,26 +300,71 @@ def repair_triangulation(r: jax.Array, t: Triangulation, max_flips: int):
         float degeneracy beyond the error bounds would be; ``check.valid`` False means
         Qhull failed).
     """
-    ch = check_triangulation(r, t)
-
-    def cond(c):
-        _, ch, n, stuck = c
-        return ch.valid & jnp.any(ch.flip) & (n < max_flips) & ~stuck
-
-    def body(c):
-        t, ch, n, _ = c
-        flat = jnp.argmax(ch.flip.reshape(-1)).astype(jnp.int32)
-        t2, done = _flip(t, r, flat // 3, flat % 3)
-        return t2, check_triangulation(r, t2), n + 1, ~done
-
-    t, ch, _, _ = jax.lax.while_loop(cond, body, (t, ch, jnp.zeros((), jnp.int32), False))
-    need = ~ch.valid | jnp.any(ch.flip)
+    t, ch, need = _lawson(r, t, max_flips)
 
     def rebuild():
         t2 = delaunay_triangulation(r, t.flips, t.rebuilds)
         return t2, check_triangulation(r, t2)
 
     return jax.lax.cond(need, rebuild, lambda: (t, ch))
+
+
+def repair_or_request(r: jax.Array, t: Triangulation, max_flips: int):
+    """:func:`repair_triangulation` with the rebuild left to the host (jittable, no callback).
+
+    A triangulation with the ``FRESH`` bit (just built by :func:`host_triangulation` at
+    exactly ``r``) is used as it is, as :func:`repair_triangulation` uses its own rebuild;
+    the bit is cleared. Otherwise the flips run, and where they cannot certify the
+    result the returned status has the ``NEEDS_REBUILD`` bit: the caller must not use
+    the step, and the host rebuilds at ``r`` and retries it.
+
+    Returns:
+        (triangulation, check), as :func:`repair_triangulation`.
+    """
+    fresh = (t.status & FRESH) != 0
+    code = build_code(t.status)
+
+    def use_fresh():
+        return t._replace(status=code), check_triangulation(r, t)
+
+    def repair():
+        t2, ch, need = _lawson(r, t, max_flips)
+        return t2._replace(status=code | jnp.where(need, NEEDS_REBUILD, 0)), ch
+
+    return jax.lax.cond(fresh, use_fresh, repair)
+
+
+def pending_triangulation(n: int) -> Triangulation:
+    """A placeholder for N points that asks the host for its first build (jittable)."""
+    zero = jnp.zeros((), jnp.int32)
+    return Triangulation(
+        jnp.zeros((2 * n, 3), jnp.int32),
+        jnp.full((2 * n, 3), -1, jnp.int32),
+        jnp.zeros((2 * n,), bool),
+        jnp.asarray(BUILD_FAILED | NEEDS_REBUILD, jnp.int32),
+        zero,
+        zero,
+    )
+
+
+def host_triangulation(r, t: Triangulation) -> Triangulation:
+    """Host: the Qhull build at positions ``r`` (NumPy), flagged ``FRESH``, ``t``'s counters.
+
+    The build of :func:`delaunay_triangulation` without the callback, for the driver of a
+    loop that requested it (:func:`repair_or_request`). A failed build keeps
+    ``BUILD_FAILED`` and gets no ``FRESH`` bit, so the caller can stop with a geometry
+    error instead of asking again.
+    """
+    tri, nbr, ok, status = _qhull_host(np.asarray(r))
+    fresh = 0 if int(status) == BUILD_FAILED else FRESH
+    return Triangulation(
+        tri,
+        nbr,
+        ok,
+        np.int32(int(status) | fresh),
+        np.asarray(t.flips, np.int32),
+        np.int32(int(t.rebuilds) + 1),
+    )
 
 
 def triangulation_edges(t: Triangulation):
