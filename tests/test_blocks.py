@@ -182,3 +182,12 @@ def test_blocks_run_has_the_events_and_positions_of_the_jacobi_run():
     assert bool(run.final.factor.built)
     per = [int(c.solver_evaluations) / int(c.solves) for c in (a, b)]
     assert per[0] < 0.9 * per[1], per
+
+
+def test_a_scene_can_choose_the_blocks_and_a_bad_choice_names_them():
+    from jaxnodule.internal import SceneError, loads_scene, sim_config
+
+    scene = loads_scene('[numerics]\npreconditioner = "blocks"\n')
+    assert sim_config(scene).solver.preconditioner == "blocks"
+    with pytest.raises(SceneError, match="jacobi.*lu.*blocks"):
+        loads_scene('[numerics]\npreconditioner = "ilu"\n')

@@ -15,13 +15,17 @@ loop can afford:
   scattered into G = ⌈N/m⌉ dense (3m, 3m) blocks, and each block is inverted (Cholesky;
   a block that is not positive definite gets the inverse of its diagonal instead).
 * M⁻¹v is one gather, one batched (G, 3m, 3m) matrix-vector product and one gather:
-  17 µs at m = 32, N = 400, against 0.21 ms for the host LU.
+  15 µs at m = 32, N = 400, against 0.21 ms for the host LU.
 
 Measured on the 16 h default layer (N = 400, SciPy PCG to 1e-8 after a link removal;
 ``benchmarks/bench_blocks.py``): Jacobi 51 iterations; groups of 16, 32 and 64 particles
 29, 24 and 13, the same ±2 with the blocks of a layer 30 link events older. The layer at
 16 h is a set of nodules that the links couple only internally, so a group that covers
-a nodule is nearly its exact inverse.
+a nodule is nearly its exact inverse. In exact mode for 1 h from that layer a step is
+1.13x (m = 32) and 1.23x (m = 64) as fast as with the Jacobi scaling (``refresh_evals``
+80; 94 -> 60 evaluations per solve): the solve's 3–5 Newton steps each keep their
+gradient and line search, so the option does not change the order of the cost
+(docs/speed_accuracy.md).
 
 How it is kept (the same policy as the LU, :func:`._step_solve._refreshed`): the blocks
 are rebuilt before a solve when the previous solve took more than
@@ -65,7 +69,7 @@ def empty_blocks(n: int, m: int, dtype) -> Blocks:
     if isinstance(m, bool) or not isinstance(m, int) or m < 1:
         raise ValueError(
             f"NewtonCG(block_size={m!r}) must be an integer >= 1 (particles per block of "
-            "the 'blocks' preconditioner; 32 is the measured default at N = 400)"
+            "the 'blocks' preconditioner; 64, the default, was the fastest measured)"
         )
     g = -(-n // m)
     slots = jnp.arange(g * m, dtype=jnp.int32)

@@ -148,15 +148,20 @@ class NewtonCG(NamedTuple):
             ``"blocks"``: by inverse dense blocks of the Hessian on groups of
             ``block_size`` particles along a space-filling curve, built inside XLA and
             reused over many events like the LU (:mod:`._blocks`; the caller passes
-            the :class:`~jaxnodule.internal.Blocks` as ``lu``).
+            the :class:`~jaxnodule.internal.Blocks` as ``lu``). Measured in exact mode
+            on the 16 h default layer (``benchmarks/bench_blocks.py``): 1.13x (m = 32)
+            and 1.23x (m = 64) per step with ``refresh_evals=80``; an option, and for
+            single runs only (under ``vmap`` every member rebuilds every step).
         refresh_evals: with ``preconditioner="lu"`` or ``"blocks"``, the factor is
             rebuilt before a solve when the previous solve took more evaluations than
-            this (the factor has gone stale). Trades refreshes against CG iterations;
-            for the LU 20, 30 and 45 measured (21.0, 26.0 and 33.8 evaluations per
-            solve).
+            this (the factor has gone stale). Trades refreshes against CG iterations.
+            ``None`` (default): 30 for the LU (20, 30 and 45 measured: 21.0, 26.0 and
+            33.8 evaluations per solve) and 80 for the blocks (a block-preconditioned
+            solve takes ~60; 80 and 120 measured: 1.13x and 1.02x at m = 32).
         block_size: particles per block of ``preconditioner="blocks"`` (static). Larger
             blocks cut CG iterations (measured on the 16 h layer: 29, 24 and 13 for 16,
-            32 and 64) and cost more per application and per rebuild.
+            32 and 64) and cost more per application and per rebuild; 64 (default) was
+            the fastest measured.
     """
 
     tol: float = 1e-8
@@ -167,8 +172,8 @@ class NewtonCG(NamedTuple):
     precondition: bool = True
     hessian: str = "autodiff"
     preconditioner: str = "jacobi"
-    refresh_evals: int = 30
-    block_size: int = 32
+    refresh_evals: int | None = None
+    block_size: int = 64
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)

@@ -78,7 +78,10 @@ def _refreshed(factor: Factor | None, particles, links, params, config: SimConfi
     m = config.mechanisms
     is_blocks = isinstance(factor, Blocks)
     missing = ~factor.built if is_blocks else factor.token == 0
-    need = missing | (factor.last > config.solver.refresh_evals)
+    limit = config.solver.refresh_evals
+    if limit is None:  # the measured defaults (NewtonCG.refresh_evals)
+        limit = 80 if is_blocks else 30
+    need = missing | (factor.last > limit)
 
     def coo():
         # the preconditioner is not differentiated (only CG's directions use it)

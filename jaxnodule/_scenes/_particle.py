@@ -76,8 +76,9 @@ class Numerics(NamedTuple):
         skin: witness-list rebuild distance, d0.
         preconditioner: CG preconditioner of ``solver = "newton"``: ``"jacobi"`` (the
             diagonal estimate, default) or ``"lu"`` (a sparse LU of the Hessian reused
-            over many events: 3.6x fewer evaluations per solve, but not faster per step,
-            measured in docs/speed_accuracy.md).
+            over many events: 3.6x fewer evaluations per solve, but not faster per step)
+            or ``"blocks"`` (inverse Hessian blocks inside XLA: 1.1-1.2x per exact-mode
+            step, single runs only); measured in docs/speed_accuracy.md.
         leap_substeps: leap mode: rest-length adaptation, noise and anchor drift of a
             window in this many sub-steps, each with its own equilibrium solve, and the
             window's events at its midpoint (``SimConfig.leap_substeps``). 1 (default) is

@@ -216,7 +216,7 @@ def _parse_numerics(data: dict) -> Numerics:
     else:
         dt_cap = get_float(data, where, "dt_cap", lo=0.0, lo_incl=False, units="time units 1/B")
     leap_tau = get_float(data, where, "leap_tau", 0.0, lo=0.0, units="time units 1/B; 0 = exact")
-    precond = get_choice(data, where, "preconditioner", ("jacobi", "lu"), "jacobi")
+    precond = get_choice(data, where, "preconditioner", ("jacobi", "lu", "blocks"), "jacobi")
     if precond != "jacobi" and solver != "newton":
         raise SceneError(
             f'{where} preconditioner = "{precond}" needs solver = "newton" (it preconditions '

@@ -52,17 +52,18 @@ def build_parser():
     ap.add_argument(
         "--exact-preconditioner",
         action="append",
-        choices=("jacobi", "lu"),
+        choices=("jacobi", "lu", "blocks"),
         default=None,
         help="CG preconditioners to time exact mode with (repeatable; default jacobi, the "
         "simulation's default; lu is the sparse LU of the Hessian reused over many events, "
-        "measured slower, docs/speed_accuracy.md)",
+        "measured slower; blocks the inverse Hessian blocks inside XLA, measured 1.1-1.2x; "
+        "docs/speed_accuracy.md)",
     )
     ap.add_argument(
         "--refresh-evals",
         type=int,
         default=None,
-        help="NewtonCG.refresh_evals of the lu variant (default: NewtonCG's)",
+        help="NewtonCG.refresh_evals of the lu and blocks variants (default: NewtonCG's)",
     )
     ap.add_argument(
         "--leap-substeps",
@@ -100,16 +101,17 @@ def main(argv=None) -> int:
     taus = args.leap_tau if args.leap_tau is not None else [0.2, 0.5]
     geoms = args.exact_geometry or ["kinetic"]
     preconds = args.exact_preconditioner or ["jacobi"]
-    lu_solver = NewtonCG(preconditioner="lu")
+    solvers = {pc: NewtonCG(preconditioner=pc) for pc in ("jacobi", "lu", "blocks")}
     if args.refresh_evals is not None:
-        lu_solver = lu_solver._replace(refresh_evals=args.refresh_evals)
+        for pc in ("lu", "blocks"):
+            solvers[pc] = solvers[pc]._replace(refresh_evals=args.refresh_evals)
     rows = []
     state = init_state(args.seed, args.n, args.box, p)
     variants = [(0.0, g, pc, 1) for g in geoms for pc in preconds]
     ks = args.leap_substeps or [1]
     variants += [(tau, "kinetic", "jacobi", k) for tau in taus for k in ks]
     for tau, geom, pc, k in variants:
-        solver = lu_solver if pc == "lu" else NewtonCG()
+        solver = solvers[pc]
         cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom, solver=solver, leap_substeps=k)
         t0 = time.perf_counter()
         simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg)  # compiles init + the chunk loop
@@ -124,7 +126,8 @@ def main(argv=None) -> int:
             {
                 "variant": ("jax exact" if tau == 0 else f"jax leap {tau:g}")
                 + ("" if geom == "kinetic" else f" ({geom})")
-                + (f" lu{solver.refresh_evals}" if pc == "lu" else "")
+                + (f" {pc}" if pc != "jacobi" else "")
+                + (f"{solver.refresh_evals}" if solver.refresh_evals is not None else "")
                 + (f" K{k}" if k > 1 else ""),
                 "compile_s": compile_s,
                 "wall_s": wall,
