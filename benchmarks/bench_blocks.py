@@ -30,7 +30,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 from bench_factor import _pcg  # noqa: E402  (this folder, run as a script)
-from exact_late_layer import run_exact  # noqa: E402
+from exact_late_layer import run_variants  # noqa: E402
 from profile_exact_step import late_state  # noqa: E402
 
 import jaxnodule as jn  # noqa: E402
@@ -156,17 +156,7 @@ def main(argv=None):
         variants[f"blocks m={m}, refresh > {r}"] = jn.NewtonCG(
             preconditioner="blocks", block_size=m, refresh_evals=r
         )
-    runs = {}
-    for name, solver in variants.items():
-        row = run_exact(st, params, SimConfig(solver=solver), args.hours)
-        runs[name] = row
-        ratio = runs["jacobi"]["ms_per_step"] / row["ms_per_step"]
-        print(
-            f"{name:24s} {row['wall_s']:7.2f} {row['events']:7d} {row['ms_per_step']:8.2f} "
-            f"{row['evals_per_solve']:12.1f} {ratio:9.2f}x",
-            flush=True,
-        )
-    out["runs"] = runs
+    out["runs"] = run_variants(st, params, variants, args.hours, width=24)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)

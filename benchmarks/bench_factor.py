@@ -33,7 +33,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from exact_late_layer import run_exact  # noqa: E402  (this folder, run as a script)
+from exact_late_layer import run_variants  # noqa: E402  (this folder, run as a script)
 from profile_exact_step import late_state  # noqa: E402
 
 import jaxnodule as jn  # noqa: E402
@@ -247,20 +247,10 @@ def main(argv=None):
         f"{'preconditioner':18s} {'wall s':>7s} {'events':>7s} {'ms/step':>8s} "
         f"{'evals/solve':>12s} {'vs jacobi':>10s}"
     )
-    runs = {}
     variants = {"jacobi": jn.NewtonCG()}
     for r in args.refresh_evals:
         variants[f"lu, refresh > {r}"] = jn.NewtonCG(preconditioner="lu", refresh_evals=r)
-    for name, solver in variants.items():
-        row = run_exact(st, params, SimConfig(box=box, solver=solver), args.hours)
-        runs[name] = row
-        ratio = runs["jacobi"]["ms_per_step"] / row["ms_per_step"]
-        print(
-            f"{name:18s} {row['wall_s']:7.2f} {row['events']:7d} {row['ms_per_step']:8.2f} "
-            f"{row['evals_per_solve']:12.1f} {ratio:9.2f}x",
-            flush=True,
-        )
-    out["runs"] = runs
+    out["runs"] = run_variants(st, params, variants, args.hours, box)
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)

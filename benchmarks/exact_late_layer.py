@@ -98,6 +98,22 @@ def run_exact(state, params, config, hours):
     )
 
 
+def run_variants(state, params, variants: dict, hours: float, box: float = 20.0, width=18):
+    """:func:`run_exact` for each named solver in turn; prints a row each, the ratio to the
+    first. Returns {name: row}."""
+    runs = {}
+    for name, solver in variants.items():
+        row = run_exact(state, params, SimConfig(box=box, solver=solver), hours)
+        runs[name] = row
+        ratio = next(iter(runs.values()))["ms_per_step"] / row["ms_per_step"]
+        print(
+            f"{name:{width}s} {row['wall_s']:7.2f} {row['events']:7d} {row['ms_per_step']:8.2f} "
+            f"{row['evals_per_solve']:12.1f} {ratio:9.2f}x",
+            flush=True,
+        )
+    return runs
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
