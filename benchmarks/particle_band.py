@@ -24,7 +24,15 @@ substrate around, and the width sqrt(12 Var x) gives the least-squares rates ove
 (the same packing for both shapes) and their differences are reported with their own
 standard errors.
 
-Run:  python benchmarks/particle_band.py [--seeds 16] [--json OUT]
+``--continuum`` adds the continuum route's band at the same defaults (the four aggregates
+of the cross-validation; ``jaxnodule.internal.simulate_condition``), measured both ways:
+with the route's own soft-threshold width of ρ(x) (``continuum_rate``) and with the
+particle route's sqrt(12 Var x), here of the density above twice its background, both by
+least squares over frames every 10 min; and its mean tension σ/ρ over the cells above
+half the band density. With ``--json`` of an existing file and ``--continuum`` alone
+(``--seeds 0``), the particle rows are kept and the continuum part is added.
+
+Run:  python benchmarks/particle_band.py [--seeds 16] [--continuum] [--json OUT]
 """
 
 from __future__ import annotations
@@ -82,14 +90,73 @@ def rates(t, frames_r, sel):
     return [float(np.asarray(window_weights(jnp.asarray(t), win)) @ w) for win in WINDOWS]
 
 
+#: the continuum aggregates of docs/fitting.md's cross-validation (ContinuumSetup fields)
+AGGREGATES = {
+    "default": {},
+    "edge 2 um, 256 cells": {"edge_um": 2.0, "n_cells": 256},
+    "spring k0 = 5, edge 2 um, 256 cells, linear law": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "rho_sat": None,
+    },
+    "spring k0 = 500, edge 2 um, 256 cells, linear law": {
+        "k0": 500.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "rho_sat": None,
+    },
+}
+
+
+def continuum_rows():
+    """The continuum band at the defaults, measured both ways, and its tension σ/ρ."""
+    from jaxnodule.internal import ContinuumSetup, continuum_rate, simulate_condition
+
+    times = np.arange(0, 121, 10) / 60.0
+    t_units = jnp.asarray(times * jn.PER_HOUR)
+    out = {}
+    for name, kw in AGGREGATES.items():
+        setup = ContinuumSetup(**kw)
+        sol = simulate_condition(None, None, setup, times_h=times)
+        rho, sig, x = np.asarray(sol.rho), np.asarray(sol.sigma), np.asarray(sol.x)
+        wgt = np.maximum(rho - 2.0 * setup.rho_background * setup.rho_band, 0.0)
+        xm = (wgt * x).sum(1) / wgt.sum(1)
+        w = np.sqrt(12.0 * (wgt * (x - xm[:, None]) ** 2).sum(1) / wgt.sum(1)) * D0_UM
+        var_rates = [float(np.asarray(window_weights(t_units, win)) @ w) for win in WINDOWS]
+        thr = [float(continuum_rate(None, {"t0_h": a, "t1_h": b}, setup)) for a, b in WINDOWS]
+        inside = rho > 0.5 * setup.rho_band
+        ten = [float((sig[i] / rho[i])[inside[i]].mean()) for i in range(len(times))]
+        out[name] = dict(threshold_rates=thr, variance_rates=var_rates, tension=ten)
+        print(
+            f"  {name:50s} threshold {np.round(thr, 2).tolist()}  sqrt(12 Var x) "
+            f"{np.round(var_rates, 2).tolist()}  sigma/rho at 10, 20, 30 min "
+            f"{np.round(ten[1:4], 3).tolist()}",
+            flush=True,
+        )
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--seed0", type=int, default=910000)
+    ap.add_argument("--continuum", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
+    if args.seeds == 0:
+        if not (args.continuum and args.json):
+            raise SystemExit("--seeds 0 adds --continuum to the existing --json file")
+        with open(args.json) as f:
+            out = json.load(f)
+        print("continuum band at the defaults, rates µm/h over", WINDOWS)
+        out["continuum"] = continuum_rows()
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+        print(f"wrote {args.json}")
+        return
     rows = []
     t0 = time.perf_counter()
     for k in range(args.seeds):
@@ -141,6 +208,9 @@ def main(argv=None):
         summary[key] = dict(mean=a.mean(0).tolist(), se=(a.std(0, ddof=1) / np.sqrt(m)).tolist())
     summary["single_chain_law"] = law.tolist()
     out["summary"] = summary
+    if args.continuum:
+        print("continuum band at the defaults, rates µm/h over", WINDOWS)
+        out["continuum"] = continuum_rows()
     print("mean tension of the active links (F0) against F*(1 - exp(-C k t / F*)):")
     print(f"  {'t (min)':>8s} {'square':>14s} {'band':>14s} {'law':>7s}")
     for i in range(len(t)):
