@@ -236,6 +236,15 @@ VARIANTS = {
         "n_cells": 256,
         "rho_sat": None,
     },
+    # the same, measured as the particle route measures (sqrt(12 Var x), not the
+    # kymograph's threshold width): one observable on both routes
+    "spring k0 = 5, edge 2 um, 256 cells, linear law, variance width": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "rho_sat": None,
+        "observable": "variance",
+    },
 }
 
 
@@ -274,7 +283,9 @@ def bridge_phase(args) -> None:
     # default continuum aggregate and for one with a sharp edge (the particle patch's
     # edge is one cell) and the paper's linear stress law
     variants = {}
-    for label, kw in VARIANTS.items():
+    chosen = VARIANTS if args.truth_variants is None else args.truth_variants.split(";")
+    for label in chosen:
+        kw = VARIANTS[label]
         su = ContinuumSetup(bridge=tuple(MEASURED_BRIDGE), **kw)
         m = np.concatenate(
             [np.asarray(continuum_rates(p["truth"], p["overrides"], su)) for p in pts]
@@ -549,6 +560,12 @@ def main() -> None:
         choices=sorted(VARIANTS),
         help="phase bridge: the continuum aggregate whose factors are calibrated (its "
         "n_cells wins over --n-cells)",
+    )
+    ap.add_argument(
+        "--truth-variants",
+        default=None,
+        help="phase bridge: the aggregates evaluated at the truths, ';'-separated (default "
+        "all); --steps 0 evaluates without calibrating",
     )
     ap.add_argument("--out", required=True)
     args = ap.parse_args()

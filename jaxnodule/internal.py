@@ -167,6 +167,7 @@ from ._fit import rates_from_images as rates_from_images
 from ._fit import read_rates_csv as read_rates_csv
 from ._fit import seed_bootstrap as seed_bootstrap
 from ._fit import simulate_condition as simulate_condition
+from ._fit import variance_width as variance_width
 from ._fit import window_weights as window_weights
 from ._geometry import FRESH as FRESH
 from ._geometry import NEEDS_REBUILD as NEEDS_REBUILD

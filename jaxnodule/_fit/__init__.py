@@ -34,6 +34,7 @@ from ._model import _table_arrays as _table_arrays
 from ._model import continuum_rate as continuum_rate
 from ._model import continuum_rates as continuum_rates
 from ._model import simulate_condition as simulate_condition
+from ._model import variance_width as variance_width
 from ._particle_errors import finish_fit as finish_fit
 from ._particle_errors import particle_fit_errors as particle_fit_errors
 from ._particle_fit import ParticleFitResult as ParticleFitResult

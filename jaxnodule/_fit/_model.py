@@ -71,6 +71,11 @@ class ContinuumSetup(NamedTuple):
     ``n_frames`` equispaced times in [``t0_h``, ``t1_h``] (hours, default the shared
     0.5–2 h; overrides ``t0_h``, ``t1_h``), linearly interpolated ``upsample``-fold along
     x, soft threshold ``threshold`` × rho_band with sharpness ``sharpness`` / rho_band.
+    ``observable="variance"`` measures the width as the particle route does instead,
+    sqrt(12 Var x) of the density above twice its background (:func:`variance_width`),
+    with the same least-squares slope: the two observables differ by up to 33 % on one
+    band (docs/fitting.md, "Cross-validation of the routes"), so routes are compared on
+    one.
 
     Bridge: ``bridge`` = (c_E, c_C, c_α, c_σ) multiplies the single-chain estimates of
     Ẽ, C̃, α̃ and σ*'ρ0 (default 1: the assumed bridge). :data:`MEASURED_BRIDGE` holds the
@@ -116,6 +121,7 @@ class ContinuumSetup(NamedTuple):
     threshold: float = 0.5
     sharpness: float = 8.0
     upsample: int = 4
+    observable: str = "threshold"
     solver: str = "tsit5"
     dt: float | str | None = "auto"
     cfl: float = 1.0
@@ -148,6 +154,12 @@ class ContinuumSetup(NamedTuple):
             ("threshold", 0 < self.threshold < 1, "in (0, 1)"),
             ("sharpness", self.sharpness > 0, "> 0"),
             ("upsample", self.upsample >= 1, ">= 1"),
+            (
+                "observable",
+                self.observable in ("threshold", "variance"),
+                "'threshold' (the kymograph's soft-threshold width, default) or 'variance' "
+                "(sqrt(12 Var x), the particle route's width)",
+            ),
             ("solver", self.solver in ("tsit5", "kvaerno5"), "'tsit5' or 'kvaerno5'"),
             (
                 "dt",
@@ -305,11 +317,34 @@ def _frame_times_units(t0_h, t1_h, setup):
     return (t0_h + (t1_h - t0_h) * s) * PER_HOUR
 
 
+def variance_width(rho, x, background):
+    """sqrt(12 Var x) of a density profile above twice its background, length units of x.
+
+    The particle route's width (``patch_width``: sqrt(12 Var x) of the cells) for a
+    continuum profile: a uniform band of width W gives W. The background is subtracted so
+    that the near-empty domain around the band, whose x² weight is large, does not count.
+
+    Args:
+        rho: (..., N) densities on cell centres x (N,).
+        x: (N,) positions.
+        background: the background density (cells/d0).
+    """
+    w = jnp.maximum(rho - 2.0 * background, 0.0)
+    mass = jnp.sum(w, axis=-1, keepdims=True)
+    xm = jnp.sum(w * x, axis=-1, keepdims=True) / mass
+    return jnp.sqrt(12.0 * jnp.sum(w * (x - xm) ** 2, axis=-1) / mass[..., 0])
+
+
 def _rate_one(values, width_um, t0_h, t1_h, setup: ContinuumSetup, adjoint):
     from .._observables import soft_contraction_rate
 
     ts = _frame_times_units(t0_h, t1_h, setup)
     sol, x, _ = _solve_one(values, width_um, t1_h, ts, setup, adjoint)
+    if setup.observable == "variance":
+        th = ts / PER_HOUR
+        e = variance_width(sol.rho, x, setup.rho_background * setup.rho_band) * D0_UM
+        slope = jnp.sum((th - th.mean()) * (e - e.mean())) / jnp.sum((th - th.mean()) ** 2)
+        return -slope, sol.report.code
     up = setup.upsample
     xf = jnp.linspace(x[0], x[-1], (setup.n_cells - 1) * up + 1)
     rho = sol.rho
