@@ -10,8 +10,14 @@ the seed-to-seed standard deviation of the exact runs, averaged over the hourly 
 of active-link tensions; clusters: count and mean size). "Within noise" = error below the
 standard error of a difference of two means of n seeds, √(2/n) (0.5 for 8 seeds).
 
-Run:  python benchmarks/speed_accuracy.py [--n 100 --box 10 --hours 8 --seeds 8]
+Run:  python benchmarks/speed_accuracy.py [--n 100 --box 10 --hours 8 --seeds 8] [--resume]
       (writes docs/results/speed_accuracy.json and docs/speed_accuracy.png)
+
+Finished work is kept: after each seed (all variants) the runs so far are written to
+``OUT.partial.json``; ``--resume`` reads it (same settings and variants, else an error)
+and goes on from the next seed. Measured on 2026-12-24 (18 variants): the first seed was
+done 12 min after the start, the compiles included, with other benchmarks beside it for
+part of that time; the second took 13 min beside a CI run. The run was stopped there.
 """
 
 from __future__ import annotations
@@ -87,6 +93,7 @@ def main(argv=None):
     ap.add_argument("--only", default=None, help="comma-separated variant names")
     ap.add_argument("--out", default=os.path.join(DOCS, "results", "speed_accuracy.json"))
     ap.add_argument("--png", default=os.path.join(DOCS, "speed_accuracy.png"))
+    ap.add_argument("--resume", action="store_true", help="go on from OUT.partial.json")
     args = ap.parse_args(argv)
     p = jn.Params()
     vs = variants()
@@ -104,7 +111,23 @@ def main(argv=None):
         compile_s[name] = time.perf_counter() - t0
         configs[name] = (cfg, dtype)
     res = {name: {"wall": [], "steps": [], "events": [], "obs": []} for name, _, _ in vs}
-    for seed in range(args.seeds):
+    partial = args.out + ".partial.json"
+    settings = dict(
+        n=args.n, box=args.box, hours=args.hours, seeds=args.seeds, variants=[v[0] for v in vs]
+    )
+    first = 0
+    if args.resume:
+        with open(partial) as fh:
+            saved = json.load(fh)
+        if saved["settings"] != settings:
+            raise SystemExit(
+                f"--resume: {partial} was written with {saved['settings']}, not {settings}; "
+                "rerun with those settings or without --resume"
+            )
+        res, first = saved["res"], saved["done_seeds"]
+        compile_s = {**compile_s, **saved["compile_s"]}  # the first process's compiles
+        print(f"resumed from {partial}: {first} of {args.seeds} seeds done", flush=True)
+    for seed in range(first, args.seeds):
         for name, _, _ in vs:
             cfg, dtype = configs[name]
             st = jn.init_state(seed, args.n, args.box, p, dtype=dtype)
@@ -121,6 +144,12 @@ def main(argv=None):
             res[name]["events"].append(int(c.removals) + int(c.insertions))
             res[name]["obs"].append(observables(tr, args.box, int(jn.PER_HOUR)))
         print(f"seed {seed} done", flush=True)
+        with open(partial, "w") as fh:  # a long run never loses a finished seed
+            json.dump(
+                dict(settings=settings, done_seeds=seed + 1, compile_s=compile_s, res=res),
+                fh,
+                default=lambda a: np.asarray(a).tolist(),
+            )
 
     ref = res[vs[0][0]]["obs"]
 
