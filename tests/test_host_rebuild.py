@@ -104,7 +104,7 @@ def test_a_fresh_triangulation_is_used_as_it_is_and_a_stale_one_is_not():
     rng = np.random.default_rng(0)
     r1 = rng.uniform(0, 6, (40, 2))
     r2 = r1 + rng.normal(0, 0.3, r1.shape)  # far enough that edges must flip
-    t1 = jax.tree_util.tree_map(jnp.asarray, host_triangulation(r1, _zero_counters()))
+    t1 = jax.tree_util.tree_map(jnp.asarray, host_triangulation(r1, _placeholder()))
     assert int(t1.status) & FRESH
     fn = jax.jit(lambda r, t: repair_or_request(r, t, 0))
     kept, _ = fn(jnp.asarray(r2), t1)  # FRESH: used as built, the bit cleared
@@ -114,7 +114,8 @@ def test_a_fresh_triangulation_is_used_as_it_is_and_a_stale_one_is_not():
     assert int(stale.status) & NEEDS_REBUILD  # max_flips=0: the flips it needs are refused
 
 
-def _zero_counters():
+def _placeholder():
+    """A triangulation whose counters are zero (host_triangulation carries them over)."""
     from jaxnodule.internal import pending_triangulation
 
     return pending_triangulation(40)

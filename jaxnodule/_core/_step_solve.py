@@ -83,19 +83,15 @@ def _refreshed(factor: Factor | None, particles, links, params, config: SimConfi
         limit = 80 if is_blocks else 30
     need = missing | (factor.last > limit)
 
-    def coo():
-        # the preconditioner is not differentiated (only CG's directions use it)
-        p = jax.lax.stop_gradient(particles)
-        x = pack(p.r, p.phi)
-        h = hessian_blocks(m)(x, p, jax.lax.stop_gradient(links), params, pairs)
-        free = ~p.fixed if m.fixed_boundary else jnp.ones_like(p.fixed)
-        return restricted_coo(jax.lax.stop_gradient(h), free)
-
     def refresh():
-        rows, cols, vals = coo()
+        # the preconditioner is not differentiated (only CG's directions use it)
+        p, lk, prm = jax.lax.stop_gradient((particles, links, params))
+        h = hessian_blocks(m)(pack(p.r, p.phi), p, lk, prm, pairs)
+        free = ~p.fixed if m.fixed_boundary else jnp.ones_like(p.fixed)
+        rows, cols, vals = restricted_coo(h, free)
         if is_blocks:
             b = config.solver.block_size
-            new = build_blocks(rows, cols, vals, jax.lax.stop_gradient(particles.r), b, factor.last)
+            new = build_blocks(rows, cols, vals, p.r, b, factor.last)
             return new._replace(inv=new.inv.astype(factor.inv.dtype))
         tok = factorise(jnp.zeros((), jnp.int32), rows, cols, vals)
         return Factor(tok, rows, cols, vals.astype(factor.vals.dtype), factor.last)
