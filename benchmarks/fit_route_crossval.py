@@ -245,13 +245,59 @@ VARIANTS = {
         "rho_sat": None,
         "observable": "variance",
     },
+    # Ẽ and α̃ proportional to the local density (ContinuumSetup.coefficients): the
+    # band's empty surroundings carry neither stiffness nor drag, as on the particle
+    # model's cell-free substrate
+    "density coefficients, spring k0 = 5, edge 2 um, 256 cells, linear law": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "rho_sat": None,
+        "coefficients": "density",
+    },
+    "density coefficients, spring k0 = 5, edge 2 um, 256 cells, linear law, variance width": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "rho_sat": None,
+        "coefficients": "density",
+        "observable": "variance",
+    },
+    "density coefficients, spring k0 = 5, edge 2 um, 256 cells, variance width": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "coefficients": "density",
+        "observable": "variance",
+    },
+    # the same with constant steps of 0.01 units: with the spring the stiffest rate is
+    # the anchors' k0ρ0/α̃ + C̃, not the stress diffusion's 4Ẽ/(α̃dx²) that dt="auto"
+    # bounds. At the 9 truths its 72 rates are "auto"'s to 1e-6 (χ² 22,956.05 both),
+    # at 8 ms per condition; 0.02 blows up at point 6's C×3, the edges' advection
+    # (docs/fitting.md)
+    "density coefficients, spring k0 = 5, edge 2 um, 256 cells, variance width, dt 0.01": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 256,
+        "coefficients": "density",
+        "observable": "variance",
+        "dt": 0.01,
+    },
+    "density coefficients, spring k0 = 5, edge 2 um, 128 cells, linear law, variance width": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 128,
+        "rho_sat": None,
+        "coefficients": "density",
+        "observable": "variance",
+    },
 }
 
 
 def bridge_phase(args) -> None:
     import jax.numpy as jnp
 
-    from jaxnodule.internal import MEASURED_BRIDGE, ContinuumSetup, continuum_rates
+    from jaxnodule.internal import MEASURED_BRIDGE, ContinuumSetup, FitError, continuum_rates
 
     with open(args.data) as fh:
         data = json.load(fh)
@@ -287,17 +333,36 @@ def bridge_phase(args) -> None:
     for label in chosen:
         kw = VARIANTS[label]
         su = ContinuumSetup(bridge=tuple(MEASURED_BRIDGE), **kw)
-        m = np.concatenate(
-            [np.asarray(continuum_rates(p["truth"], p["overrides"], su)) for p in pts]
-        )
+        per_point, failed = [], []
+        for p in pts:
+            try:
+                per_point.append(np.asarray(continuum_rates(p["truth"], p["overrides"], su)))
+            except FitError as err:
+                # the continuum band collapses (no volume exclusion) where the particle
+                # aggregate packs and stalls: such a point is reported, not fitted
+                failed.append({"point": p["point"], "error": str(err)[:200]})
+                per_point.append(np.full(len(p["rates"]), np.nan))
+        m = np.concatenate(per_point)
+        ok = np.isfinite(m)
         ratio = m / y
-        moving = np.abs(y) > 1.0  # a stalled rate (point 6, alpha/3 late) has no ratio
+        moving = (np.abs(y) > 1.0) & ok  # a stalled rate (point 6, alpha/3 late) has no ratio
         variants[label] = {
-            "chi2": float(np.sum(((m - y) / e) ** 2)),
-            "ratio_onset": np.percentile(ratio[0::2], [0, 50, 100]).tolist(),
+            "chi2": float(np.sum(((m[ok] - y[ok]) / e[ok]) ** 2)),
+            "n_rates": int(ok.sum()),
+            "failed_points": failed,
+            "ratio_onset": np.percentile(ratio[0::2][ok[0::2]], [0, 50, 100]).tolist(),
             "ratio_late": np.percentile(ratio[1::2][moving[1::2]], [0, 50, 100]).tolist(),
+            "rates": m.tolist(),
         }
         print(f"at the truths, {label}: {variants[label]}", flush=True)
+    if args.steps == 0:  # the evaluation at the truths only
+        with open(args.out, "w") as fh:
+            json.dump(
+                {"variants_at_truth": variants, "data": y.tolist(), "errors": e.tolist()},
+                fh,
+                indent=1,
+            )
+        return
     logc = np.log(np.asarray(MEASURED_BRIDGE))
     history = []
     lam = 1e-3
@@ -377,11 +442,15 @@ def fit_phase(args) -> None:
     bridges = {b: known[b] for b in args.bridges.split(",")}
     out["bridges"] = bridges
     out["init"] = DEFAULT
+    out["variant"] = args.variant
     out["n_cells"] = args.n_cells
     out["steps"] = args.steps
     points = [int(p) for p in args.points.split(",")] if args.points else None
     for bname, factors in bridges.items():
-        setup = ContinuumSetup(n_cells=args.n_cells, bridge=factors)
+        if args.variant == "default":
+            setup = ContinuumSetup(n_cells=args.n_cells, bridge=factors)
+        else:
+            setup = ContinuumSetup(**{**VARIANTS[args.variant], "bridge": factors})
         for pt in data["points"]:
             if points is not None and pt["point"] not in points:
                 continue
@@ -558,8 +627,8 @@ def main() -> None:
         "--variant",
         default="default",
         choices=sorted(VARIANTS),
-        help="phase bridge: the continuum aggregate whose factors are calibrated (its "
-        "n_cells wins over --n-cells)",
+        help="phase bridge: the continuum aggregate whose factors are calibrated; phase fit: "
+        "the aggregate fitted (its n_cells wins over --n-cells)",
     )
     ap.add_argument(
         "--truth-variants",

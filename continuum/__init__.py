@@ -7,12 +7,14 @@ the particle model.
 
 from ._discretise import Grid as Grid
 from ._discretise import rhs as rhs
+from ._discretise import velocity as velocity
 from ._dispersion import discrete_wavenumber_squared as discrete_wavenumber_squared
 from ._dispersion import dispersion_relation as dispersion_relation
 from ._dispersion import growth_rate_plateau as growth_rate_plateau
 from ._dispersion import semi_discrete_dispersion_relation as semi_discrete_dispersion_relation
 from ._growth import DEFAULT_POINTS_PER_WAVELENGTH as DEFAULT_POINTS_PER_WAVELENGTH
 from ._growth import measure_growth_rates as measure_growth_rates
+from ._params import COEFFICIENTS as COEFFICIENTS
 from ._params import PARAM_NAMES as PARAM_NAMES
 from ._params import LinearStress as LinearStress
 from ._params import MaxwellParams as MaxwellParams

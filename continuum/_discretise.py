@@ -34,6 +34,22 @@ stencil, so the semi-discrete dispersion relation is the continuous one at the d
 wavenumber again. Periodic: diagonal in the discrete Fourier basis (an FFT); no-flux:
 tridiagonal on the interior faces with v = 0 at the walls.
 
+Density-scaled coefficients (``params.coefficients == "density"``): every cell brings its
+own links and its own anchor, so Ẽ(ρ) = Ẽ ρ/ρ0 at the cells and α̃(ρ) = α̃ ρ/ρ0 at the
+faces (face density the mean of its two cells), both at ρ ≥ ``params.density_floor`` ρ0.
+An aggregate on empty substrate then moves against the drag of its own cells only. With
+the uniform coefficients of the paper's linear analysis, the near-empty background keeps
+the aggregate's modulus and drag: a phantom medium that the aggregate drags along and
+stretches (docs/fitting.md, "Cross-validation of the routes"). The spring solve becomes
+
+    v_f − (1/(k0 ρ_f dx²)) [Ẽ_f (v_{f+1} − v_f) − Ẽ_{f−1} (v_f − v_{f−1})]
+        = (σ_f − σ_{f−1})/(α̃(ρ_f) dx) − (R_f − R_{f−1})/(k0 ρ_f dx),
+
+tridiagonal (no-flux) or cyclic tridiagonal (periodic, Sherman–Morrison). About the
+uniform state every term that the scaling changes multiplies v = 0, ∂σ = 0 or R = 0, so
+the linearisation, and with it both dispersion relations, are those of the uniform
+coefficients.
+
 Boundary conditions: ``"periodic"`` (wrap-around ghost cells) or ``"noflux"`` (mirror
 ghost cells: v = 0, ∂ρ/∂x = 0 and zero flux at both walls).
 """
@@ -49,7 +65,7 @@ import jax.numpy as jnp
 from ._misc import is_concrete
 from ._params import MaxwellParams
 
-__all__ = ["Grid", "rhs", "rhs_explicit", "rhs_implicit", "face_velocity", "BCS"]
+__all__ = ["Grid", "rhs", "rhs_explicit", "rhs_implicit", "face_velocity", "velocity", "BCS"]
 
 BCS = ("periodic", "noflux")
 MIN_CELLS = 8
@@ -121,7 +137,10 @@ def _minmod3(a, b, c):
 
 
 def face_velocity(sigma, params: MaxwellParams, grid: Grid):
-    """Face velocities v_f = (σ_f − σ_{f−1})/(α̃ dx), shape (..., N + 1); 0 at no-flux walls."""
+    """Face velocities v_f = (σ_f − σ_{f−1})/(α̃ dx), shape (..., N + 1); 0 at no-flux walls.
+
+    The quasi-static velocity of uniform coefficients only; :func:`velocity` is the one
+    the right-hand side uses (spring, density-scaled coefficients)."""
     width = [(0, 0)] * (sigma.ndim - 1) + [(1, 1)]
     sp = jnp.pad(sigma, width, mode="wrap" if grid.bc == "periodic" else "edge")
     return (sp[..., 1:] - sp[..., :-1]) / (params.alpha * grid.dx)
@@ -149,17 +168,94 @@ def _screened(b, params, grid):
     return jnp.concatenate([zero, v, zero])
 
 
-def _stress_laplacian_and_v(sigma, params, grid, relax=None):
+def cyclic_tridiagonal_solve(lower, diag, upper, rhs_):
+    """Solves the cyclic tridiagonal system A x = rhs_ (Sherman–Morrison on one tridiagonal).
+
+    Row i reads lower[i] x[i−1] + diag[i] x[i] + upper[i] x[i+1] = rhs_[i], indices mod n
+    (lower[0] couples x[n−1], upper[n−1] couples x[0]). Shapes (n,), n >= 3; the matrix
+    must be nonsingular with its tridiagonal part diagonally dominant (as here).
+    """
+    n = diag.shape[0]
+    gamma = -diag[0]
+    d = diag.at[0].add(-gamma).at[-1].add(-lower[0] * upper[-1] / gamma)
+    dl = lower.at[0].set(0.0)
+    du = upper.at[-1].set(0.0)
+    u = jnp.zeros(n, diag.dtype).at[0].set(gamma).at[-1].set(upper[-1])
+    sol = jax.lax.linalg.tridiagonal_solve(dl, d, du, jnp.stack([rhs_, u], axis=1))
+    y, z = sol[:, 0], sol[:, 1]
+    # v = (1, 0, …, 0, lower[0]/γ): A = T + u vᵀ
+    vy = y[0] + lower[0] / gamma * y[-1]
+    vz = z[0] + lower[0] / gamma * z[-1]
+    return y - z * (vy / (1.0 + vz))
+
+
+def _screened_density(b, e_cells, rho_faces, params, grid):
+    """Solves v − (1/(k0 ρ_f)) δ(Ẽ(ρ) δv)/dx² = b on the faces (density-scaled spring)."""
+    kf = 1.0 / (params.k0 * rho_faces * grid.dx**2)  # (N + 1,)
+    if grid.bc == "periodic":
+        # faces 0..N−1; face f lies between cells f−1 (mod N) and f
+        k = kf[:-1]
+        e_left = jnp.roll(e_cells, 1)
+        lower, upper = -k * e_left, -k * e_cells
+        v = cyclic_tridiagonal_solve(lower, 1.0 + k * (e_left + e_cells), upper, b[:-1])
+        return jnp.concatenate([v, v[:1]])
+    k = kf[1:-1]  # interior faces 1..N−1, between cells f−1 and f
+    lower, upper = -k * e_cells[:-1], -k * e_cells[1:]
+    d = 1.0 + k * (e_cells[:-1] + e_cells[1:])
+    v = jax.lax.linalg.tridiagonal_solve(
+        lower.at[0].set(0.0), d, upper.at[-1].set(0.0), b[1:-1, None]
+    )[:, 0]
+    zero = jnp.zeros(1, b.dtype)
+    return jnp.concatenate([zero, v, zero])
+
+
+def _stress_laplacian_and_v(sigma, params, grid, relax=None, rho=None):
     """Face velocities (N + 1,) and their divergence (N,).
 
-    ``relax`` = C̃(σ − σ*(ρ)) (N,) is needed only with the substrate spring."""
+    ``relax`` = C̃(σ − σ*(ρ)) (N,) is needed only with the substrate spring, ``rho`` only
+    with density-scaled coefficients."""
     sp = _pad(sigma, 1, grid.bc)  # length N + 2
-    v = (sp[1:] - sp[:-1]) / (params.alpha * grid.dx)  # N + 1 faces
-    if params.k0 is not None:
-        rp = _pad(relax, 1, grid.bc)
-        v = _screened(v - (rp[1:] - rp[:-1]) / (params.k0 * params.rho0 * grid.dx), params, grid)
+    if params.coefficients == "density":
+        floor = params.density_floor * params.rho0
+        rp = _pad(rho, 1, grid.bc)
+        rho_f = jnp.maximum(0.5 * (rp[1:] + rp[:-1]), floor)
+        v = (sp[1:] - sp[:-1]) * params.rho0 / (params.alpha * rho_f * grid.dx)
+        if params.k0 is not None:
+            qp = _pad(relax, 1, grid.bc)
+            e_cells = params.E * jnp.maximum(rho, floor) / params.rho0
+            b = v - (qp[1:] - qp[:-1]) / (params.k0 * rho_f * grid.dx)
+            v = _screened_density(b, e_cells, rho_f, params, grid)
+        elif grid.bc == "noflux":
+            v = v.at[0].set(0.0).at[-1].set(0.0)
+    else:
+        v = (sp[1:] - sp[:-1]) / (params.alpha * grid.dx)  # N + 1 faces
+        if params.k0 is not None:
+            rp = _pad(relax, 1, grid.bc)
+            v = _screened(
+                v - (rp[1:] - rp[:-1]) / (params.k0 * params.rho0 * grid.dx), params, grid
+            )
     div_v = (v[1:] - v[:-1]) / grid.dx
     return v, div_v
+
+
+def _modulus(rho, params):
+    """Ẽ at the cells: the constant Ẽ, or Ẽ ρ/ρ0 with density-scaled coefficients."""
+    if params.coefficients == "density":
+        return params.E * jnp.maximum(rho, params.density_floor * params.rho0) / params.rho0
+    return params.E
+
+
+def velocity(rho, sigma, params: MaxwellParams, grid: Grid):
+    """The face velocities the right-hand side uses, shape (..., N + 1) for (..., N) inputs."""
+
+    def one(r, s):
+        relax = params.C * (s - params.sigma_star(r))
+        return _stress_laplacian_and_v(s, params, grid, relax, r)[0]
+
+    flat_r = rho.reshape((-1, rho.shape[-1]))
+    flat_s = sigma.reshape((-1, sigma.shape[-1]))
+    out = jax.vmap(one)(flat_r, flat_s)
+    return out.reshape(rho.shape[:-1] + (grid.n + 1,))
 
 
 def _advective_flux(rho, v, grid):
@@ -187,8 +283,11 @@ def rhs_explicit(t, y, args):
     """
     params, grid = args
     rho, sigma = y
-    if params.k0 is not None:
-        raise ValueError("the IMEX split needs an explicit velocity; with k0 use tsit5 or kvaerno5")
+    if params.k0 is not None or params.coefficients != "uniform":
+        raise ValueError(
+            "the IMEX split needs an explicit velocity and uniform coefficients; with k0 or "
+            "coefficients='density' use tsit5 or kvaerno5"
+        )
     v, _ = _stress_laplacian_and_v(sigma, params, grid)
     flux = _advective_flux(rho, v, grid) - jnp.mean(rho) * v
     drho = -(flux[1:] - flux[:-1]) / grid.dx
@@ -228,10 +327,10 @@ def rhs(t, y, args):
     params, grid = args
     rho, sigma = y
     relax = params.C * (sigma - params.sigma_star(rho))
-    v, div_v = _stress_laplacian_and_v(sigma, params, grid, relax)
+    v, div_v = _stress_laplacian_and_v(sigma, params, grid, relax, rho)
     flux = _advective_flux(rho, v, grid)
     if params.D_rho is not None:
         flux = flux + _diffusive_flux(rho, params, grid)
     drho = -(flux[1:] - flux[:-1]) / grid.dx
-    dsigma = params.E * div_v - relax
+    dsigma = _modulus(rho, params) * div_v - relax
     return drho, dsigma

@@ -32,7 +32,7 @@ import numpy as np
 
 from ._misc import is_concrete
 
-__all__ = ["MaxwellParams", "LinearStress", "SaturatingStress", "PARAM_NAMES"]
+__all__ = ["MaxwellParams", "LinearStress", "SaturatingStress", "PARAM_NAMES", "COEFFICIENTS"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +62,9 @@ class SaturatingStress:
     def __call__(self, rho, F_star):
         return F_star * rho / (1.0 + rho / self.rho_sat)
 
+
+#: ``MaxwellParams.coefficients`` choices.
+COEFFICIENTS = ("uniform", "density")
 
 #: Names accepted by ``MaxwellParams.replace`` / the CLI ``--set``.
 PARAM_NAMES = ("E", "C", "alpha", "rho0", "F_star", "D_rho", "k0")
@@ -108,6 +111,17 @@ class MaxwellParams(eqx.Module):
             IMEX solvers (their split assumes an explicit velocity).
         stress_law: static callable ``sigma_star(rho, F_star)``; default
             :class:`LinearStress` (σ* = F*ρ). Must be hashable (e.g. a frozen dataclass).
+        coefficients: static; ``"uniform"`` (default, the paper's linear analysis: Ẽ and
+            α̃ are constants everywhere) or ``"density"``: Ẽ(ρ) = Ẽρ/ρ0 and
+            α̃(ρ) = α̃ρ/ρ0, since every cell brings its links and its anchor. The
+            dispersion relation about ρ0 is the same; an aggregate on empty substrate is
+            not (the uniform coefficients give the empty background the aggregate's
+            modulus and drag). Not with the IMEX solvers.
+        density_floor: static; with ``coefficients="density"`` the coefficients are taken
+            at max(ρ, density_floor ρ0), which bounds the velocity of a near-empty
+            background (default 1e-2: with 1e-3 or less the background that a fast band
+            sweeps empties towards 0 and explicit solvers blow up; measured in
+            ``jaxnodule.ContinuumSetup``'s docstring).
     """
 
     E: jax.Array
@@ -118,6 +132,8 @@ class MaxwellParams(eqx.Module):
     D_rho: jax.Array | None
     k0: jax.Array | None
     stress_law: Callable = eqx.field(static=True)
+    coefficients: str = eqx.field(static=True)
+    density_floor: float = eqx.field(static=True)
 
     def __init__(
         self,
@@ -129,6 +145,8 @@ class MaxwellParams(eqx.Module):
         D_rho=None,
         stress_law: Callable | None = None,
         k0=None,
+        coefficients: str = "uniform",
+        density_floor: float = 1e-2,
     ):
         for name, val in (("E", E), ("C", C), ("alpha", alpha), ("rho0", rho0)):
             _check(name, val)
@@ -155,7 +173,18 @@ class MaxwellParams(eqx.Module):
         self.F_star = jnp.asarray(F_star)
         self.D_rho = None if D_rho is None else jnp.asarray(D_rho)
         self.k0 = None if k0 is None else jnp.asarray(k0)
+        if coefficients not in COEFFICIENTS:
+            raise ValueError(
+                f"MaxwellParams: coefficients={coefficients!r} is not one of {COEFFICIENTS}."
+            )
+        if not (np.isfinite(density_floor) and 0 < float(density_floor) < 1):
+            raise ValueError(
+                f"MaxwellParams: density_floor={density_floor!r} must lie in (0, 1) (a "
+                "fraction of rho0; default 1e-2)."
+            )
         self.stress_law = stress_law
+        self.coefficients = coefficients
+        self.density_floor = float(density_floor)
 
     def sigma_star(self, rho):
         """Target stress σ*(ρ) (force), elementwise."""
@@ -173,7 +202,7 @@ class MaxwellParams(eqx.Module):
         Raises:
             ValueError: for an unknown name (the message lists valid names).
         """
-        valid = PARAM_NAMES + ("stress_law",)
+        valid = PARAM_NAMES + ("stress_law", "coefficients", "density_floor")
         for name in changes:
             if name not in valid:
                 raise ValueError(
@@ -189,6 +218,8 @@ class MaxwellParams(eqx.Module):
             "D_rho": self.D_rho,
             "k0": self.k0,
             "stress_law": self.stress_law,
+            "coefficients": self.coefficients,
+            "density_floor": self.density_floor,
         }
         kw.update(changes)
         return MaxwellParams(**kw)

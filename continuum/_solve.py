@@ -11,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._discretise import Grid, face_velocity, rhs, rhs_explicit, rhs_implicit
+from ._discretise import Grid, rhs, rhs_explicit, rhs_implicit, velocity
 from ._misc import is_concrete
 from ._params import MaxwellParams
 from ._results import RESULTS
@@ -370,6 +370,12 @@ def solve(
             f"solve: params.k0 (the substrate spring) needs a non-IMEX solver, got {solver!r}: "
             "the IMEX split treats the velocity explicitly; use solver='tsit5' or 'kvaerno5'."
         )
+    if params.coefficients != "uniform" and isinstance(solver_obj, _IMEX):
+        raise ValueError(
+            f"solve: params.coefficients={params.coefficients!r} needs a non-IMEX solver, got "
+            f"{solver!r}: the IMEX split's implicit part is linear in uniform coefficients; "
+            "use solver='tsit5' or 'kvaerno5'."
+        )
     if stepsize_controller is None:
         dtm = 1e-10 * t_end_a if dtmin is None else dtmin
         # Stepping exactly to the save times keeps saved states off the dense
@@ -406,7 +412,7 @@ def solve(
         ts=ts_a,
         rho=rho_out,
         sigma=sig_out,
-        v=face_velocity(sig_out, params, grid),
+        v=velocity(rho_out, sig_out, params, grid),
         x=grid.x.astype(dtype),
         x_faces=grid.x_faces.astype(dtype),
         valid=valid,

@@ -91,6 +91,18 @@ class ContinuumSetup(NamedTuple):
     60 µm aggregate over its first 2 h does not average out (docs/fitting.md,
     "Cross-validation of the routes").
 
+    Coefficients: ``coefficients="density"`` scales Ẽ and α̃ with the local density
+    (``continuum.MaxwellParams.coefficients``; floor ``rho_background``), so that the
+    band's empty surroundings carry neither stiffness nor drag, as the particle model's
+    cell-free substrate does. ``"uniform"`` (the paper's constants) gives the background
+    the band's modulus and drag, and the band then drags and stretches a phantom medium.
+    ``density_floor`` (× rho_band) bounds the coefficients from below: at 1e-3 the
+    background that a fast band sweeps empties to ~1e-7 and the explicit solve blows up
+    (5 of the 9 cross-validation truths); 1e-2 runs all of them and moves the default
+    band's rates by −0.8 % (0–0.5 h) and −0.4 % (0.5–2 h) against 1e-3.
+    Scaled coefficients raise the stiffest rate of a sharp edge by at most 2
+    (ρ_cell/ρ_face ≤ 2), inside tsit5's stability margin at ``cfl`` = 1.
+
     Solver: ``solver`` "tsit5" (default) with ``dt="auto"``: constant steps at
     ``cfl`` / λ_max, λ_max = 4Ẽ/(α̃ dx²) + C̃ the fastest (stress-diffusion) rate of the
     grid (tsit5 is stable up to λ dt ≈ 3.4; at cfl = 1 the rate's step-count jitter is
@@ -131,6 +143,8 @@ class ContinuumSetup(NamedTuple):
     max_steps: int = 200_000
     bridge: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     k0: float | None = None
+    coefficients: str = "uniform"
+    density_floor: float = 1e-2
 
     def validate(self) -> ContinuumSetup:
         """Checks the values; returns self."""
@@ -171,6 +185,13 @@ class ContinuumSetup(NamedTuple):
             ("cfl", 0 < self.cfl <= 3.0, "in (0, 3] (tsit5 is unstable above ~3.4)"),
             ("dt_max", self.dt_max > 0, "> 0"),
             ("k0", self.k0 is None or (math.isfinite(self.k0) and self.k0 > 0), "None or > 0"),
+            (
+                "coefficients",
+                self.coefficients in ("uniform", "density"),
+                "'uniform' (Ẽ, α̃ constant, also in the empty background) or 'density' "
+                "(Ẽ, α̃ ∝ ρ: each cell brings its links and its anchor)",
+            ),
+            ("density_floor", 0 < self.density_floor < 1, "in (0, 1) (× rho_band)"),
             (
                 "bridge",
                 len(self.bridge) == 4 and all(math.isfinite(b) and b > 0 for b in self.bridge),
@@ -265,6 +286,8 @@ def _maxwell(values, setup: ContinuumSetup):
         F_star=c_s * f_eff,  # σ*'ρ0 = F* ρ0
         stress_law=law,
         k0=setup.k0,
+        coefficients=setup.coefficients,
+        density_floor=setup.density_floor,
     )
 
 
