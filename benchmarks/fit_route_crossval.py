@@ -283,6 +283,13 @@ VARIANTS = {
         "observable": "variance",
         "dt": 0.01,
     },
+    "density coefficients, spring k0 = 5, edge 2 um, 128 cells, variance width": {
+        "k0": 5.0,
+        "edge_um": 2.0,
+        "n_cells": 128,
+        "coefficients": "density",
+        "observable": "variance",
+    },
     "density coefficients, spring k0 = 5, edge 2 um, 128 cells, linear law, variance width": {
         "k0": 5.0,
         "edge_um": 2.0,
