@@ -56,7 +56,9 @@ from ._errors import KymographError as KymographError
 from ._errors import PackingError as PackingError
 from ._errors import SceneError as SceneError
 from ._errors import SimulationError as SimulationError
+from ._fit import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
 from ._fit import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
+from ._fit import MATCHED_SETUP as MATCHED_SETUP
 from ._fit import MEASURED_BRIDGE as MEASURED_BRIDGE
 from ._fit import Aggregate as Aggregate
 from ._fit import ContinuumSetup as ContinuumSetup

@@ -128,7 +128,9 @@ from ._errors import PackingError as PackingError
 from ._errors import SceneError as SceneError
 from ._errors import SimulationError as SimulationError
 from ._errors import geometry_result as geometry_result
+from ._fit import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
 from ._fit import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
+from ._fit import MATCHED_SETUP as MATCHED_SETUP
 from ._fit import MEASURED_BRIDGE as MEASURED_BRIDGE
 from ._fit import MODEL_NAMES as MODEL_NAMES
 from ._fit import PATCH_DT_CAP as PATCH_DT_CAP

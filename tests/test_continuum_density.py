@@ -156,6 +156,23 @@ def test_free_band_obeys_the_virial_identity():
     assert np.all(np.abs(m_u / p_u - 1) > 0.3)
 
 
+def test_matched_aggregate_reproduces_the_particle_patch_out_of_sample():
+    """The continuum route with ``MATCHED_SETUP`` and ``CALIBRATED_BRIDGE`` at the
+    defaults against the particle patch's rates, 20.55 ± 0.23 and 15.45 ± 0.23 µm/h over
+    0–0.5 h and 0.5–2 h (exact mode, 16 seeds 900,000–900,015; docs/fitting.md). Neither
+    those seeds nor this θ entered the calibration (its 9 points are the L9 design around
+    the defaults), so this is a held-out check. Measured: 20.52 and 15.11. Tolerance
+    10 %: the particle errors (1.5 %) and the calibration's spread at an unseen point.
+    Constant coefficients give 8.7 and 9.3, the measured bridge without calibration 16.7
+    and 13.1: both fail."""
+    import jaxnodule as jn
+    from jaxnodule.internal import continuum_rate
+
+    su = jn.MATCHED_SETUP._replace(bridge=jn.CALIBRATED_BRIDGE)
+    got = [float(continuum_rate(None, {"t0_h": a, "t1_h": b}, su)) for a, b in ((0, 0.5), (0.5, 2))]
+    np.testing.assert_allclose(got, [20.55, 15.45], rtol=0.10)
+
+
 def test_density_coefficients_are_checked():
     with pytest.raises(ValueError, match="coefficients='local' is not one of"):
         cm.MaxwellParams(coefficients="local")

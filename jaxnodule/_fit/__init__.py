@@ -27,6 +27,8 @@ from ._data import read_rates_csv as read_rates_csv
 from ._kymograph import fit_kymograph as fit_kymograph
 from ._kymograph import kymograph_identifiability as kymograph_identifiability
 from ._kymograph import model_kymograph as model_kymograph
+from ._model import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
+from ._model import MATCHED_SETUP as MATCHED_SETUP
 from ._model import MEASURED_BRIDGE as MEASURED_BRIDGE
 from ._model import ContinuumSetup as ContinuumSetup
 from ._model import _cond_table as _cond_table

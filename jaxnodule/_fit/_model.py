@@ -44,6 +44,8 @@ from ._data import _FACTOR, DEFAULT_AGGREGATE, MODEL_NAMES, SETUP_COLUMNS
 
 __all__ = [
     "MEASURED_BRIDGE",
+    "MATCHED_SETUP",
+    "CALIBRATED_BRIDGE",
     "ContinuumSetup",
     "continuum_rate",
     "continuum_rates",
@@ -210,6 +212,36 @@ _DEFAULT_SETUP = ContinuumSetup()
 #: defaults (docs/bridge.md, "The bridge in one call": N = 144, 4 seeds, 8 h):
 #: 9.88/10, 0.726/0.833, 9.77/10 and 2.09/2. Their seed errors are 7 %, 3 %, 4 % and 10 %.
 MEASURED_BRIDGE = (0.988, 0.871, 0.977, 1.045)
+
+#: The continuum aggregate that contracts like the particle route's patch (issue 15;
+#: docs/fitting.md, "Cross-validation of the routes"): the particle model's substrate
+#: spring k0 in series, a sharp 2 µm edge on 256 cells, Ẽ and α̃ scaled with the local
+#: density (no phantom medium in the empty background), the particle route's width
+#: sqrt(12 Var x), and constant steps of 0.01 units (with the spring the stiffest rate is
+#: the anchors', so "auto" steps are 60 times smaller than needed; 0.01 reproduces them
+#: to 1e-6 at the 9 cross-validation truths, 0.02 blows up at one of them). At the
+#: defaults it gives 16.7 and 13.1 µm/h over 0–0.5 h and 0.5–2 h with
+#: :data:`MEASURED_BRIDGE` and 20.5 and 15.1 with :data:`CALIBRATED_BRIDGE`, against the
+#: particle patch's 20.55 ± 0.23 and 15.45 ± 0.23 (16 seeds that the calibration did not
+#: use, at a θ that is not one of its points); with constant coefficients, 8.7 and 9.3.
+MATCHED_SETUP = ContinuumSetup(
+    k0=float(Params().k0),
+    edge_um=2.0,
+    n_cells=256,
+    coefficients="density",
+    observable="variance",
+    dt=0.01,
+    bridge=MEASURED_BRIDGE,
+)
+
+#: :data:`MEASURED_BRIDGE` times the leave-one-point-out calibration of the 9-point
+#: cross-validation with :data:`MATCHED_SETUP` (σ* × 1.534, α̃ × 1.244, C̃ × 0.788;
+#: ``benchmarks/fit_route_crossval.py --phase fit``): a continuum fit with these factors
+#: returns the calibrated values directly. Its own 95 % intervals are far too narrow
+#: (the fits' χ² is 28–1,715 on 5 degrees of freedom); the honest ones are the
+#: calibration's prediction intervals, about ×/÷ 2.5 on F* and α and ×/÷ 1.5 on C, which
+#: covered 24 of the 27 held-out truths.
+CALIBRATED_BRIDGE = (0.988, 0.871 * 0.788, 0.977 * 1.244, 1.045 * 1.534)
 
 
 def _defaults() -> dict[str, float]:
