@@ -53,6 +53,9 @@ def test_assumed_bridge_is_the_continuum_default():
     ref = continuum.MaxwellParams()
     for name in ("E", "C", "alpha", "rho0", "F_star"):
         assert float(getattr(mp, name)) == pytest.approx(float(getattr(ref, name)), rel=1e-12)
+    # model options pass through (an aggregate on empty substrate: docs/fitting.md)
+    agg = _measurement().maxwell_params(assumed=True, k0=5.0, coefficients="density")
+    assert (agg.coefficients, float(agg.k0), float(agg.E)) == ("density", 5.0, float(mp.E))
 
 
 @pytest.mark.parametrize("assumed", [False, True])

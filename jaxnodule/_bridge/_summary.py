@@ -91,11 +91,14 @@ class BridgeMeasurement(NamedTuple):
     sigma_star: Coefficient
     sigma_slope: Coefficient
 
-    def maxwell_params(self, assumed: bool = False):
+    def maxwell_params(self, assumed: bool = False, **model):
         """:class:`continuum.MaxwellParams` of the measured (or the assumed) bridge.
 
         Density is measured in units of ρ0 (rho0 = 1), so the linear stress law's F_star is
-        σ*'(ρ0)ρ0.
+        σ*'(ρ0)ρ0. ``model`` goes to MaxwellParams unchanged (e.g. ``k0=5.0`` and
+        ``coefficients="density"`` for an aggregate on empty substrate: the coefficients
+        measured here are those of a bulk layer at ρ0, and Ẽ, α̃ ∝ ρ carry them into
+        the aggregate without a phantom medium around it; docs/fitting.md).
         """
         from continuum import MaxwellParams
 
@@ -106,6 +109,7 @@ class BridgeMeasurement(NamedTuple):
             alpha=pick(self.drag),
             rho0=1.0,
             F_star=pick(self.sigma_slope),
+            **model,
         )
 
     def predictions(self, assumed: bool = False) -> dict:
