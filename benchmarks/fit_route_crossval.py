@@ -432,10 +432,6 @@ def bridge_phase(args) -> None:
     )
 
 
-#: t(0.975, dof) for the leave-one-out prediction intervals (dof = training points − 1)
-T975 = {4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
-
-
 def fit_phase(args) -> None:
     from jaxnodule.internal import MEASURED_BRIDGE, ContinuumSetup, fit
 
@@ -502,27 +498,26 @@ def fit_phase(args) -> None:
 
 
 def calibrate(fits: list[dict]) -> dict:
-    """Leave-one-point-out calibration of the fitted log θ (see the module docstring)."""
-    truth = np.log([[f["truth"][n] for n in NAMES] for f in fits])
-    fitted = np.log([[f["values"][n] for n in NAMES] for f in fits])
+    """Leave-one-point-out calibration of the fitted log θ (see the module docstring;
+    ``jaxnodule.leave_one_out_calibration``)."""
+    from jaxnodule import leave_one_out_calibration
+
+    truth_v = np.array([[f["truth"][n] for n in NAMES] for f in fits])
+    fitted_v = np.array([[f["values"][n] for n in NAMES] for f in fits])
+    cal = leave_one_out_calibration(truth_v, fitted_v)
+    truth, fitted = np.log(truth_v), np.log(fitted_v)
     r = truth - fitted
     n_pts = len(fits)
-    rows = []
-    for p in range(n_pts):
-        train = [j for j in range(n_pts) if j != p]
-        b = r[train].mean(axis=0)
-        s = np.cov(r[train].T, ddof=1)
-        half = T975[len(train) - 1] * np.sqrt((1 + 1 / len(train)) * np.diag(s))
-        est = fitted[p] + b
-        rows.append(
-            {
-                "point": fits[p]["point"],
-                "offset": b.tolist(),
-                "estimate": np.exp(est).tolist(),
-                "ci95": np.exp(np.stack([est - half, est + half], axis=1)).tolist(),
-                "covers": [bool(abs(truth[p, i] - est[i]) <= half[i]) for i in range(3)],
-            }
-        )
+    rows = [
+        {
+            "point": fits[p]["point"],
+            "offset": ((r.sum(axis=0) - r[p]) / (n_pts - 1)).tolist(),
+            "estimate": cal.estimate[p].tolist(),
+            "ci95": np.stack([cal.lower[p], cal.upper[p]], axis=1).tolist(),
+            "covers": [bool(c) for c in cal.covers[p]],
+        }
+        for p in range(n_pts)
+    ]
     b_all = r.mean(axis=0)
     # the factors on (C̃, α̃, σ*) that make the fit return the calibrated values directly
     factors = {

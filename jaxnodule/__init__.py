@@ -64,6 +64,7 @@ from ._fit import Aggregate as Aggregate
 from ._fit import ContinuumSetup as ContinuumSetup
 from ._fit import FitResult as FitResult
 from ._fit import Identifiability as Identifiability
+from ._fit import LeaveOneOutCalibration as LeaveOneOutCalibration
 from ._fit import ParticleFitResult as ParticleFitResult
 from ._fit import PatchSetup as PatchSetup
 from ._fit import RateData as RateData
@@ -73,6 +74,7 @@ from ._fit import fit as fit
 from ._fit import fit_kymograph as fit_kymograph
 from ._fit import identifiability as identifiability
 from ._fit import kymograph_identifiability as kymograph_identifiability
+from ._fit import leave_one_out_calibration as leave_one_out_calibration
 from ._fit import rate_data as rate_data
 from ._fit import rates_from_images as rates_from_images
 from ._fit import read_rates_csv as read_rates_csv

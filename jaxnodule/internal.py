@@ -136,6 +136,7 @@ from ._fit import MODEL_NAMES as MODEL_NAMES
 from ._fit import PATCH_DT_CAP as PATCH_DT_CAP
 from ._fit import Aggregate as Aggregate
 from ._fit import ContinuumSetup as ContinuumSetup
+from ._fit import LeaveOneOutCalibration as LeaveOneOutCalibration
 from ._fit import PatchSetup as PatchSetup
 from ._fit import _cond_table as _cond_table
 from ._fit import _continuum_fns as _continuum_fns
@@ -153,6 +154,7 @@ from ._fit import fit_particle as fit_particle
 from ._fit import identifiability as identifiability
 from ._fit import jacobian_noise as jacobian_noise
 from ._fit import kymograph_identifiability as kymograph_identifiability
+from ._fit import leave_one_out_calibration as leave_one_out_calibration
 from ._fit import model_kymograph as model_kymograph
 from ._fit import parse_rates_csv as parse_rates_csv
 from ._fit import particle_condition as particle_condition

@@ -15,6 +15,8 @@ from ._api import identifiability as identifiability
 from ._bootstrap import jacobian_noise as jacobian_noise
 from ._bootstrap import percentile_interval as percentile_interval
 from ._bootstrap import seed_bootstrap as seed_bootstrap
+from ._calibration import LeaveOneOutCalibration as LeaveOneOutCalibration
+from ._calibration import leave_one_out_calibration as leave_one_out_calibration
 from ._data import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
 from ._data import MODEL_NAMES as MODEL_NAMES
 from ._data import Aggregate as Aggregate
