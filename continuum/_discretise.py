@@ -252,6 +252,11 @@ def velocity(rho, sigma, params: MaxwellParams, grid: Grid):
         relax = params.C * (s - params.sigma_star(r))
         return _stress_laplacian_and_v(s, params, grid, relax, r)[0]
 
+    rho, sigma = jnp.broadcast_arrays(jnp.asarray(rho), jnp.asarray(sigma))
+    if rho.ndim == 0 or rho.shape[-1] != grid.n:
+        raise ValueError(
+            f"velocity: rho and sigma must end in the grid's {grid.n} cells, got shape {rho.shape}."
+        )
     flat_r = rho.reshape((-1, rho.shape[-1]))
     flat_s = sigma.reshape((-1, sigma.shape[-1]))
     out = jax.vmap(one)(flat_r, flat_s)
@@ -304,6 +309,11 @@ def rhs_implicit(t, y, args):
     """
     params, grid = args
     rho, sigma = y
+    if params.k0 is not None or params.coefficients != "uniform":
+        raise ValueError(
+            "the IMEX split needs an explicit velocity and uniform coefficients; with k0 or "
+            "coefficients='density' use tsit5 or kvaerno5"
+        )
     v, div_v = _stress_laplacian_and_v(sigma, params, grid)
     dsigma = params.E * div_v - params.C * (sigma - params.sigma_star(rho))
     flux = jnp.mean(rho) * v

@@ -177,7 +177,11 @@ class MaxwellParams(eqx.Module):
             raise ValueError(
                 f"MaxwellParams: coefficients={coefficients!r} is not one of {COEFFICIENTS}."
             )
-        if not (np.isfinite(density_floor) and 0 < float(density_floor) < 1):
+        try:
+            floor_ok = bool(np.isfinite(float(density_floor)) and 0 < float(density_floor) < 1)
+        except (TypeError, ValueError):
+            floor_ok = False
+        if not floor_ok:
             raise ValueError(
                 f"MaxwellParams: density_floor={density_floor!r} must lie in (0, 1) (a "
                 "fraction of rho0; default 1e-2)."

@@ -58,5 +58,7 @@ def test_calibration_input_is_checked():
         jn.leave_one_out_calibration(np.ones((4, 3)), np.zeros((4, 3)))
     with pytest.raises(jn.FitError, match="must both be"):
         jn.leave_one_out_calibration(np.ones((4, 3)), np.ones((4, 2)))
+    with pytest.raises(jn.FitError, match="level=nan"):
+        jn.leave_one_out_calibration(np.ones((4, 3)), 2 * np.ones((4, 3)), level="high")
     with pytest.raises(jn.FitError, match="level=1.5"):
         jn.leave_one_out_calibration(np.ones((4, 3)), 2 * np.ones((4, 3)), level=1.5)

@@ -71,7 +71,7 @@ def test_density_velocity_is_the_written_operator(bc, k0):
     rng = np.random.default_rng(7)
     n, length = 24, 6.0
     rho = rng.uniform(0.2, 2.0, n)
-    rho[3] = 1e-4  # below the floor
+    rho[3] = rho[4] = 1e-4  # cells 3, 4 and the face between them below the floor
     sigma = rng.normal(0.0, 1.0, n)
     p = cm.MaxwellParams(
         k0=k0, coefficients="density", stress_law=cm.SaturatingStress(1.5), rho0=0.8
@@ -80,6 +80,12 @@ def test_density_velocity_is_the_written_operator(bc, k0):
     got = np.asarray(cm.velocity(jax.numpy.asarray(rho), jax.numpy.asarray(sigma), p, grid))
     want = _written_velocity(rho, sigma, p, n, length, bc)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+    # the stress equation: dσ/dt = Ẽ max(ρ, floor)/ρ0 (v_{f+1} − v_f)/dx − C̃(σ − σ*(ρ))
+    _, dsig = cm.rhs(0.0, (jax.numpy.asarray(rho), jax.numpy.asarray(sigma)), (p, grid))
+    e_cell = float(p.E) * np.maximum(rho, p.density_floor * float(p.rho0)) / float(p.rho0)
+    relax = float(p.C) * (sigma - np.asarray(p.sigma_star(rho)))
+    want_ds = e_cell * np.diff(want) / (length / n) - relax
+    np.testing.assert_allclose(np.asarray(dsig), want_ds, rtol=1e-9, atol=1e-10)
     # at uniform density it is the uniform-coefficient velocity
     flat = np.full(n, float(p.rho0))
     u = p.replace(coefficients="uniform")
@@ -178,6 +184,11 @@ def test_density_coefficients_are_checked():
         cm.MaxwellParams(coefficients="local")
     with pytest.raises(ValueError, match="density_floor=0.0 must lie in"):
         cm.MaxwellParams(coefficients="density", density_floor=0.0)
+    with pytest.raises(ValueError, match="density_floor='a' must lie in"):
+        cm.MaxwellParams(coefficients="density", density_floor="a")
+    grid = cm.Grid(16, 4.0)
+    with pytest.raises(ValueError, match="must end in the grid's 16 cells"):
+        cm.velocity(np.ones(15), np.ones(15), cm.MaxwellParams(), grid)
     p = cm.MaxwellParams(coefficients="density")
     rho = 1.0 + 0.01 * np.cos(np.linspace(0, 2 * np.pi, 32, endpoint=False))
     with pytest.raises(ValueError, match="coefficients='density' needs a non-IMEX solver"):

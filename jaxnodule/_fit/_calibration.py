@@ -86,6 +86,10 @@ def leave_one_out_calibration(truth, fitted, level: float = 0.95) -> LeaveOneOut
                 f"leave_one_out_calibration: {name} must be finite and > 0 (parameters are "
                 "calibrated in log space); drop the failed fits first."
             )
+    try:
+        level = float(level)
+    except (TypeError, ValueError):
+        level = float("nan")
     if not 0.0 < level < 1.0:
         raise FitError(f"leave_one_out_calibration: level={level!r} must lie in (0, 1).")
     r = np.log(truth) - np.log(fitted)

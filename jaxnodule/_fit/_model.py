@@ -94,7 +94,9 @@ class ContinuumSetup(NamedTuple):
     "Cross-validation of the routes").
 
     Coefficients: ``coefficients="density"`` scales Ẽ and α̃ with the local density
-    (``continuum.MaxwellParams.coefficients``; floor ``rho_background``), so that the
+    (``continuum.MaxwellParams.coefficients``; floor ``density_floor`` × rho_band, kept
+    apart from ``rho_background`` so that the resting background is not at the floor's
+    kink), so that the
     band's empty surroundings carry neither stiffness nor drag, as the particle model's
     cell-free substrate does. ``"uniform"`` (the paper's constants) gives the background
     the band's modulus and drag, and the band then drags and stretches a phantom medium.
@@ -189,7 +191,7 @@ class ContinuumSetup(NamedTuple):
             ("k0", self.k0 is None or (math.isfinite(self.k0) and self.k0 > 0), "None or > 0"),
             (
                 "coefficients",
-                self.coefficients in ("uniform", "density"),
+                self.coefficients in _coefficient_choices(),
                 "'uniform' (Ẽ, α̃ constant, also in the empty background) or 'density' "
                 "(Ẽ, α̃ ∝ ρ: each cell brings its links and its anchor)",
             ),
@@ -204,6 +206,12 @@ class ContinuumSetup(NamedTuple):
             if not ok:
                 raise FitError(f"ContinuumSetup: {name}={getattr(self, name)!r} must be {want}.")
         return self
+
+
+def _coefficient_choices():
+    import continuum
+
+    return continuum.COEFFICIENTS
 
 
 _DEFAULT_SETUP = ContinuumSetup()
