@@ -169,8 +169,8 @@ def test_matched_aggregate_reproduces_the_particle_patch_out_of_sample():
     those seeds nor this θ entered the calibration (its 9 points are the L9 design around
     the defaults), so this is a held-out check. Measured: 20.52 and 15.11. Tolerance
     10 %: the particle errors (1.5 %) and the calibration's spread at an unseen point.
-    Constant coefficients give 8.7 and 9.3, the measured bridge without calibration 16.7
-    and 13.1: both fail."""
+    Constant coefficients give 10.9 and 12.0 with this bridge (8.7 and 9.3 with the
+    measured one), the measured bridge without calibration 16.7 and 13.1: all fail."""
     import jaxnodule as jn
     from jaxnodule.internal import continuum_rate
 
