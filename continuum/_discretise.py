@@ -222,7 +222,7 @@ def _stress_laplacian_and_v(sigma, params, grid, relax=None, rho=None):
         v = (sp[1:] - sp[:-1]) * params.rho0 / (params.alpha * rho_f * grid.dx)
         if params.k0 is not None:
             qp = _pad(relax, 1, grid.bc)
-            e_cells = params.E * jnp.maximum(rho, floor) / params.rho0
+            e_cells = _modulus(rho, params)
             b = v - (qp[1:] - qp[:-1]) / (params.k0 * rho_f * grid.dx)
             v = _screened_density(b, e_cells, rho_f, params, grid)
         elif grid.bc == "noflux":
