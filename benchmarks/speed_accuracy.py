@@ -13,11 +13,15 @@ standard error of a difference of two means of n seeds, √(2/n) (0.5 for 8 seed
 Run:  python benchmarks/speed_accuracy.py [--n 100 --box 10 --hours 8 --seeds 8] [--resume]
       (writes docs/results/speed_accuracy.json and docs/speed_accuracy.png)
 
-Finished work is kept: after each seed (all variants) the runs so far are written to
+Variants run in groups of ``--group-size`` (default 6) beside the exact reference, each
+group's loops compiled once at its start: jaxnodule keeps 8 compiled event loops, so one
+interleaved pass over all 18 variants recompiled every run (the 2026-12-24/25 run's walls
+were ~30 s of compile each; its accuracy columns stand). Speed-ups are against the exact
+runs of the same group.
+
+Finished work is kept: after each seed of a group the runs so far are written to
 ``OUT.partial.json``; ``--resume`` reads it (same settings and variants, else an error)
-and goes on from the next seed. Measured on 2026-12-24 (18 variants): the first seed was
-done 12 min after the start, the compiles included, with other benchmarks beside it for
-part of that time; the second took 13 min beside a CI run. The run was stopped there.
+and goes on from the next seed.
 """
 
 from __future__ import annotations
@@ -94,6 +98,13 @@ def main(argv=None):
     ap.add_argument("--out", default=os.path.join(DOCS, "results", "speed_accuracy.json"))
     ap.add_argument("--png", default=os.path.join(DOCS, "speed_accuracy.png"))
     ap.add_argument("--resume", action="store_true", help="go on from OUT.partial.json")
+    ap.add_argument(
+        "--group-size",
+        type=int,
+        default=6,
+        help="variants per group beside the exact reference (<= 7: jaxnodule keeps 8 "
+        "compiled loops)",
+    )
     args = ap.parse_args(argv)
     p = jn.Params()
     vs = variants()
@@ -101,21 +112,35 @@ def main(argv=None):
         keep = set(args.only.split(","))
         vs = [v for v in vs if v[0] in keep or v is vs[0]]
     t_end = args.hours * jn.PER_HOUR
-    configs, compile_s = {}, {}
-    for name, dt, kw in vs:
-        cfg = jn.SimConfig(box=args.box, **kw)
-        dtype = jnp.float32 if dt == "f32" else jnp.float64
-        st = jn.init_state(10_000, args.n, args.box, p, dtype=dtype)
-        t0 = time.perf_counter()
-        jn.simulate(p, st, t_end_h=1.0 / jn.PER_HOUR, config=cfg)  # compile (and a 1-frame run)
-        compile_s[name] = time.perf_counter() - t0
-        configs[name] = (cfg, dtype)
+    # Variants run in groups that share the exact reference: jaxnodule keeps 8 compiled
+    # event loops (an lru_cache bounded by the kernel's memory-map limit), so an interleaved
+    # pass over all 18 variants recompiled every run, and the walls of the 2026-12-25 run
+    # were ~30 s of compile each (its accuracy columns are unaffected). Within a group the
+    # seeds are interleaved across variants as before, and speed-ups are against the
+    # exact runs of the same group.
+    if not 1 <= args.group_size <= 7:
+        raise SystemExit(
+            f"--group-size={args.group_size}: must be 1 to 7 (with the exact reference, at "
+            "most the 8 loops jaxnodule keeps compiled)"
+        )
+    ref_name = vs[0][0]
+    others = vs[1:]
+    groups = [
+        [vs[0], *others[i : i + args.group_size]] for i in range(0, len(others), args.group_size)
+    ] or [[vs[0]]]
     res = {name: {"wall": [], "steps": [], "events": [], "obs": []} for name, _, _ in vs}
+    res[ref_name]["wall_by_group"] = [[] for _ in groups]
+    compile_s = {}
     partial = args.out + ".partial.json"
     settings = dict(
-        n=args.n, box=args.box, hours=args.hours, seeds=args.seeds, variants=[v[0] for v in vs]
+        n=args.n,
+        box=args.box,
+        hours=args.hours,
+        seeds=args.seeds,
+        variants=[v[0] for v in vs],
+        group_size=args.group_size,
     )
-    first = 0
+    done = [0, 0]  # (group, seeds done in it)
     if args.resume:
         with open(partial) as fh:
             saved = json.load(fh)
@@ -124,32 +149,56 @@ def main(argv=None):
                 f"--resume: {partial} was written with {saved['settings']}, not {settings}; "
                 "rerun with those settings or without --resume"
             )
-        res, first = saved["res"], saved["done_seeds"]
-        compile_s = {**compile_s, **saved["compile_s"]}  # the first process's compiles
-        print(f"resumed from {partial}: {first} of {args.seeds} seeds done", flush=True)
-    for seed in range(first, args.seeds):
-        for name, _, _ in vs:
-            cfg, dtype = configs[name]
-            st = jn.init_state(seed, args.n, args.box, p, dtype=dtype)
+        res, done, compile_s = saved["res"], saved["done"], saved["compile_s"]
+        print(f"resumed from {partial}: group {done[0]}, {done[1]} seeds done", flush=True)
+    for g, group in enumerate(groups):
+        if g < done[0]:
+            continue
+        configs = {}
+        for name, dt, kw in group:  # compile this group's loops (they stay cached)
+            cfg = jn.SimConfig(box=args.box, **kw)
+            dtype = jnp.float32 if dt == "f32" else jnp.float64
+            st = jn.init_state(10_000, args.n, args.box, p, dtype=dtype)
             t0 = time.perf_counter()
-            try:
-                tr = jn.simulate(p, st, t_end_h=t_end / jn.PER_HOUR, config=cfg)
-            except jn.SimulationError as exc:
-                res[name].setdefault("failed", []).append(f"seed {seed}: {exc}")
-                print(f"  {name} seed {seed} FAILED: {exc}", flush=True)
-                continue
-            res[name]["wall"].append(time.perf_counter() - t0)
-            c = tr.final.counters
-            res[name]["steps"].append(int(c.solves))
-            res[name]["events"].append(int(c.removals) + int(c.insertions))
-            res[name]["obs"].append(observables(tr, args.box, int(jn.PER_HOUR)))
-        print(f"seed {seed} done", flush=True)
-        with open(partial, "w") as fh:  # a long run never loses a finished seed
-            json.dump(
-                dict(settings=settings, done_seeds=seed + 1, compile_s=compile_s, res=res),
-                fh,
-                default=lambda a: np.asarray(a).tolist(),
-            )
+            jn.simulate(p, st, t_end_h=1.0 / jn.PER_HOUR, config=cfg)  # compile, 1 frame
+            compile_s.setdefault(name, time.perf_counter() - t0)
+            configs[name] = (cfg, dtype)
+        first = done[1] if g == done[0] else 0
+        for seed in range(first, args.seeds):
+            for name, _, _ in group:
+                cfg, dtype = configs[name]
+                st = jn.init_state(seed, args.n, args.box, p, dtype=dtype)
+                t0 = time.perf_counter()
+                try:
+                    tr = jn.simulate(p, st, t_end_h=t_end / jn.PER_HOUR, config=cfg)
+                except jn.SimulationError as exc:
+                    res[name].setdefault("failed", []).append(f"seed {seed}: {exc}")
+                    print(f"  {name} seed {seed} FAILED: {exc}", flush=True)
+                    continue
+                wall = time.perf_counter() - t0
+                if name == ref_name:
+                    res[name]["wall_by_group"][g].append(wall)
+                    if g > 0:  # the reference is deterministic: keep one copy of its runs
+                        continue
+                res[name]["wall"].append(wall)
+                c = tr.final.counters
+                res[name]["steps"].append(int(c.solves))
+                res[name]["events"].append(int(c.removals) + int(c.insertions))
+                res[name]["obs"].append(observables(tr, args.box, int(jn.PER_HOUR)))
+            print(f"group {g + 1}/{len(groups)} seed {seed} done", flush=True)
+            with open(partial, "w") as fh:  # a long run never loses a finished seed
+                json.dump(
+                    dict(
+                        settings=settings,
+                        done=[g, seed + 1] if seed + 1 < args.seeds else [g + 1, 0],
+                        compile_s=compile_s,
+                        res=res,
+                    ),
+                    fh,
+                    default=lambda a: np.asarray(a).tolist(),
+                )
+    group_of = {name: g for g, group in enumerate(groups) for name, _, _ in group[1:]}
+    group_of[ref_name] = 0
 
     ref = res[vs[0][0]]["obs"]
 
@@ -181,11 +230,14 @@ def main(argv=None):
             d = (a.mean(axis=0) - b.mean(axis=0)) / spread
             errs[key] = float(np.nanmean(np.abs(d)))
             signed[key] = float(np.nanmean(d))
+        ref_wall = statistics.median(res[ref_name]["wall_by_group"][group_of[name]])
         summary.append(
             {
                 "variant": name,
                 "compile_s": compile_s[name],
                 "wall_median_s": statistics.median(r["wall"]),
+                "group": group_of[name],
+                "speedup_vs_exact_in_group": ref_wall / statistics.median(r["wall"]),
                 "steps_mean": float(np.mean(r["steps"])),
                 "events_mean": float(np.mean(r["events"])),
                 "errors_in_seed_sd": errs,
@@ -196,7 +248,6 @@ def main(argv=None):
                 "failed": r.get("failed", []),
             }
         )
-    w0 = summary[0]["wall_median_s"]
     hdr = (
         f"{'variant':20s} {'compile s':>9s} {'wall s':>8s} {'speedup':>8s} {'steps':>7s} "
         f"{'events':>7s} {'S_end':>6s} " + " ".join(f"{k[:10]:>10s}" for k in keys) + "   max"
@@ -213,7 +264,7 @@ def main(argv=None):
             continue
         print(
             f"{s['variant']:20s} {s['compile_s']:9.1f} {s['wall_median_s']:8.2f} "
-            f"{w0 / s['wall_median_s']:8.1f} {s['steps_mean']:7.0f} {s['events_mean']:7.0f} "
+            f"{s['speedup_vs_exact_in_group']:8.1f} {s['steps_mean']:7.0f} {s['events_mean']:7.0f} "
             f"{s['S_end_mean']:6.2f} "
             + " ".join(f"{s['errors_in_seed_sd'][k]:10.2f}" for k in keys)
             + f"  {s['max_error']:5.2f}"
@@ -231,6 +282,7 @@ def main(argv=None):
                 "summary": summary,
                 # per-seed observables and wall times, so that a later reading (or a
                 # reviewer) can recompute any error without rerunning
+                "exact_wall_by_group": res[ref_name]["wall_by_group"],
                 "runs": {
                     name: {
                         "wall": r["wall"],
