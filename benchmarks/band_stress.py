@@ -36,7 +36,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
-    ContinuumSetup,
+    PAPER_BAND_SETUP,
     PatchSetup,
     simulate_condition,
     state_from_positions,
@@ -69,7 +69,7 @@ def particle_band(seed: int):
 
 
 def continuum_band(coefficients: str, rho_sat):
-    setup = ContinuumSetup(
+    setup = PAPER_BAND_SETUP._replace(
         k0=5.0, edge_um=2.0, n_cells=256, rho_sat=rho_sat, coefficients=coefficients
     )
     sol = simulate_condition(None, None, setup, times_h=TIMES_MIN / 60.0)

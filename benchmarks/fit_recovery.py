@@ -2,8 +2,8 @@
 
 Truth: the particle-model defaults F* = 2 F0, α = 0.1, C = 1/6 per unit (k = 10 fixed).
 Start: a factor 3 away in every parameter (F* = 6, α = 0.0333, C = 0.5). Forward model:
-``ContinuumSetup(n_cells=64, width_um=100, t0_h=0, t1_h=4)`` (64 cells on 200 µm -- the
-default is 128; 64 keeps the benchmark to minutes on 2 cores --, tsit5 with
+``PAPER_BAND_SETUP._replace(n_cells=64, width_um=100, t0_h=0, t1_h=4)`` (64 cells on 200 µm --
+PAPER_BAND_SETUP has 128; 64 keeps the benchmark to minutes on 2 cores --, tsit5 with
 stability-limited constant steps, a 100 µm band with 10 µm tanh edges contracting over
 0-4 h, saturating stress law ρ_sat = ρ0). The band and window are named because the
 design below was written for them; the shared default aggregate (``DEFAULT_AGGREGATE``,
@@ -265,7 +265,7 @@ def main(argv=None):
     ap.add_argument("--sections", default="laws,grid,gradient,designs,fits")
     ap.add_argument("--n-cells", type=int, default=64)
     args = ap.parse_args(argv)
-    setup = F.ContinuumSetup(n_cells=args.n_cells, width_um=100.0, t0_h=0.0, t1_h=4.0)
+    setup = F.PAPER_BAND_SETUP._replace(n_cells=args.n_cells, width_um=100.0, t0_h=0.0, t1_h=4.0)
     print(f"setup: {setup}")
     print(f"devices: {jax.devices()}")
     t0 = time.perf_counter()

@@ -169,9 +169,10 @@ def k0_phase(args) -> None:
 
     ovs = [{"width_um": WIDTH_UM, "t0_h": w0, "t1_h": w1} for w0, w1 in WINDOWS]
     proto = rate_data([f"control [{w0:g}-{w1:g} h]" for w0, w1 in WINDOWS], [1, 1], [1, 1], ovs)
-    from jaxnodule.internal import ContinuumSetup
+    from jaxnodule.internal import PAPER_BAND_SETUP
 
-    out = {"continuum": [float(r) for r in continuum_rates(DEFAULT, ovs)], "particle": {}}
+    base = [float(r) for r in continuum_rates(DEFAULT, ovs, PAPER_BAND_SETUP)]
+    out = {"continuum": base, "particle": {}}
     print(f"continuum (assumed bridge, 128 cells): {out['continuum']}")
     # the continuum aggregate's own choices: its edge (tanh half-width; the particle
     # patch's edge is one cell sharp) and its stress law
@@ -192,7 +193,7 @@ def k0_phase(args) -> None:
             {"k0": 500.0, "edge_um": 2.0, "n_cells": 256, "rho_sat": None},
         ),
     ):
-        r = [float(v) for v in continuum_rates(DEFAULT, ovs, ContinuumSetup(**kw))]
+        r = [float(v) for v in continuum_rates(DEFAULT, ovs, PAPER_BAND_SETUP._replace(**kw))]
         out["continuum_variants"][label] = r
         print(f"continuum, {label}: {[round(v, 2) for v in r]}", flush=True)
     seeds = range(args.data_seed + 100_000, args.data_seed + 100_000 + args.data_seeds)
@@ -304,11 +305,11 @@ VARIANTS = {
 def bridge_phase(args) -> None:
     import jax.numpy as jnp
 
-    from jaxnodule.internal import MEASURED_BRIDGE, ContinuumSetup, FitError, continuum_rates
+    from jaxnodule.internal import MEASURED_BRIDGE, PAPER_BAND_SETUP, FitError, continuum_rates
 
     with open(args.data) as fh:
         data = json.load(fh)
-    setup = ContinuumSetup(**{"n_cells": args.n_cells, **VARIANTS[args.variant]})
+    setup = PAPER_BAND_SETUP._replace(**{"n_cells": args.n_cells, **VARIANTS[args.variant]})
     pts = data["points"]
     y = np.concatenate([p["rates"] for p in pts])
     e = np.concatenate([p["errors"] for p in pts])
@@ -339,7 +340,7 @@ def bridge_phase(args) -> None:
     chosen = VARIANTS if args.truth_variants is None else args.truth_variants.split(";")
     for label in chosen:
         kw = VARIANTS[label]
-        su = ContinuumSetup(bridge=tuple(MEASURED_BRIDGE), **kw)
+        su = PAPER_BAND_SETUP._replace(bridge=tuple(MEASURED_BRIDGE), **kw)
         per_point, failed = [], []
         for p in pts:
             try:
@@ -433,7 +434,7 @@ def bridge_phase(args) -> None:
 
 
 def fit_phase(args) -> None:
-    from jaxnodule.internal import MEASURED_BRIDGE, ContinuumSetup, fit
+    from jaxnodule.internal import MEASURED_BRIDGE, PAPER_BAND_SETUP, fit
 
     with open(args.data) as fh:
         data = json.load(fh)
@@ -451,9 +452,9 @@ def fit_phase(args) -> None:
     points = [int(p) for p in args.points.split(",")] if args.points else None
     for bname, factors in bridges.items():
         if args.variant == "default":
-            setup = ContinuumSetup(n_cells=args.n_cells, bridge=factors)
+            setup = PAPER_BAND_SETUP._replace(n_cells=args.n_cells, bridge=factors)
         else:
-            setup = ContinuumSetup(**{**VARIANTS[args.variant], "bridge": factors})
+            setup = PAPER_BAND_SETUP._replace(**{**VARIANTS[args.variant], "bridge": factors})
         for pt in data["points"]:
             if points is not None and pt["point"] not in points:
                 continue

@@ -111,13 +111,13 @@ AGGREGATES = {
 
 def continuum_rows():
     """The continuum band at the defaults, measured both ways, and its tension σ/ρ."""
-    from jaxnodule.internal import ContinuumSetup, continuum_rate, simulate_condition
+    from jaxnodule.internal import PAPER_BAND_SETUP, continuum_rate, simulate_condition
 
     times = np.arange(0, 121, 10) / 60.0
     t_units = jnp.asarray(times * jn.PER_HOUR)
     out = {}
     for name, kw in AGGREGATES.items():
-        setup = ContinuumSetup(**kw)
+        setup = PAPER_BAND_SETUP._replace(**kw)
         sol = simulate_condition(None, None, setup, times_h=times)
         rho, sig, x = np.asarray(sol.rho), np.asarray(sol.sigma), np.asarray(sol.x)
         wgt = np.maximum(rho - 2.0 * setup.rho_background * setup.rho_band, 0.0)

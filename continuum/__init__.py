@@ -25,4 +25,7 @@ from ._solve import SOLVERS as SOLVERS
 from ._solve import ConcentrationReport as ConcentrationReport
 from ._solve import Solution as Solution
 from ._solve import solve as solve
+from ._steps import CourantController as CourantController
+from ._steps import NonNegative as NonNegative
+from ._steps import stiffest_rate as stiffest_rate
 from ._threads import limit_blas_threads as limit_blas_threads

@@ -57,9 +57,12 @@ from ._errors import PackingError as PackingError
 from ._errors import SceneError as SceneError
 from ._errors import SimulationError as SimulationError
 from ._fit import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
+from ._fit import CALIBRATION_POINTS as CALIBRATION_POINTS
+from ._fit import CALIBRATION_SPREAD as CALIBRATION_SPREAD
 from ._fit import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
 from ._fit import MATCHED_SETUP as MATCHED_SETUP
 from ._fit import MEASURED_BRIDGE as MEASURED_BRIDGE
+from ._fit import PAPER_BAND_SETUP as PAPER_BAND_SETUP
 from ._fit import Aggregate as Aggregate
 from ._fit import ContinuumSetup as ContinuumSetup
 from ._fit import FitResult as FitResult
@@ -68,6 +71,7 @@ from ._fit import LeaveOneOutCalibration as LeaveOneOutCalibration
 from ._fit import ParticleFitResult as ParticleFitResult
 from ._fit import PatchSetup as PatchSetup
 from ._fit import RateData as RateData
+from ._fit import calibrated_intervals as calibrated_intervals
 from ._fit import continuum_rate as continuum_rate
 from ._fit import continuum_rates as continuum_rates
 from ._fit import fit as fit

@@ -129,10 +129,13 @@ from ._errors import SceneError as SceneError
 from ._errors import SimulationError as SimulationError
 from ._errors import geometry_result as geometry_result
 from ._fit import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
+from ._fit import CALIBRATION_POINTS as CALIBRATION_POINTS
+from ._fit import CALIBRATION_SPREAD as CALIBRATION_SPREAD
 from ._fit import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
 from ._fit import MATCHED_SETUP as MATCHED_SETUP
 from ._fit import MEASURED_BRIDGE as MEASURED_BRIDGE
 from ._fit import MODEL_NAMES as MODEL_NAMES
+from ._fit import PAPER_BAND_SETUP as PAPER_BAND_SETUP
 from ._fit import PATCH_DT_CAP as PATCH_DT_CAP
 from ._fit import Aggregate as Aggregate
 from ._fit import ContinuumSetup as ContinuumSetup
@@ -143,6 +146,8 @@ from ._fit import _continuum_fns as _continuum_fns
 from ._fit import _halton as _halton
 from ._fit import _laplace as _laplace
 from ._fit import _table_arrays as _table_arrays
+from ._fit import calibrated_intervals as calibrated_intervals
+from ._fit import calibration_applies as calibration_applies
 from ._fit import concat_rate_data as concat_rate_data
 from ._fit import continuum_rate as continuum_rate
 from ._fit import continuum_rates as continuum_rates

@@ -62,3 +62,40 @@ def test_calibration_input_is_checked():
         jn.leave_one_out_calibration(np.ones((4, 3)), 2 * np.ones((4, 3)), level="high")
     with pytest.raises(jn.FitError, match="level=1.5"):
         jn.leave_one_out_calibration(np.ones((4, 3)), 2 * np.ones((4, 3)), level=1.5)
+
+
+def test_calibrated_intervals_of_a_new_fit_cover_at_their_level():
+    """calibrated_intervals for a new point: calibrate on n = 9 training offsets
+    r_i ~ N(μ, σ²), fit a new point whose log θ̂ = log θ − r_0 + ε with its own noise
+    ε ~ N(0, se²), shift it by the training mean and take the interval. Its error
+    r_0 − r̄ − ε has variance σ²(1 + 1/n) + se². With se = 0 the t(n − 1) interval is
+    exact: 20,000 replicates, coverage within ±0.006 of 0.95 (4 standard errors of
+    0.0015). With se = σ it is approximate (the t quantile for a partly known variance)
+    and must not undercover: ≥ 0.945 (0.973 in 200,000 replicates). Mutants, computed
+    from t(8) or by Monte Carlo: (1 + 1/n) dropped covers 0.940 at se = 0; se left out
+    0.868 at se = σ; a normal quantile 0.914 at se = 0."""
+    rng = np.random.default_rng(20261225)
+    n, mu, sigma = 9, 0.4, 0.3
+    for se, lo, hi in ((0.0, 0.944, 0.956), (sigma, 0.945, 1.0)):
+        hits = 0
+        reps = 20_000
+        for _ in range(reps):
+            r = rng.normal(mu, sigma, n + 1)
+            train, r0 = r[:n], r[n]
+            log_true = rng.uniform(-1.0, 1.0)
+            fitted = log_true - r0 + rng.normal(0.0, se) if se else log_true - r0
+            value = np.exp(fitted + train.mean())
+            (a, b) = jn.calibrated_intervals(
+                {"F_star": value}, {"F_star": se}, {"F_star": train.std(ddof=1)}, n
+            )["F_star"]
+            hits += a <= np.exp(log_true) <= b
+        assert lo <= hits / reps <= hi, (se, hits / reps)
+
+
+def test_calibrated_intervals_input():
+    out = jn.calibrated_intervals(
+        {"F_star": 2.0, "k": 10.0}, {"F_star": float("inf"), "k": 0.1}, {"F_star": 0.3}, 9
+    )
+    assert out == {"F_star": (0.0, float("inf"))}  # an unidentified value has no bound
+    with pytest.raises(jn.FitError, match="n_points=2 must be >= 3"):
+        jn.calibrated_intervals({}, {}, {}, 2)

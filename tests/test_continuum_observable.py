@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from jaxnodule.internal import (
+    PAPER_BAND_SETUP,
     ContinuumSetup,
     FitError,
     continuum_rate,
@@ -40,7 +41,11 @@ def test_a_uniform_band_has_its_width():
 
 
 def test_the_variance_rate_is_minus_the_slope_of_the_width():
-    setup = ContinuumSetup(n_cells=64, observable="variance", t0_h=0.0, t1_h=1.0, n_frames=7)
+    # the soft-edged band of PAPER_BAND_SETUP, where the two widths differ by > 5 % (on
+    # the default aggregate by 0.4-1.7 %)
+    setup = PAPER_BAND_SETUP._replace(
+        n_cells=64, observable="variance", t0_h=0.0, t1_h=1.0, n_frames=7
+    )
     got = float(continuum_rate(None, None, setup))
     times_h = np.linspace(0.0, 1.0, 7)
     sol = simulate_condition(None, None, setup, times_h=times_h)
@@ -57,5 +62,5 @@ def test_the_variance_rate_is_minus_the_slope_of_the_width():
 
 
 def test_an_unknown_observable_is_an_error_naming_the_choices():
-    with pytest.raises(FitError, match="observable='edge'.*'threshold'.*'variance'"):
+    with pytest.raises(FitError, match="observable='edge'.*'variance'.*'threshold'"):
         continuum_rate(None, None, ContinuumSetup(observable="edge"))

@@ -29,7 +29,9 @@ FAR = {"F_star": 6.0, "alpha": 0.1 / 3.0, "C": 0.5}
 # cfl=2 (default 1) halves the steps; still stable (limit 3.4) and self-consistent. The
 # design below is written for a 100 µm band over 0-4 h (the continuum route's default
 # before both routes shared DEFAULT_AGGREGATE), so the setup names that aggregate.
-SETUP = F.ContinuumSetup(n_cells=32, n_frames=13, cfl=2.0, width_um=100.0, t0_h=0.0, t1_h=4.0)
+SETUP = F.PAPER_BAND_SETUP._replace(
+    n_cells=32, n_frames=13, cfl=2.0, width_um=100.0, t0_h=0.0, t1_h=4.0
+)
 # Control and a 4-fold F* inhibitor, two aggregate sizes, early and late windows: the
 # early windows see the tension build-up (rate 1/C̃ = F*/(C k)) that separates α from F*.
 CONDITIONS = {
@@ -70,7 +72,7 @@ def recovered(synthetic):
 def test_gradient_matches_central_differences():
     # Constant steps: the adjoint is then the exact derivative of the discrete model (the
     # default adaptive steps differ from finite differences by ~0.2 %, docs/fitting.md).
-    setup = F.ContinuumSetup(n_cells=32, n_frames=9, t1_h=2.0, dt=0.05)
+    setup = F.PAPER_BAND_SETUP._replace(n_cells=32, n_frames=9, t1_h=2.0, dt=0.05)
 
     def rate(z):
         th = dict(zip(("F_star", "alpha", "C"), jnp.exp(z), strict=True))
@@ -440,7 +442,7 @@ def test_cli_json(tmp_path, synthetic, capsys):
     p = tmp_path / "rates.csv"
     _write_csv(p, synthetic)
     argv = [str(p), "--json", "--quiet", "--n-cells", "32", "--n-frames", "13", "--cfl", "2"]
-    argv += ["--width-um", "100", "--window", "0", "4"]  # the aggregate of SETUP
+    argv += ["--aggregate", "paper-band", "--width-um", "100", "--window", "0", "4"]  # SETUP's
     argv += ["--init", "F_star=6,alpha=0.0333", "--init", "C=0.5"]
     assert fit_main(argv) == 0
     out = json.loads(capsys.readouterr().out)
@@ -457,7 +459,7 @@ def test_cli_text_and_errors(tmp_path, synthetic, capsys):
     p = tmp_path / "rates.csv"
     _write_csv(p, synthetic)
     argv = [str(p), "--quiet", "--n-cells", "32", "--n-frames", "13", "--cfl", "2"]
-    argv += ["--width-um", "100", "--window", "0", "4", "--steps", "3"]
+    argv += ["--aggregate", "paper-band", "--width-um", "100", "--window", "0", "4", "--steps", "3"]
     assert fit_main(argv) == 0
     out = capsys.readouterr().out
     assert "identified combinations" in out and "Y27632" in out
@@ -558,6 +560,12 @@ def test_an_empty_row_means_the_same_aggregate_and_window_on_both_routes():
     _, _, _, w80, _, _ = F._cond_table([{"width_um": 80.0}], F.ContinuumSetup())
     _, _, p80, _ = F.particle_condition(dict(TRUE), F.Params(), {"width_um": 80.0}, F.PatchSetup())
     assert float(w80[0]) == 80.0 and p80.patch * 10.0 == 80.0 and p80.n == 64
+    # the same aggregate: the particle model's substrate spring under the band, and the
+    # particle route's width, sqrt(12 Var x) (PAPER_BAND_SETUP, the earlier default, had
+    # neither)
+    assert F.ContinuumSetup().k0 == float(F.Params().k0)
+    assert F.ContinuumSetup().observable == "variance"
+    assert F.ContinuumSetup().coefficients == "density"
 
 
 def test_bridge_factors_are_the_bridge_at_rescaled_parameters():
@@ -581,7 +589,8 @@ def test_bridge_factors_are_the_bridge_at_rescaled_parameters():
     for bad in ((1.0, 1.0, 1.0), (1.0, 1.0, 0.0, 1.0), (1.0, float("nan"), 1.0, 1.0)):
         with pytest.raises(F.FitError, match="bridge=.* must be 4 finite factors > 0"):
             SETUP._replace(bridge=bad).validate()
-    assert F.ContinuumSetup().bridge == (1.0, 1.0, 1.0, 1.0)  # the assumed bridge
+    assert F.ContinuumSetup().bridge == F.MEASURED_BRIDGE  # the default aggregate's
+    assert F.PAPER_BAND_SETUP.bridge == (1.0, 1.0, 1.0, 1.0)  # the assumed bridge
     assert len(F.MEASURED_BRIDGE) == 4
 
 
@@ -597,3 +606,39 @@ def test_the_substrate_spring_reaches_the_continuum_route():
     assert soft > 1.3 * plain
     with pytest.raises(F.FitError, match="k0=0.0 must be None or > 0"):
         SETUP._replace(k0=0.0).validate()
+
+
+WINDOWS = ((0.0, 0.5), (0.5, 2.0))
+
+
+def test_a_calibrated_fit_reports_the_calibration_s_intervals(synthetic):
+    """With CALIBRATED_BRIDGE on the default aggregate the continuum fit adds the
+    cross-validation's scatter
+    (CALIBRATION_SPREAD over CALIBRATION_POINTS) to its own error: the reported
+    ci95_calibrated contains the Laplace ci95 and is at least t(0.975, 8)(1 + 1/9)^(1/2)
+    s wide in log on each side (×/÷ 2.28 for F*). Another bridge or another aggregate
+    reports none, since the calibration holds only for what it was made with. Mutants:
+    the interval not attached in fit(), attached for every bridge, or
+    calibration_applies ignoring the aggregate."""
+    from scipy.stats import t as student_t
+
+    # the cross-validation's design: control and F*/2, each over 0-0.5 h and 0.5-2 h
+    setup = F.ContinuumSetup(bridge=F.CALIBRATED_BRIDGE)
+    ovs = [{**c, "t0_h": a, "t1_h": b} for c in ({}, {"F_star_factor": 0.5}) for a, b in WINDOWS]
+    rates = np.asarray(F.continuum_rates(TRUE, ovs, setup))
+    data = F.rate_data([f"c{i}" for i in range(4)], rates, 0.02 * rates, ovs)
+    res = F.fit(data, init=TRUE, setup=setup, steps=1, progress=False)
+    assert res.ci95_calibrated is not None and set(res.ci95_calibrated) == set(res.names)
+    q = student_t.ppf(0.975, F.CALIBRATION_POINTS - 1) * math.sqrt(1 + 1 / F.CALIBRATION_POINTS)
+    for n, (lo, hi) in res.ci95_calibrated.items():
+        v = res.values[n]
+        assert lo <= res.ci95[n][0] and res.ci95[n][1] <= hi
+        assert math.log(hi / v) >= q * F.CALIBRATION_SPREAD[n] - 1e-12
+        assert math.log(v / lo) >= q * F.CALIBRATION_SPREAD[n] - 1e-12
+    assert "calibrated model error" in res.summary()
+    assert res.to_dict()["ci95_calibrated"][n] == [lo, hi]
+    plain = F.fit(synthetic, init=TRUE, setup=SETUP, steps=1, progress=False)
+    assert plain.ci95_calibrated is None and plain.to_dict()["ci95_calibrated"] is None
+    assert not F.calibration_applies(SETUP._replace(bridge=F.CALIBRATED_BRIDGE))
+    assert not F.calibration_applies(F.ContinuumSetup())  # the measured bridge
+    assert F.calibration_applies(F.ContinuumSetup(bridge=F.CALIBRATED_BRIDGE, courant=0.25))

@@ -16,6 +16,7 @@ from ._bootstrap import jacobian_noise as jacobian_noise
 from ._bootstrap import percentile_interval as percentile_interval
 from ._bootstrap import seed_bootstrap as seed_bootstrap
 from ._calibration import LeaveOneOutCalibration as LeaveOneOutCalibration
+from ._calibration import calibrated_intervals as calibrated_intervals
 from ._calibration import leave_one_out_calibration as leave_one_out_calibration
 from ._data import DEFAULT_AGGREGATE as DEFAULT_AGGREGATE
 from ._data import MODEL_NAMES as MODEL_NAMES
@@ -29,10 +30,6 @@ from ._data import read_rates_csv as read_rates_csv
 from ._kymograph import fit_kymograph as fit_kymograph
 from ._kymograph import kymograph_identifiability as kymograph_identifiability
 from ._kymograph import model_kymograph as model_kymograph
-from ._model import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
-from ._model import MATCHED_SETUP as MATCHED_SETUP
-from ._model import MEASURED_BRIDGE as MEASURED_BRIDGE
-from ._model import ContinuumSetup as ContinuumSetup
 from ._model import _cond_table as _cond_table
 from ._model import _table_arrays as _table_arrays
 from ._model import continuum_rate as continuum_rate
@@ -58,3 +55,11 @@ from ._particle_rates import particle_rates as particle_rates
 from ._result import FitResult as FitResult
 from ._result import Identifiability as Identifiability
 from ._result import _laplace as _laplace
+from ._setup import CALIBRATED_BRIDGE as CALIBRATED_BRIDGE
+from ._setup import CALIBRATION_POINTS as CALIBRATION_POINTS
+from ._setup import CALIBRATION_SPREAD as CALIBRATION_SPREAD
+from ._setup import MATCHED_SETUP as MATCHED_SETUP
+from ._setup import MEASURED_BRIDGE as MEASURED_BRIDGE
+from ._setup import PAPER_BAND_SETUP as PAPER_BAND_SETUP
+from ._setup import ContinuumSetup as ContinuumSetup
+from ._setup import calibration_applies as calibration_applies

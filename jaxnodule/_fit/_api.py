@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._errors import FitError
+from ._calibration import calibrated_intervals
 from ._data import DEFAULT_FIT, MODEL_NAMES, RateData
 from ._model import (
     _DEFAULT_SETUP,
@@ -49,6 +50,7 @@ from ._optimise import (
 from ._particle_fit import fit_particle
 from ._particle_grad import PatchSetup
 from ._result import FitResult, Identifiability, _eigen, _result
+from ._setup import CALIBRATION_POINTS, CALIBRATION_SPREAD, calibration_applies
 
 __all__ = [
     "fit",
@@ -249,7 +251,7 @@ def fit(
     resid = (np.asarray(data.rate) - pred) / np.asarray(data.error)
     values = {n: math.exp(float(v)) for n, v in zip(names, z, strict=True)}
     values.update(fixed_full)
-    return _result(
+    res = _result(
         names,
         values,
         H,
@@ -269,6 +271,15 @@ def fit(
         fixed=fixed_full,
         conditions=tuple(data.condition),
     )
+    if route == "continuum" and calibration_applies(setup):
+        # The calibration's scatter is the model error of this route against the
+        # particle model; the Laplace interval alone covered 3 of 9 truths.
+        res = res._replace(
+            ci95_calibrated=calibrated_intervals(
+                res.values, res.stderr_log, CALIBRATION_SPREAD, CALIBRATION_POINTS
+            )
+        )
+    return res
 
 
 def identifiability(

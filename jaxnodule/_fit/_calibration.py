@@ -23,7 +23,7 @@ import numpy as np
 
 from .._errors import FitError
 
-__all__ = ["LeaveOneOutCalibration", "leave_one_out_calibration"]
+__all__ = ["LeaveOneOutCalibration", "calibrated_intervals", "leave_one_out_calibration"]
 
 
 class LeaveOneOutCalibration(NamedTuple):
@@ -114,3 +114,46 @@ def leave_one_out_calibration(truth, fitted, level: float = 0.95) -> LeaveOneOut
         offset_sd=r.std(axis=0, ddof=1),
         level=float(level),
     )
+
+
+def calibrated_intervals(values, stderr_log, spread, n_points: int, level: float = 0.95):
+    """Prediction intervals of a calibrated fit: its own error and the calibration's.
+
+    For a fit whose values already carry the calibration offset (a continuum fit with
+    ``CALIBRATED_BRIDGE``), the interval for the truth is the one above for a new point,
+    trained on all ``n_points``, with the fit's own variance added:
+
+        log θ̂ ± t(1 − (1 − level)/2, n − 1) ((1 + 1/n) s² + se²)^(1/2),
+
+    s the calibration's spread of log(true/fitted) and se the fit's standard error of
+    log θ̂. Adding se² is conservative: the spread already holds the training fits' own
+    noise, which on the cross-validation design (1–2 % rate errors) was a few per cent
+    in log θ against s = 0.16–0.34; on noisier data se dominates, and it must count.
+
+    Args:
+        values: dict name -> calibrated value.
+        stderr_log: dict name -> standard error of its log (may be inf).
+        spread: dict name -> s; names without a spread get no interval.
+        n_points: the calibration's number of points (≥ 3).
+        level: nominal level.
+
+    Returns:
+        dict name -> (low, high) for the names in both ``values`` and ``spread``.
+    """
+    from scipy.stats import t as student_t
+
+    if n_points < 3:
+        raise FitError(f"calibrated_intervals: n_points={n_points!r} must be >= 3.")
+    q = float(student_t.ppf(0.5 + 0.5 * float(level), n_points - 1))
+    out = {}
+    for name, s in spread.items():
+        if name not in values or name not in stderr_log:
+            continue
+        se = float(stderr_log[name])
+        if not np.isfinite(se):
+            out[name] = (0.0, float("inf"))
+            continue
+        half = q * np.sqrt((1.0 + 1.0 / n_points) * float(s) ** 2 + se**2)
+        v = float(values[name])
+        out[name] = (v * float(np.exp(-half)), v * float(np.exp(half)))
+    return out

@@ -7,11 +7,12 @@ self-tensioned Maxwell fluid of :mod:`continuum` through the bridge of
     Ẽ = k d0,      C̃ = C k d0 / F*,      α̃ = F0 ρ0 / (α d0),      σ*(ρ0) = F* ρ0.
 
 The forward model (:func:`continuum_rate`) starts from a defined aggregate -- a band of
-width ``width_um`` and density ρ0 = 1 cell/d0 with smooth (tanh) edges on an almost empty
-layer, tension-free (σ = 0, as the particle model's force-free initial state) -- solves
-the continuum model with diffrax and measures the contraction rate of the band (µm/h)
-with :func:`jaxnodule.soft_contraction_rate`: minus the least-squares slope of the
-soft-thresholded extent (threshold ρ0/2) over a time window [t0_h, t1_h]. Everything is
+width ``width_um`` and density ρ0 = 1 cell/d0 with tanh edges on an almost empty layer,
+tension-free (σ = 0, as the particle model's force-free initial state) -- solves the
+continuum model with diffrax and measures the contraction rate of the band (µm/h): minus
+the least-squares slope over a time window [t0_h, t1_h] of its width, by default the
+particle route's sqrt(12 Var x) (``ContinuumSetup.observable``; "threshold" takes
+:func:`jaxnodule.soft_contraction_rate`'s soft-thresholded extent). Everything is
 ``jax.numpy``, so rates are differentiable with ``jax.grad`` through diffrax
 (``RecursiveCheckpointAdjoint``).
 
@@ -29,9 +30,8 @@ recovery benchmark are in ``docs/fitting.md``.
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Mapping
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -40,216 +40,14 @@ import numpy as np
 from .._core import D0_UM, PER_HOUR, Params
 from .._errors import FitError
 from .._misc import is_concrete, renamed
-from ._data import _FACTOR, DEFAULT_AGGREGATE, MODEL_NAMES, SETUP_COLUMNS
+from ._data import _FACTOR, MODEL_NAMES, SETUP_COLUMNS
+from ._setup import _DEFAULT_SETUP, ContinuumSetup
 
 __all__ = [
-    "MEASURED_BRIDGE",
-    "MATCHED_SETUP",
-    "CALIBRATED_BRIDGE",
-    "ContinuumSetup",
     "continuum_rate",
     "continuum_rates",
     "simulate_condition",
 ]
-
-
-class ContinuumSetup(NamedTuple):
-    """Static configuration of the continuum forward model (hashable: one compile each).
-
-    Geometry and initial state: a band of width ``width_um`` (µm, default the shared
-    :data:`DEFAULT_AGGREGATE`'s 60 µm, as the particle route's patch; per-condition
-    override ``width_um``) with density ``rho_band`` cells/d0 and tanh edges of half-width
-    ``edge_um`` on a background ``rho_background`` × rho_band, centred in a no-flux domain
-    of length ``domain_um`` on ``n_cells`` cells (the same grid for every condition, so
-    conditions differ only physically; a band must leave ``min_margin_um`` free on each
-    side); stress σ = 0 (tension-free links, as in the particle model's initial state).
-
-    Model: bridge Ẽ = k d0, C̃ = C k d0/F*, α̃ = F0 ρ0/(α d0) with ρ0 = ``rho_band``
-    (F0 = 1, d0 = 1 in model units); stress law σ* = F*(1 + ρ0/ρ_sat) ρ/(1 + ρ/ρ_sat)
-    (``rho_sat`` in cells/d0; ``None``: the paper's σ* = F*ρ, which collapses bands
-    instead of shrinking them steadily).
-
-    Observable: :func:`jaxnodule.soft_contraction_rate` of the kymograph ρ(x, t) at
-    ``n_frames`` equispaced times in [``t0_h``, ``t1_h``] (hours, default the shared
-    0.5–2 h; overrides ``t0_h``, ``t1_h``), linearly interpolated ``upsample``-fold along
-    x, soft threshold ``threshold`` × rho_band with sharpness ``sharpness`` / rho_band.
-    ``observable="variance"`` measures the width as the particle route does instead,
-    sqrt(12 Var x) of the density above twice its background (:func:`variance_width`),
-    with the same least-squares slope: the two observables differ by up to 33 % on one
-    band (docs/fitting.md, "Cross-validation of the routes"), so routes are compared on
-    one.
-
-    Bridge: ``bridge`` = (c_E, c_C, c_α, c_σ) multiplies the single-chain estimates of
-    Ẽ, C̃, α̃ and σ*'ρ0 (default 1: the assumed bridge). :data:`MEASURED_BRIDGE` holds the
-    ratios measured on the remodelled particle layer (docs/bridge.md). Because the four
-    coefficients are a one-to-one function of (F*, α, C, k), factors on σ*, α̃ and C̃ at
-    fixed Ẽ are the same model as fitted values scaled by constants: a fit with factors
-    c returns F*/c_σ, α c_α and C c_E/(c_C c_σ) of the fit without them.
-
-    Substrate: ``k0`` (F0/d0 per cell, e.g. the particle model's ``Params.k0`` = 5) puts
-    the substrate spring in series with the drag (``continuum.MaxwellParams.k0``); ``None``
-    (default) is the paper's quasi-static drag. The spring screens the stress over
-    (Ẽ/(k0ρ0))^(1/2) = 1.4 d0 and relaxes at α k0 = 0.5 per unit at the defaults, scales a
-    60 µm aggregate over its first 2 h does not average out (docs/fitting.md,
-    "Cross-validation of the routes").
-
-    Coefficients: ``coefficients="density"`` scales Ẽ and α̃ with the local density
-    (``continuum.MaxwellParams.coefficients``; floor ``density_floor`` × rho_band, kept
-    apart from ``rho_background`` so that the resting background is not at the floor's
-    kink), so that the
-    band's empty surroundings carry neither stiffness nor drag, as the particle model's
-    cell-free substrate does. ``"uniform"`` (the paper's constants) gives the background
-    the band's modulus and drag, and the band then drags and stretches a phantom medium.
-    ``density_floor`` (× rho_band) bounds the coefficients from below: at 1e-3 the
-    background that a fast band sweeps empties to ~1e-7 and the explicit solve blows up
-    (5 of the 9 cross-validation truths); 1e-2 runs all of them and moves the default
-    band's rates by −0.8 % (0–0.5 h) and −0.4 % (0.5–2 h) against 1e-3.
-    Scaled coefficients raise the stiffest rate of a sharp edge by at most 2
-    (ρ_cell/ρ_face ≤ 2), inside tsit5's stability margin at ``cfl`` = 1.
-
-    Solver: ``solver`` "tsit5" (default) with ``dt="auto"``: constant steps at
-    ``cfl`` / λ_max, λ_max = 4Ẽ/(α̃ dx²) + C̃ the fastest (stress-diffusion) rate of the
-    grid (tsit5 is stable up to λ dt ≈ 3.4; at cfl = 1 the rate's step-count jitter is
-    ~3e-8 relative, the level of the minmod limiter's own non-smoothness),
-    capped at ``dt_max`` time units and rounded so that an integer number of steps ends
-    at t1. The step count is piecewise constant in the parameters: between its changes
-    (jumps of ~3e-8 relative in the rate) the rate is smooth and the adjoint gradient is
-    its exact derivative (with a fixed float ``dt`` central differences agree to ~1e-5).
-    ``dt=None``: adaptive PID steps with
-    ``rtol``/``atol`` (needed for "kvaerno5", whose chord iterations fail at constant
-    steps); then diffrax stops gradients through the step sizes, so gradients differ
-    from finite differences by ~0.2-1 % and the loss carries ~1e-5 step-selection noise,
-    which stalls line searches (measured in docs/fitting.md). A float ``dt``: that
-    constant step (time units).
-    """
-
-    n_cells: int = 128
-    width_um: float = DEFAULT_AGGREGATE.width_um
-    domain_um: float = 200.0
-    min_margin_um: float = 20.0
-    edge_um: float = 10.0
-    rho_band: float = 1.0
-    rho_background: float = 1e-3
-    rho_sat: float | None = 1.0
-    t0_h: float = DEFAULT_AGGREGATE.t0_h
-    t1_h: float = DEFAULT_AGGREGATE.t1_h
-    n_frames: int = 25
-    threshold: float = 0.5
-    sharpness: float = 8.0
-    upsample: int = 4
-    observable: str = "threshold"
-    solver: str = "tsit5"
-    dt: float | str | None = "auto"
-    cfl: float = 1.0
-    dt_max: float = 0.25
-    rtol: float = 1e-6
-    atol: float = 1e-9
-    max_steps: int = 200_000
-    bridge: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
-    k0: float | None = None
-    coefficients: str = "uniform"
-    density_floor: float = 1e-2
-
-    def validate(self) -> ContinuumSetup:
-        """Checks the values; returns self."""
-        checks = [
-            ("n_cells", self.n_cells >= 16, ">= 16"),
-            ("width_um", self.width_um > 0, "> 0"),
-            ("domain_um", self.domain_um > 0, "> 0"),
-            ("min_margin_um", self.min_margin_um >= 0, ">= 0"),
-            (
-                "width_um",
-                self.width_um <= self.domain_um - 2 * self.min_margin_um,
-                "<= domain_um - 2 min_margin_um",
-            ),
-            ("edge_um", self.edge_um > 0, "> 0"),
-            ("rho_band", self.rho_band > 0, "> 0"),
-            ("rho_background", 0 <= self.rho_background < 1, "in [0, 1)"),
-            ("rho_sat", self.rho_sat is None or self.rho_sat > 0, "None or > 0"),
-            ("t0_h", self.t0_h >= 0, ">= 0"),
-            ("t1_h", self.t1_h > self.t0_h, "> t0_h"),
-            ("n_frames", self.n_frames >= 3, ">= 3"),
-            ("threshold", 0 < self.threshold < 1, "in (0, 1)"),
-            ("sharpness", self.sharpness > 0, "> 0"),
-            ("upsample", self.upsample >= 1, ">= 1"),
-            (
-                "observable",
-                self.observable in ("threshold", "variance"),
-                "'threshold' (the kymograph's soft-threshold width, default) or 'variance' "
-                "(sqrt(12 Var x), the particle route's width)",
-            ),
-            ("solver", self.solver in ("tsit5", "kvaerno5"), "'tsit5' or 'kvaerno5'"),
-            (
-                "dt",
-                self.dt is None
-                or (self.dt == "auto" and self.solver == "tsit5")
-                or (not isinstance(self.dt, str) and self.dt > 0),
-                "'auto' (tsit5 only), None (adaptive) or a step > 0",
-            ),
-            ("cfl", 0 < self.cfl <= 3.0, "in (0, 3] (tsit5 is unstable above ~3.4)"),
-            ("dt_max", self.dt_max > 0, "> 0"),
-            ("k0", self.k0 is None or (math.isfinite(self.k0) and self.k0 > 0), "None or > 0"),
-            (
-                "coefficients",
-                self.coefficients in _coefficient_choices(),
-                "'uniform' (Ẽ, α̃ constant, also in the empty background) or 'density' "
-                "(Ẽ, α̃ ∝ ρ: each cell brings its links and its anchor)",
-            ),
-            ("density_floor", 0 < self.density_floor < 1, "in (0, 1) (× rho_band)"),
-            (
-                "bridge",
-                len(self.bridge) == 4 and all(math.isfinite(b) and b > 0 for b in self.bridge),
-                "4 finite factors > 0 on (Ẽ, C̃, α̃, σ*), e.g. MEASURED_BRIDGE",
-            ),
-        ]
-        for name, ok, want in checks:
-            if not ok:
-                raise FitError(f"ContinuumSetup: {name}={getattr(self, name)!r} must be {want}.")
-        return self
-
-
-def _coefficient_choices():
-    import continuum
-
-    return continuum.COEFFICIENTS
-
-
-_DEFAULT_SETUP = ContinuumSetup()
-
-#: Measured/assumed ratios of (Ẽ, C̃, α̃, σ*'ρ0) on the remodelled particle layer at the
-#: defaults (docs/bridge.md, "The bridge in one call": N = 144, 4 seeds, 8 h):
-#: 9.88/10, 0.726/0.833, 9.77/10 and 2.09/2. Their seed errors are 7 %, 3 %, 4 % and 10 %.
-MEASURED_BRIDGE = (0.988, 0.871, 0.977, 1.045)
-
-#: The continuum aggregate that contracts like the particle route's patch (issue 15;
-#: docs/fitting.md, "Cross-validation of the routes"): the particle model's substrate
-#: spring k0 in series, a sharp 2 µm edge on 256 cells, Ẽ and α̃ scaled with the local
-#: density (no phantom medium in the empty background), the particle route's width
-#: sqrt(12 Var x), and constant steps of 0.01 units (with the spring the stiffest rate is
-#: the anchors', so "auto" steps are 60 times smaller than needed; 0.01 reproduces them
-#: to 1e-6 at the 9 cross-validation truths, 0.02 blows up at one of them). At the
-#: defaults it gives 16.7 and 13.1 µm/h over 0–0.5 h and 0.5–2 h with
-#: :data:`MEASURED_BRIDGE` and 20.5 and 15.1 with :data:`CALIBRATED_BRIDGE`, against the
-#: particle patch's 20.55 ± 0.23 and 15.45 ± 0.23 (16 seeds that the calibration did not
-#: use, at a θ that is not one of its points); with constant coefficients, 8.7 and 9.3.
-MATCHED_SETUP = ContinuumSetup(
-    k0=float(Params().k0),
-    edge_um=2.0,
-    n_cells=256,
-    coefficients="density",
-    observable="variance",
-    dt=0.01,
-    bridge=MEASURED_BRIDGE,
-)
-
-#: :data:`MEASURED_BRIDGE` times the leave-one-point-out calibration of the 9-point
-#: cross-validation with :data:`MATCHED_SETUP` (σ* × 1.534, α̃ × 1.244, C̃ × 0.788;
-#: ``benchmarks/fit_route_crossval.py --phase fit``): a continuum fit with these factors
-#: returns the calibrated values directly. Its own 95 % intervals are far too narrow
-#: (the fits' χ² is 28–1,715 on 5 degrees of freedom); the honest ones are the
-#: calibration's prediction intervals, about ×/÷ 2.5 on F* and α and ×/÷ 1.5 on C, which
-#: covered 24 of the 27 held-out truths.
-CALIBRATED_BRIDGE = (0.988, 0.871 * 0.788, 0.977 * 1.244, 1.045 * 1.534)
 
 
 def _defaults() -> dict[str, float]:
@@ -349,13 +147,34 @@ def _solve_one(values, width_um, t1_h, ts_units, setup: ContinuumSetup, adjoint)
     params = _maxwell(values, setup)
     t_end = t1_h * PER_HOUR
     kw = {}
-    if setup.dt == "auto":
+    if setup.dt == "auto" and _courant_steps(setup):
+        kw = {
+            "stepsize_controller": continuum.NonNegative(
+                continuum.CourantController(
+                    courant=setup.courant, cfl=setup.cfl, dt_max=setup.courant_dt_max
+                )
+            ),
+            "reject_negative": False,  # NonNegative rejects negative densities without NaNs
+        }
+    elif setup.dt == "auto":
         dx = L / n
         lam = jax.lax.stop_gradient(4.0 * params.E / (params.alpha * dx**2) + params.C)
         n_steps = jnp.ceil(t_end / jnp.minimum(setup.cfl / lam, setup.dt_max))
         kw = {"stepsize_controller": diffrax.ConstantStepSize(), "dt0": t_end / n_steps}
     elif setup.dt is not None:
         kw = {"stepsize_controller": diffrax.ConstantStepSize(), "dt0": float(setup.dt)}
+    else:
+        # continuum.solve's own PID controller, but rejecting negative densities without
+        # NaNs, which would make the gradient NaN at every rejection.
+        pid = diffrax.PIDController(
+            rtol=setup.rtol, atol=setup.atol, dtmin=1e-10 * t_end, force_dtmin=False
+        )
+        kw = {
+            "stepsize_controller": continuum.NonNegative(
+                diffrax.ClipStepSizeController(pid, step_ts=ts_units)
+            ),
+            "reject_negative": False,
+        }
     sol = continuum.solve(
         params,
         rho_init,
@@ -373,6 +192,16 @@ def _solve_one(values, width_um, t1_h, ts_units, setup: ContinuumSetup, adjoint)
         **kw,
     )
     return sol, x, L
+
+
+def _courant_steps(setup: ContinuumSetup) -> bool:
+    """Whether ``dt="auto"`` steps with :class:`continuum.CourantController`.
+
+    With the substrate spring or density-scaled coefficients the stress-diffusion bound
+    of the constant "auto" step is far too strict (the spring screens it), and the limit
+    that matters is the Courant number of the near-empty background, which grows as the
+    band contracts (docs/fitting.md, "Solver")."""
+    return setup.k0 is not None or setup.coefficients == "density"
 
 
 def _frame_times_units(t0_h, t1_h, setup):
@@ -525,7 +354,7 @@ def continuum_rate(theta=None, condition_overrides=None, setup: ContinuumSetup |
 
     ``theta`` maps (F*, α, C) (+ optionally k) to :class:`continuum.MaxwellParams` through
     the bridge (see :class:`ContinuumSetup` and the module docstring); the band is solved
-    with diffrax and its soft-threshold extent fitted by least squares over the window.
+    with diffrax and its width (``setup.observable``) fitted by least squares over the window.
     Differentiable: ``jax.grad(lambda th: continuum_rate(th))`` goes through diffrax
     (``RecursiveCheckpointAdjoint``).
 

@@ -102,6 +102,13 @@ class FitResult(NamedTuple):
         route, optimizer: as requested.
         fixed: dict of fixed parameters.
         conditions: condition names.
+        ci95_calibrated: dict name -> (low, high) or None: for a continuum fit with
+            ``CALIBRATED_BRIDGE`` on the default aggregate (``calibration_applies``), the
+            95 % prediction interval that adds the
+            cross-validation's scatter of the route against the particle model
+            (``CALIBRATION_SPREAD``; :func:`calibrated_intervals`) to the fit's own
+            error. ``ci95`` alone is the continuum model's own interval, which the
+            cross-validation found far too narrow (it covered 3 of 9 truths).
     """
 
     names: tuple
@@ -128,6 +135,7 @@ class FitResult(NamedTuple):
     optimizer: str
     fixed: dict
     conditions: tuple
+    ci95_calibrated: dict | None = None
 
     def summary(self) -> str:
         """Human-readable table of values, uncertainties, correlations and combinations."""
@@ -146,6 +154,13 @@ class FitResult(NamedTuple):
             lines.append(f"{n:>10s} {v:12.5g} {s:12.3g} {rel:>8s}   [{lo:.4g}, {hi:.4g}]")
         for n, v in self.fixed.items():
             lines.append(f"{n:>10s} {v:12.5g} {'(fixed)':>12s}")
+        if self.ci95_calibrated:
+            lines.append(
+                "95% intervals with the route's calibrated model error (use these; "
+                "docs/fitting.md, cross-validation):"
+            )
+            for n, (lo, hi) in self.ci95_calibrated.items():
+                lines.append(f"{n:>10s} [{lo:.4g}, {hi:.4g}]")
         if len(self.names) > 1:
             lines.append("correlations (log-parameters):")
             head = " " * 10 + "".join(f"{n:>9s}" for n in self.names)
@@ -177,6 +192,11 @@ class FitResult(NamedTuple):
             "stderr": {k: num(v) for k, v in self.stderr.items()},
             "stderr_log": {k: num(v) for k, v in self.stderr_log.items()},
             "ci95": {k: [num(a), num(b)] for k, (a, b) in self.ci95.items()},
+            "ci95_calibrated": (
+                {k: [num(a), num(b)] for k, (a, b) in self.ci95_calibrated.items()}
+                if self.ci95_calibrated
+                else None
+            ),
             "fixed": {k: num(v) for k, v in self.fixed.items()},
             "correlation": mat(self.corr),
             "cov_log": mat(self.cov_log),

@@ -95,7 +95,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="rate window, hours after formation (0.5 2)",
     )
     mod = ap.add_argument_group("continuum model (ContinuumSetup)")
-    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 128)")
+    mod.add_argument(
+        "--aggregate",
+        choices=("matched", "paper-band"),
+        default=None,
+        help="'matched' (default: ContinuumSetup(), the aggregate that contracts like the "
+        "particle patch) or 'paper-band' (PAPER_BAND_SETUP, the earlier default: no "
+        "substrate spring, constant coefficients, soft 10 µm edges, threshold width)",
+    )
+    mod.add_argument("--n-cells", type=int, default=None, help="grid cells (default 256)")
     mod.add_argument("--n-frames", type=int, default=None, help="frames per rate window (25)")
     mod.add_argument("--domain-um", type=float, default=None, help="domain length, µm (200)")
     mod.add_argument(
@@ -173,8 +181,9 @@ def load_inputs(paths, *, pixel_size_um=None, frame_interval_min=None, dark=None
 
 
 def _setup(args):
-    from .._fit import ContinuumSetup
+    from .._fit import PAPER_BAND_SETUP, ContinuumSetup
 
+    base = PAPER_BAND_SETUP if args.aggregate == "paper-band" else ContinuumSetup()
     kw = {}
     if args.n_cells is not None:
         kw["n_cells"] = args.n_cells
@@ -190,11 +199,11 @@ def _setup(args):
         kw["cfl"] = args.cfl
     if args.linear_stress:
         kw["rho_sat"] = None
-    return ContinuumSetup(**kw).validate()
+    return base._replace(**kw).validate()
 
 
 # options that only one route reads: given with the other route they would be ignored
-_CONTINUUM_ONLY = ("n_cells", "n_frames", "domain_um", "cfl")
+_CONTINUUM_ONLY = ("aggregate", "n_cells", "n_frames", "domain_um", "cfl")
 _PARTICLE_ONLY = ("hours", "leap_tau", "dt_cap", "patch_cells", "patch_size")
 
 
