@@ -96,6 +96,7 @@ from ._core import hooke_local as hooke_local
 from ._core import initial_carry as initial_carry
 from ._core import leap_events as leap_events
 from ._core import link_energy as link_energy
+from ._core import link_gradient as link_gradient
 from ._core import link_tension as link_tension
 from ._core import link_trig as link_trig
 from ._core import log_insertion_rates as log_insertion_rates
@@ -107,6 +108,9 @@ from ._core import morton_order as morton_order
 from ._core import n_frames_for as n_frames_for
 from ._core import new_link as new_link
 from ._core import pack as pack
+from ._core import pair_ends as pair_ends
+from ._core import pair_gradient as pair_gradient
+from ._core import plain_autodiff as plain_autodiff
 from ._core import random_packing as random_packing
 from ._core import rebuild_on_host as rebuild_on_host
 from ._core import repulsion_pairs as repulsion_pairs

@@ -36,6 +36,7 @@ from ._energy import link_energy as link_energy
 from ._energy import link_tension as link_tension
 from ._energy import link_trig as link_trig
 from ._energy import pack as pack
+from ._energy import pair_ends as pair_ends
 from ._energy import repulsion_energy as repulsion_energy
 from ._energy import substrate_energy as substrate_energy
 from ._energy import unpack as unpack
@@ -49,6 +50,9 @@ from ._factor import ensure_factor as ensure_factor
 from ._factor import factor_misses as factor_misses
 from ._factor import factorise as factorise
 from ._factor import restricted_coo as restricted_coo
+from ._gradients import link_gradient as link_gradient
+from ._gradients import pair_gradient as pair_gradient
+from ._gradients import plain_autodiff as plain_autodiff
 from ._hessian import HessianBlocks as HessianBlocks
 from ._hessian import assembled_hessian as assembled_hessian
 from ._hessian import hessian_blocks as hessian_blocks

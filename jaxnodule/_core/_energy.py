@@ -7,6 +7,9 @@ absent from the jaxpr, not multiplied by zero).
 Degrees of freedom are packed as ``x`` of shape (N, 3): columns 0–1 are the position r_i
 (d0), column 2 the angle φ_i (rad). The force on particle i is −∂E/∂r_i and the torque
 −∂E/∂φ_i (units F0 and F0·d0).
+
+``jax.grad`` differentiates the link and soft-core sums through closed-form rules
+(:mod:`._gradients`): the same derivatives, compiled to far fewer and cheaper kernels.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._gradients import closed_form_enabled, link_gradient, pair_gradient, with_gradient
 from ._params import Params
 from ._state import Links, Particles
 
@@ -100,10 +104,10 @@ def link_energy(
 
     The same sums as :func:`hooke_local` and :func:`bending_local`, arranged for speed:
     the particles' rows (x, y, φ, and cos φ, sin φ for bending) are gathered by *one*
-    index array, both ends at once, so that the gradient scatters them back in one
-    scatter-add (XLA:CPU scatters element by element; with separate gathers per term and
-    end the gradient's scatters cost more than its arithmetic). The slots' directions
-    ``trig`` (:func:`link_trig`) are computed by the caller once per solve.
+    index array, both ends at once. The slots' directions ``trig`` (:func:`link_trig`)
+    are computed by the caller once per solve. Inside :func:`energy_fn` its gradient is
+    the closed form of :func:`jaxnodule.internal.link_gradient` (:mod:`._gradients` says
+    why); differentiated on its own, it is plain autodiff.
     """
     m = links.i.shape[0]
     cols = [x]
@@ -243,10 +247,11 @@ def energy_fn(mechanisms: Mechanisms = Mechanisms()):
         neighbors: jax.Array | None = None,
         trig=None,
     ) -> jax.Array:
+        closed = closed_form_enabled()  # read at trace time (:mod:`._gradients`)
         if mechanisms.bending:
-            e = link_energy(x, links, params.k, params.g, trig)
+            e = (_LINKS if closed else _links)(x, links, params.k, params.g, trig)
         else:
-            e = link_energy(x, links, params.k, None, bending=False)
+            e = (_HOOKE if closed else _hooke)(x, links, params.k)
         if mechanisms.substrate:
             e = e + substrate_energy(x, particles, params.k0, params.g0)
         if mechanisms.repulsion:
@@ -255,10 +260,36 @@ def energy_fn(mechanisms: Mechanisms = Mechanisms()):
                     "mechanisms.repulsion is on but no neighbour list was given; pass "
                     "neighbors=... or switch repulsion off"
                 )
-            e = e + repulsion_energy(x, neighbors, params.k_rep, params.d_core)
+            if closed and isinstance(neighbors, Pairs):
+                e = e + _PAIRS(x, neighbors, params.k_rep, params.d_core)
+            else:
+                e = e + repulsion_energy(x, neighbors, params.k_rep, params.d_core)
         return e
 
     return energy
+
+
+def _links(x, links, k, g, trig):
+    return link_energy(x, links, k, g, trig)
+
+
+def _hooke(x, links, k):
+    return link_energy(x, links, k, None, bending=False)
+
+
+def _pair_grad(x, pairs, k_rep, d_core):
+    i, j, valid = pair_ends(pairs, x.shape[0])
+    return pair_gradient(x, i, j, valid, k_rep, d_core)
+
+
+# The same energies with their closed-form gradients (:mod:`._gradients`, which says why)
+_LINKS = with_gradient(_links, link_gradient)
+_HOOKE = with_gradient(
+    _hooke, lambda x, links, k: link_gradient(x, links, k, None, None, bending=False)
+)
+_PAIRS = with_gradient(
+    lambda x, pairs, k_rep, d_core: repulsion_energy(x, pairs, k_rep, d_core), _pair_grad
+)
 
 
 def link_tension(x: jax.Array, links: Links, k) -> jax.Array:

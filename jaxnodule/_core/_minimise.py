@@ -179,7 +179,7 @@ class NewtonCG(NamedTuple):
         f, g = jax.value_and_grad(fun)(x0)
         return _NewtonState(x0, f, g, jnp.array(0), jnp.array(1))
 
-    def step(self, fun, s: _NewtonState, diag=None, hess=None, lu=None) -> _NewtonState:
+    def _check(self):
         if self.hessian not in ("assembled", "autodiff"):
             raise ValueError(
                 f"NewtonCG(hessian={self.hessian!r}) is not known: use 'autodiff' "
@@ -190,15 +190,25 @@ class NewtonCG(NamedTuple):
                 f"NewtonCG(preconditioner={self.preconditioner!r}) is not known: use "
                 "'jacobi' (default), 'lu' or 'blocks'"
             )
+
+    def _linearise(self, fun, x, hess=None):
+        """(∇E(x), v -> H v): one pass gives both, since the gradient is the primal."""
         if self.hessian == "assembled" and hess is not None:
-            hvp = hess(s.x)
-        else:
-            _, hvp = jax.linearize(jax.grad(fun), s.x)
-        gnorm = jnp.sqrt(_dot(s.g, s.g))
+            return jax.grad(fun)(x), hess(x)
+        return jax.linearize(jax.grad(fun), x)
+
+    def _move(self, fun, x, f, g, hvp, diag=None, lu=None):
+        """The Newton step from x: CG direction, Armijo backtracking.
+
+        Returns:
+            (x_new, f_new, evaluations): ``f_new`` is E(x_new), the line search's last
+            trial; the evaluations count the CG products and the line-search energies.
+        """
+        gnorm = jnp.sqrt(_dot(g, g))
         eta = jnp.minimum(self.forcing, jnp.sqrt(gnorm))
         psolve = None
         if self.precondition and diag is not None:
-            inv = 1.0 / diag(s.x)
+            inv = 1.0 / diag(x)
 
             def psolve(v):
                 return inv * v
@@ -213,32 +223,86 @@ class NewtonCG(NamedTuple):
                 def psolve(v):
                     return apply_blocks(lu, v, inv)
 
-        p, ncg = _steihaug_cg(hvp, s.g, eta, self.cg_max_iter, psolve)
-        slope = _dot(s.g, p)
+        p, ncg = _steihaug_cg(hvp, g, eta, self.cg_max_iter, psolve)
+        slope = _dot(g, p)
         # The energy is O(N) while the decrease near convergence is O(|g|^2): allow
         # rounding-level slack so that the full Newton step is still accepted there.
-        slack = 64 * jnp.finfo(s.x.dtype).eps * (jnp.abs(s.f) + 1.0)
+        slack = 64 * jnp.finfo(x.dtype).eps * (jnp.abs(f) + 1.0)
 
         def ls_cond(c):
             a, fa, k = c
-            return (fa > s.f + 1e-4 * a * slope + slack) & (k < self.max_backtracks)
+            return (fa > f + 1e-4 * a * slope + slack) & (k < self.max_backtracks)
 
         def ls_body(c):
             a, _, k = c
             a = 0.5 * a
-            return a, fun(s.x + a * p), k + 1
+            return a, fun(x + a * p), k + 1
 
-        f1 = fun(s.x + p)
-        a, fa, nls = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), s.x.dtype), f1, 0))
-        x_new = s.x + a * p
+        f1 = fun(x + p)
+        a, fa, nls = jax.lax.while_loop(ls_cond, ls_body, (jnp.ones((), x.dtype), f1, 0))
+        return x + a * p, fa, ncg + nls + 1
+
+    def step(self, fun, s: _NewtonState, diag=None, hess=None, lu=None) -> _NewtonState:
+        """One Newton iteration as a stand-alone step (for inspection and notebooks).
+
+        :meth:`minimise` does not call it: it linearises once per iteration, where this
+        step recomputes the gradient that ``s.g`` already holds.
+        """
+        self._check()
+        _, hvp = self._linearise(fun, s.x, hess)
+        x_new, _, nev = self._move(fun, s.x, s.f, s.g, hvp, diag, lu)
         f_new, g_new = jax.value_and_grad(fun)(x_new)
-        return _NewtonState(x_new, f_new, g_new, s.it + 1, s.nev + ncg + nls + 2)
+        return _NewtonState(x_new, f_new, g_new, s.it + 1, s.nev + nev + 1)
 
     def residual(self, s: _NewtonState) -> jax.Array:
         return _max_abs(s.g)
 
     def minimise(self, fun, x0, diag=None, hess=None, lu=None):
-        return _run(self, fun, x0, diag, hess, lu)
+        """Newton iterations until max |∇E| ≤ tol, one linearisation each.
+
+        Each iteration linearises at its point (the gradient is the linearisation's primal
+        output), tests convergence there and, if not converged, takes the step. So the
+        gradient at a new point is computed once, not once for the test and again for
+        the next linearisation (measured on the default scene: ``benchmarks/
+        solve_kernels.py``). The iterates are those of :meth:`step`.
+        """
+        self._check()
+        f0 = fun(x0)
+
+        def cond(c):
+            _, _, _, it, _, done = c
+            return (~done) & (it < self.max_iter)
+
+        def body(c):
+            x, f, _, it, nev, _ = c
+            g, hvp = self._linearise(fun, x, hess)
+            res = _max_abs(g)
+            # a non-finite residual stops too (as in _run): the caller reports it
+            done = (res <= self.tol) | ~jnp.isfinite(res)
+
+            def advance(_):
+                x_new, f_new, k = self._move(fun, x, f, g, hvp, diag, lu)
+                return x_new, f_new, it + 1, nev + 1 + k
+
+            def stay(_):
+                return x, f, it, nev + 1
+
+            x, f, it, nev = jax.lax.cond(done, stay, advance, None)
+            return x, f, g, it, nev, done
+
+        z = jnp.zeros_like(x0)
+        init = (x0, f0, z, jnp.array(0), jnp.array(1), jnp.array(False))
+        x, _, g, it, nev, done = jax.lax.while_loop(cond, body, init)
+        # stopped by max_iter: g is the previous point's; take the final point's
+        g = jax.lax.cond(done, lambda: g, lambda: jax.grad(fun)(x))
+        res = _max_abs(g)
+        info = SolverInfo(
+            iterations=jnp.asarray(it),
+            evaluations=jnp.asarray(nev),
+            residual=res,
+            converged=res <= self.tol,
+        )
+        return x, info
 
 
 class _FireState(NamedTuple):
