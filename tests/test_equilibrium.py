@@ -110,9 +110,32 @@ def test_warm_start_after_single_link_change_is_cheaper(layer):
 def test_non_convergence_is_reported(layer):
     particles, links = layer
     links = links._replace(ell=links.ell * 0.8)
-    _, info = equilibrate(particles, links, Params(), MECH, solver=NewtonCG(max_iter=1))
+    out, info = equilibrate(particles, links, Params(), MECH, solver=NewtonCG(max_iter=1))
     assert not bool(info.converged)
     assert float(info.residual) > 1e-8
+    # NewtonCG.minimise tests convergence at the start of an iteration, so a max_iter
+    # exit must recompute the residual at the point it returns (a stale residual, the
+    # previous point's, is several times larger here)
+    assert abs(float(info.residual) - _residual(out, particles, links)) <= 1e-12
+
+
+def _residual(out, particles, links):
+    e = energy_fn(MECH)
+    x = pack(out.r, out.phi)
+    g = jax.grad(e)(x, particles, links, Params())
+    return float(jnp.max(jnp.abs(jnp.where(particles.fixed[:, None], 0.0, g))))
+
+
+def test_newton_counts_its_work_and_stops_at_once_at_equilibrium(layer):
+    particles, links = layer
+    links = links._replace(ell=links.ell * 0.9)
+    out, info = equilibrate(particles, links, Params(), MECH)
+    assert bool(info.converged) and int(info.iterations) >= 2
+    assert abs(float(info.residual) - _residual(out, particles, links)) <= 1e-12
+    # warm-started at its own equilibrium: E(x0) and one linearisation, no step
+    again, info2 = equilibrate(out, links, Params(), MECH)
+    assert int(info2.iterations) == 0 and int(info2.evaluations) == 2, info2
+    np.testing.assert_array_equal(np.asarray(again.r), np.asarray(out.r))
 
 
 def _objective(particles, links, p, w):

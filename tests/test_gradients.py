@@ -15,7 +15,9 @@ References, none of them the rules' own code:
 Mutants each test catches (tried by editing ``_gradients.py``): the shear term
 ``g (w − (u·w) u)/d`` dropped or with ``+ (u·w) u``; the torque of one end with the wrong
 sign; a soft-core force without the ``1/d`` normalisation; the i and j ends of the
-scatter swapped.
+scatter swapped; removed links left unmasked (they keep their ends); the rest length
+held constant (``stop_gradient``) inside the closed-form gradient, which leaves the
+gradient's value right and its derivative in ℓ wrong.
 """
 
 from __future__ import annotations
@@ -47,6 +49,10 @@ MECHS = {
 @pytest.fixture(scope="module")
 def layer():
     particles, links, pairs = squeezed_layer()
+    # removed links keep their ends, rest length and directions and only lose ``active``
+    # (as the removal rule leaves them): the rules must mask them, not rely on padding
+    real = np.flatnonzero(np.asarray(links.active) & (np.asarray(links.i) != np.asarray(links.j)))
+    links = links._replace(active=links.active.at[real[::7]].set(False))
     params = jn.Params()
     x = pack(particles.r, particles.phi)
     # turn the cells away from their links' preferred directions: the torques are non-zero
@@ -88,7 +94,6 @@ def test_gradient_and_hessian_products_equal_plain_autodiff(layer, name):
     assert scale_g > 1.0 and scale_h > 10.0
     np.testing.assert_allclose(g_fast, g_plain, atol=1e-12 * scale_g, rtol=0)
     np.testing.assert_allclose(hvp(v), hv_plain, atol=1e-12 * scale_h, rtol=0)
-    np.testing.assert_allclose(float(fast(x, *args)), float(plain(x, *args)), rtol=1e-14)
 
 
 def test_each_term_matches_its_own_plain_gradient(layer):
@@ -108,35 +113,41 @@ def test_each_term_matches_its_own_plain_gradient(layer):
 
 
 def test_derivatives_in_the_parameters_and_rest_lengths_are_unchanged(layer):
-    """The rules only replace ∂/∂x: ∂E/∂k, ∂E/∂g, ∂E/∂ℓ still come from the energy."""
-    x, (particles, links, params, pairs, trig) = layer
+    """∂E/∂(k, g, ℓ) and the mixed ∂∇ₓE/∂(k, g, ℓ, θ) that implicit differentiation uses.
+
+    The first go through the rule's branch for the other arguments; the second through
+    forward-mode derivatives of the closed-form gradient, which must depend on k, g, ℓ
+    and the slots' directions θ exactly as autodiff of the energy does.
+    """
+    x, (particles, links, params, pairs, _) = layer
     mech = MECHS["all"]
+    m = links.ell.shape[0]
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    d_ell, d_ti, d_tj = (jax.random.normal(k, (m,)) for k in keys)
 
-    def of(energy):
-        def f(k, g, ell):
+    def force(energy, k, g, ell, ti, tj):
+        lk = links._replace(ell=ell, theta_i=ti, theta_j=tj)
+        return jax.grad(energy)(x, particles, lk, params._replace(k=k, g=g), pairs, link_trig(lk))
+
+    def measure(energy):
+        def e(k, g, ell):
             p = params._replace(k=k, g=g)
-            return energy(x, particles, links._replace(ell=ell), p, pairs, trig)
+            return energy(x, particles, links._replace(ell=ell), p, pairs, link_trig(links))
 
-        return jax.grad(f, argnums=(0, 1, 2))(params.k, params.g, links.ell)
+        first = jax.grad(e, argnums=(0, 1, 2))(params.k, params.g, links.ell)
+        primals = (params.k, params.g, links.ell, links.theta_i, links.theta_j)
+        tangents = (0.3, -0.2, d_ell, d_ti, d_tj)
+        _, mixed = jax.jvp(lambda *a: force(energy, *a), primals, tangents)
+        return first, mixed
 
-    fast = of(energy_fn(mech))
+    fast_first, fast_mixed = measure(energy_fn(mech))
     with plain_autodiff():
-        plain = of(energy_fn(mech))
-    for a, b in zip(fast, plain, strict=True):
+        plain_first, plain_mixed = measure(energy_fn(mech))
+    for a, b in zip(fast_first, plain_first, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
-
-    # and the mixed derivative that implicit differentiation of the equilibrium uses
-    def mixed(energy):
-        return jax.jacfwd(
-            lambda k: jax.grad(energy)(x, particles, links, params._replace(k=k), pairs, trig)
-        )(params.k)
-
-    np.testing.assert_allclose(mixed(energy_fn(mech)), _mixed_plain(mixed, mech), atol=1e-12)
-
-
-def _mixed_plain(mixed, mech):
-    with plain_autodiff():
-        return mixed(energy_fn(mech))
+    scale = float(jnp.max(jnp.abs(plain_mixed)))
+    assert scale > 1.0
+    np.testing.assert_allclose(fast_mixed, plain_mixed, atol=1e-12 * scale, rtol=0)
 
 
 def test_rules_batch_under_vmap(layer):

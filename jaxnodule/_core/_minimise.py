@@ -10,9 +10,12 @@ assumed (``benchmarks/bench_equilibrium.py``):
 * :class:`LBFGS` — ``optax.lbfgs`` with its zoom line search.
 
 Each has ``init(fun, x0) -> state`` and ``step(fun, state, diag=None, hess=None) -> state``
-plus ``minimise(fun, x0, diag=None, hess=None) -> (x, SolverInfo)`` that runs the steps
-in a ``lax.while_loop`` until the largest gradient component (force or torque) is at
-most ``tol``. ``diag(x) -> (N, 3)``, a positive estimate of the Hessian diagonal, is used
+plus ``minimise(fun, x0, diag=None, hess=None) -> (x, SolverInfo)`` that iterates in a
+``lax.while_loop`` until the largest gradient component (force or torque) is at most
+``tol``: by driving ``step`` (FIRE, L-BFGS), or, for :class:`NewtonCG`, by a loop that
+linearises once per iteration (:meth:`NewtonCG.minimise` says why).
+
+``diag(x) -> (N, 3)``, a positive estimate of the Hessian diagonal, is used
 by :class:`NewtonCG` with ``precondition=True`` (Jacobi-preconditioned CG);
 ``hess(x) -> (v -> H v)``, the assembled Hessian (:mod:`._hessian`), by :class:`NewtonCG`
 with ``hessian="assembled"``. Both are ignored otherwise.
@@ -264,10 +267,12 @@ class NewtonCG(NamedTuple):
         output), tests convergence there and, if not converged, takes the step. So the
         gradient at a new point is computed once, not once for the test and again for
         the next linearisation (measured on the default scene: ``benchmarks/
-        solve_kernels.py``). The iterates are those of :meth:`step`.
+        solve_kernels.py``). The iterates are those of :meth:`step` up to rounding
+        (``f`` is the line search's last trial, not a fresh evaluation).
         """
         self._check()
         f0 = fun(x0)
+        assembled = self.hessian == "assembled" and hess is not None
 
         def cond(c):
             _, _, _, it, _, done = c
@@ -275,13 +280,19 @@ class NewtonCG(NamedTuple):
 
         def body(c):
             x, f, _, it, nev, _ = c
-            g, hvp = self._linearise(fun, x, hess)
+            if assembled:
+                # the blocks are assembled only if a step is taken (an assembly costs
+                # ~0.7 ms, more than the gradient that tests convergence)
+                g, hvp = jax.grad(fun)(x), None
+            else:
+                g, hvp = jax.linearize(jax.grad(fun), x)
             res = _max_abs(g)
             # a non-finite residual stops too (as in _run): the caller reports it
             done = (res <= self.tol) | ~jnp.isfinite(res)
 
             def advance(_):
-                x_new, f_new, k = self._move(fun, x, f, g, hvp, diag, lu)
+                h = hess(x) if assembled else hvp
+                x_new, f_new, k = self._move(fun, x, f, g, h, diag, lu)
                 return x_new, f_new, it + 1, nev + 1 + k
 
             def stay(_):
@@ -291,10 +302,13 @@ class NewtonCG(NamedTuple):
             return x, f, g, it, nev, done
 
         z = jnp.zeros_like(x0)
+        # evaluations: E(x0), then per iteration its linearisation (a gradient), the CG
+        # products and the line search's energies; the old loop did not count the
+        # linearisation, so a converged solve reads one more than it did
         init = (x0, f0, z, jnp.array(0), jnp.array(1), jnp.array(False))
         x, _, g, it, nev, done = jax.lax.while_loop(cond, body, init)
         # stopped by max_iter: g is the previous point's; take the final point's
-        g = jax.lax.cond(done, lambda: g, lambda: jax.grad(fun)(x))
+        g, nev = jax.lax.cond(done, lambda: (g, nev), lambda: (jax.grad(fun)(x), nev + 1))
         res = _max_abs(g)
         info = SolverInfo(
             iterations=jnp.asarray(it),
