@@ -132,9 +132,10 @@ def test_newton_counts_its_work_and_stops_at_once_at_equilibrium(layer):
     out, info = equilibrate(particles, links, Params(), MECH)
     assert bool(info.converged) and int(info.iterations) >= 2
     assert abs(float(info.residual) - _residual(out, particles, links)) <= 1e-12
-    # warm-started at its own equilibrium: E(x0) and one linearisation, no step
+    # warm-started at its own equilibrium: E(x0), one linearisation and the zero step's
+    # energy; no step
     again, info2 = equilibrate(out, links, Params(), MECH)
-    assert int(info2.iterations) == 0 and int(info2.evaluations) == 2, info2
+    assert int(info2.iterations) == 0 and int(info2.evaluations) == 3, info2
     np.testing.assert_array_equal(np.asarray(again.r), np.asarray(out.r))
 
 

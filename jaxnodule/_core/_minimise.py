@@ -57,6 +57,12 @@ def _dot(a: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.sum(a * b)
 
 
+def _dots(a: jax.Array, b: jax.Array, c: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(a·b, a·c) in one reduction."""
+    s = jnp.sum(a[None] * jnp.stack([b, c]), axis=tuple(range(1, a.ndim + 1)))
+    return s[0], s[1]
+
+
 class _NewtonState(NamedTuple):
     x: jax.Array
     f: jax.Array
@@ -86,23 +92,20 @@ def _steihaug_cg(hvp, g, rtol, max_iter, psolve=None):
     def body(c):
         p, r, d, rr, rz, k, stop = c
         hd = hvp(d)
-        dhd = _dot(d, hd)
-        neg = dhd <= 1e-14 * _dot(d, d)
+        # Written for few XLA kernels per iteration (each costs ~1 µs on CPU, more than
+        # its arithmetic at N = 400): paired dot products share one reduction, and the
+        # negative-curvature exit selects scalars, not vectors. After that exit the loop
+        # stops and only p is read, so r, d, rr and rz need no guarding; p is exactly the
+        # old p (neg at k > 0), d (neg at k == 0, where p = 0) or p + a d.
+        dhd, dd = _dots(d, hd, d)
+        neg = dhd <= 1e-14 * dd
         a = rz / jnp.where(neg, 1.0, dhd)
-        p_new = jnp.where(neg, jnp.where(k == 0, d, p), p + a * d)
-        r_new = r - a * hd
+        c_p = jnp.where(neg, jnp.where(k == 0, 1.0, 0.0), a).astype(d.dtype)
+        a_r = jnp.where(neg, 0.0, a).astype(d.dtype)
+        r_new = r - a_r * hd
         z_new = psolve(r_new)
-        rz_new = _dot(r_new, z_new)
-        d_new = z_new + (rz_new / rz) * d
-        return (
-            p_new,
-            jnp.where(neg, r, r_new),
-            jnp.where(neg, d, d_new),
-            jnp.where(neg, rr, _dot(r_new, r_new)),
-            jnp.where(neg, rz, rz_new),
-            k + 1,
-            neg,
-        )
+        rz_new, rr_new = _dots(r_new, z_new, r_new)
+        return (p + c_p * d, r_new, z_new + (rz_new / rz) * d, rr_new, rz_new, k + 1, neg)
 
     r0 = -g
     z0 = psolve(r0)
@@ -200,8 +203,11 @@ class NewtonCG(NamedTuple):
             return jax.grad(fun)(x), hess(x)
         return jax.linearize(jax.grad(fun), x)
 
-    def _move(self, fun, x, f, g, hvp, diag=None, lu=None):
+    def _move(self, fun, x, f, g, hvp, diag=None, lu=None, cg_max_iter=None):
         """The Newton step from x: CG direction, Armijo backtracking.
+
+        ``cg_max_iter`` (default ``self.cg_max_iter``) may be traced; 0 gives the zero
+        step, x itself, at the cost of one energy evaluation.
 
         Returns:
             (x_new, f_new, evaluations): ``f_new`` is E(x_new), the line search's last
@@ -226,7 +232,9 @@ class NewtonCG(NamedTuple):
                 def psolve(v):
                     return apply_blocks(lu, v, inv)
 
-        p, ncg = _steihaug_cg(hvp, g, eta, self.cg_max_iter, psolve)
+        if cg_max_iter is None:
+            cg_max_iter = self.cg_max_iter
+        p, ncg = _steihaug_cg(hvp, g, eta, cg_max_iter, psolve)
         slope = _dot(g, p)
         # The energy is O(N) while the decrease near convergence is O(|g|^2): allow
         # rounding-level slack so that the full Newton step is still accepted there.
@@ -275,40 +283,36 @@ class NewtonCG(NamedTuple):
         assembled = self.hessian == "assembled" and hess is not None
 
         def cond(c):
-            _, _, _, it, _, done = c
-            return (~done) & (it < self.max_iter)
+            return ~c[-1]
 
         def body(c):
             x, f, _, it, nev, _ = c
             if assembled:
-                # the blocks are assembled only if a step is taken (an assembly costs
-                # ~0.7 ms, more than the gradient that tests convergence)
-                g, hvp = jax.grad(fun)(x), None
+                # assembled at the stopping point too (one unused assembly per solve,
+                # ~0.7 ms): a closure cannot be the output of a lax.cond
+                g, hvp = jax.grad(fun)(x), hess(x)
             else:
                 g, hvp = jax.linearize(jax.grad(fun), x)
             res = _max_abs(g)
-            # a non-finite residual stops too (as in _run): the caller reports it
-            done = (res <= self.tol) | ~jnp.isfinite(res)
-
-            def advance(_):
-                h = hess(x) if assembled else hvp
-                x_new, f_new, k = self._move(fun, x, f, g, h, diag, lu)
-                return x_new, f_new, it + 1, nev + 1 + k
-
-            def stay(_):
-                return x, f, it, nev + 1
-
-            x, f, it, nev = jax.lax.cond(done, stay, advance, None)
-            return x, f, g, it, nev, done
+            # converged, non-finite (reported by the caller) or out of iterations: the
+            # residual just computed is the final point's
+            stop = (res <= self.tol) | ~jnp.isfinite(res) | (it >= self.max_iter)
+            # No lax.cond around the step in the default path: a stopped iteration runs
+            # CG for 0 iterations and takes the zero step (one energy evaluation), and
+            # the event loop's conds stay those of its geometry (tests/
+            # test_scene_compile.py counts them).
+            cg_iters = jnp.where(stop, 0, self.cg_max_iter)
+            x_new, f_new, k = self._move(fun, x, f, g, hvp, diag, lu, cg_iters)
+            x_new = jnp.where(stop, x, x_new)
+            f_new = jnp.where(stop, f, f_new)
+            return x_new, f_new, g, it + jnp.where(stop, 0, 1), nev + 1 + k, stop
 
         z = jnp.zeros_like(x0)
         # evaluations: E(x0), then per iteration its linearisation (a gradient), the CG
-        # products and the line search's energies; the old loop did not count the
-        # linearisation, so a converged solve reads one more than it did
+        # products and the line search's energies, the last iteration's zero step
+        # included; the old loop did not count the linearisation either
         init = (x0, f0, z, jnp.array(0), jnp.array(1), jnp.array(False))
-        x, _, g, it, nev, done = jax.lax.while_loop(cond, body, init)
-        # stopped by max_iter: g is the previous point's; take the final point's
-        g, nev = jax.lax.cond(done, lambda: (g, nev), lambda: (jax.grad(fun)(x), nev + 1))
+        x, _, g, it, nev, _ = jax.lax.while_loop(cond, body, init)
         res = _max_abs(g)
         info = SolverInfo(
             iterations=jnp.asarray(it),
