@@ -19,7 +19,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._gradients import closed_form_enabled, link_gradient, pair_gradient, with_gradient
+from ._gradients import (
+    closed_form_enabled,
+    link_gradient,
+    pair_gradient,
+    separation,
+    with_gradient,
+)
 from ._params import Params
 from ._state import Links, Particles
 
@@ -71,14 +77,9 @@ def _safe_separation(r: jax.Array, i: jax.Array, j: jax.Array, mask: jax.Array):
     return _separation_local(r[i], r[j], mask)
 
 
-def _separation_local(ri: jax.Array, rj: jax.Array, mask: jax.Array):
-    """:func:`_safe_separation` on gathered end positions ri, rj (L, 2)."""
-    dvec = rj - ri
-    d2 = jnp.sum(dvec**2, axis=-1)
-    ok = mask & (d2 > 1e-30)
-    dvec = jnp.where(ok[:, None], dvec, jnp.array([1.0, 0.0], dvec.dtype))
-    d = jnp.sqrt(jnp.sum(dvec**2, axis=-1))
-    return dvec, d, ok
+# :func:`_safe_separation` on gathered end positions ri, rj (L, 2); defined next to the
+# closed-form gradients, which must guard the same degenerate links in the same way
+_separation_local = separation
 
 
 def hooke_local(xi: jax.Array, xj: jax.Array, links: Links, k) -> jax.Array:

@@ -41,8 +41,14 @@ def closed_form_enabled() -> bool:
     return CLOSED_FORM
 
 
-def _separation(ri, rj, mask):
-    """Separation, length and validity as in ``_energy._separation_local``."""
+def separation(ri, rj, mask):
+    """(dvec, d, ok) of gathered end positions ri, rj (L, 2), NaN-free in value and gradient.
+
+    Masked entries and coincident ends (|dvec|² ≤ 1e-30) get a dummy unit separation, so
+    that neither |r_j − r_i| nor its derivative is ever 0/0 (substitute before the
+    singular operation, not after). The energy (``_energy._separation_local``) and the
+    closed-form gradients share it.
+    """
     dvec = rj - ri
     d2 = jnp.sum(dvec**2, axis=-1)
     ok = mask & (d2 > 1e-30)
@@ -71,7 +77,7 @@ def link_gradient(x, links: Links, k, g, trig, hooke: bool = True, bending: bool
     """
     n = x.shape[0]
     xi, xj = x[links.i], x[links.j]
-    dvec, d, ok = _separation(xi[:, :2], xj[:, :2], links.active)
+    dvec, d, ok = separation(xi[:, :2], xj[:, :2], links.active)
     u = dvec / d[:, None]
     f = jnp.zeros_like(u)
     if hooke:
@@ -113,7 +119,7 @@ def pair_gradient(x, i, j, valid, k_rep, d_core):
     ∂/∂r_j = −∂/∂r_i = −k_rep (d_core − d)₊ u, with u the unit vector from i to j.
     """
     n = x.shape[0]
-    dvec, d, ok = _separation(x[i, :2], x[j, :2], valid)
+    dvec, d, ok = separation(x[i, :2], x[j, :2], valid)
     overlap = jnp.where(ok, jnp.maximum(d_core - d, 0.0), 0.0)
     f = (-k_rep * overlap / d)[:, None] * dvec
     # one (2P, 2) scatter: one scatter per column, as for the links, measured slower here
