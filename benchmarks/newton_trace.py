@@ -29,6 +29,7 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 from profile_exact_step import late_state  # noqa: E402  (this folder, as a script)
+from solve_levers import perturbations  # noqa: E402
 
 import jaxnodule as jn  # noqa: E402
 from jaxnodule.internal import (  # noqa: E402
@@ -57,18 +58,7 @@ def main(argv=None) -> None:
     nb = _build(st.particles.r, cfg, make_grid(SimConfig(geometry="certified")))
     energy, diag = energy_fn(cfg.mechanisms), diagonal_estimate(cfg.mechanisms)
     pairs, _ = repulsion_pairs(st.particles.r, nb.idx, params.d_core + 2 * PAIR_MARGIN, 4 * n)
-    noise = jnp.sqrt(params.D * 0.012) * jax.random.normal(
-        jax.random.PRNGKey(1), st.links.ell.shape, st.links.ell.dtype
-    )
-    act = st.links.active
-    cases = {
-        "noise step": st._replace(
-            links=st.links._replace(ell=jnp.where(act, st.links.ell + noise, st.links.ell))
-        ),
-        "link removed": st._replace(
-            links=st.links._replace(active=act.at[int(jnp.argmax(act))].set(False))
-        ),
-    }
+    cases = perturbations(st, params)
     i, j, valid = pair_ends(pairs, n)
     solver = jn.NewtonCG()
     for name, s in cases.items():

@@ -99,6 +99,23 @@ def ell_matvec(e, v):
     return jnp.einsum("nab,nb->na", diag, v) + jnp.einsum("nkab,nkb->na", vals, v[cols])
 
 
+def perturbations(st, params) -> dict:
+    """The two perturbed layers the solve benchmarks share: a noise step on every rest
+    length (sqrt(D Δt) ξ, Δt = 0.012) and the first active link removed."""
+    noise = jnp.sqrt(params.D * 0.012) * jax.random.normal(
+        jax.random.PRNGKey(1), st.links.ell.shape, st.links.ell.dtype
+    )
+    act = st.links.active
+    return {
+        "noise step": st._replace(
+            links=st.links._replace(ell=jnp.where(act, st.links.ell + noise, st.links.ell))
+        ),
+        "link removed": st._replace(
+            links=st.links._replace(active=act.at[int(jnp.argmax(act))].set(False))
+        ),
+    }
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -118,18 +135,8 @@ def main(argv=None):
     nb = _build(st.particles.r, cfg, make_grid(SimConfig(geometry="certified")))
     energy, blocks, diag = energy_fn(mech), hessian_blocks(mech), diagonal_estimate(mech)
     pairs, _ = repulsion_pairs(st.particles.r, nb.idx, params.d_core + 2 * PAIR_MARGIN, 4 * n)
-    noise = jnp.sqrt(params.D * 0.012) * jax.random.normal(
-        jax.random.PRNGKey(1), st.links.ell.shape, st.links.ell.dtype
-    )
+    cases = perturbations(st, params)
     act = st.links.active
-    cases = {
-        "noise step": st._replace(
-            links=st.links._replace(ell=jnp.where(act, st.links.ell + noise, st.links.ell))
-        ),
-        "link removed": st._replace(
-            links=st.links._replace(active=act.at[int(jnp.argmax(act))].set(False))
-        ),
-    }
     out: dict = {"n": n, "links": int(act.sum())}
 
     def solver_fn(forcing=0.01, hessian="autodiff"):

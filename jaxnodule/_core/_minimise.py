@@ -280,19 +280,16 @@ class NewtonCG(NamedTuple):
         """
         self._check()
         f0 = fun(x0)
-        assembled = self.hessian == "assembled" and hess is not None
 
         def cond(c):
             return ~c[-1]
 
         def body(c):
             x, f, _, it, nev, _ = c
-            if assembled:
-                # assembled at the stopping point too (one unused assembly per solve,
-                # ~0.7 ms): a closure cannot be the output of a lax.cond
-                g, hvp = jax.grad(fun)(x), hess(x)
-            else:
-                g, hvp = jax.linearize(jax.grad(fun), x)
+            # with hessian="assembled" the blocks are assembled at the stopping point too
+            # (one unused assembly per solve, ~0.7 ms): a closure cannot be the output
+            # of a lax.cond
+            g, hvp = self._linearise(fun, x, hess)
             res = _max_abs(g)
             # converged, non-finite (reported by the caller) or out of iterations: the
             # residual just computed is the final point's
