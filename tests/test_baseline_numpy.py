@@ -243,3 +243,27 @@ def test_short_run_bookkeeping(bl):
         "delaunay_ms_per_event",
     ):
         assert np.isfinite(out[key]) and out[key] >= 0
+
+
+def test_a_run_continues_from_its_final_state(bl):
+    # A segment of a run, started from an earlier call's final state, must begin at that
+    # state's frame time, count only its own events and keep the link bookkeeping: the
+    # interleaved benchmark times the baseline this way. Catches a continuation that
+    # restarts the frame counter at 1 (its loop would end at once, or re-save t = 1).
+    first = bl.run_baseline(seed=0, n=36, box=7.0, t_end=2.0, init="numpy")
+    st = first["final"]
+    second = bl.run_baseline(seed=1, n=36, box=7.0, t_end=4.0, state=st)
+    fr = second["frames"]
+    np.testing.assert_allclose(fr["t"], [2.0, 3.0, 4.0])
+    # its counts start at its own first frame and add up to its own events
+    assert fr["removals"][0] == fr["insertions"][0] == 0
+    assert second["n_events"] == fr["removals"][-1] + fr["insertions"][-1] > 0
+    assert second["n_steps"] == second["n_events"] + second["refreshes"]
+    assert second["refreshes"] == 2  # the frames at t = 3 and 4 cut one step each
+    assert second["max_residual"] <= 1e-6
+    st_off = st.copy()
+    st_off.t = 2.5
+    with pytest.raises(ValueError, match="frame time"):
+        bl.run_baseline(seed=1, n=36, box=7.0, t_end=4.0, state=st_off)
+    with pytest.raises(ValueError, match="later t_end"):
+        bl.run_baseline(seed=1, n=36, box=7.0, t_end=1.0, state=st)

@@ -70,16 +70,28 @@ def test_the_assembled_hessian_takes_the_autodiff_newton_path(layer):
     particles, links = layer
     p = Params()
     links = links._replace(ell=links.ell * 0.9)
+    # The linearized products (jax.linearize instead of a jvp at x, the default) are the
+    # same products to rounding, so they must take the same path too: same Newton
+    # iterations and evaluations. (A slightly wrong point, x * 1.001, passes this test;
+    # test_newton_products_are_the_dense_hessian_times_v catches it.)
     out = {}
-    for h in ("autodiff", "assembled"):
-        solver = NewtonCG(hessian=h)
-        out[h] = jax.jit(lambda P, L, s=solver: equilibrate(P, L, p, MECH, solver=s))(
+    solvers = {
+        "autodiff": NewtonCG(),
+        "assembled": NewtonCG(hessian="assembled"),
+        "linearize": NewtonCG(products="linearize"),
+    }
+    for name, solver in solvers.items():
+        out[name] = jax.jit(lambda P, L, s=solver: equilibrate(P, L, p, MECH, solver=s))(
             particles, links
         )
-    (ra, ia), (rb, ib) = out["autodiff"], out["assembled"]
-    assert bool(ia.converged) and bool(ib.converged)
-    assert int(ia.iterations) == int(ib.iterations) >= 2
+    (ra, ia), (rb, ib), (rc, ic) = out["autodiff"], out["assembled"], out["linearize"]
+    assert bool(ia.converged) and bool(ib.converged) and bool(ic.converged)
+    assert int(ia.iterations) == int(ib.iterations) == int(ic.iterations) >= 2
+    assert int(ia.evaluations) == int(ic.evaluations)
     np.testing.assert_allclose(np.asarray(rb.r), np.asarray(ra.r), atol=1e-10)
+    np.testing.assert_allclose(np.asarray(rc.r), np.asarray(ra.r), atol=1e-12)
+    with pytest.raises(ValueError, match="products"):
+        equilibrate(particles, links, p, MECH, solver=NewtonCG(products="dense"))
 
 
 def test_solvers_agree_on_the_equilibrium(layer):
@@ -254,3 +266,27 @@ def test_diagonal_estimate_tracks_the_hessian_and_lowers_its_condition_number(no
     w = np.linalg.eigvalsh(h)
     wp = np.linalg.eigvalsh(h / np.sqrt(np.outer(d, d)))
     assert w[0] > 0 and wp[-1] / wp[0] < 0.75 * (w[-1] / w[0]), (w[-1] / w[0], wp[-1] / wp[0])
+
+
+@pytest.mark.parametrize("products", ["jvp", "linearize"])
+def test_newton_products_are_the_dense_hessian_times_v(layer, products):
+    # The products CG multiplies by, against jax.hessian of the same energy (dense; it
+    # goes through neither product form, and the closed-form gradient it differentiates
+    # is checked against finite differences in test_gradients.py). Catches a jvp at a
+    # point other than x (x * 1.001 was tried: it leaves the solve's counts and result
+    # unchanged, since the gradient is exact, so only a direct comparison sees it).
+    particles, links = layer
+    p = Params()
+    links = links._replace(ell=links.ell * 0.9)
+    energy = energy_fn(MECH)
+    x = pack(particles.r, particles.phi)
+
+    def fun(y):
+        return energy(y, particles, links, p)
+
+    _, hvp = NewtonCG(products=products).linearise(fun, x)
+    v = jax.random.normal(jax.random.PRNGKey(2), x.shape, x.dtype)
+    dense = jax.hessian(fun)(x).reshape(x.size, x.size)
+    np.testing.assert_allclose(
+        np.asarray(hvp(v)).ravel(), np.asarray(dense @ v.ravel()), rtol=0, atol=1e-10
+    )

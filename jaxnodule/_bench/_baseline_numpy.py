@@ -130,7 +130,12 @@ def run_baseline(
         t_end: end time, units of 1/B (96 = 16 h).
         params: ``jaxnodule.Params``, a dict of overrides, or None (defaults).
         progress: print one line per frame.
-        state: optional initial :class:`NPState` (default: see ``init``).
+        state: optional initial :class:`NPState` (default: see ``init``). A state at a
+            frame time t > 0, such as the ``final`` of an earlier call, continues the run
+            from there to ``t_end``; ``seed`` then seeds the continuation's random numbers
+            (pass a new one per segment: the same seed repeats the same draws). Its first
+            frame repeats the given state (re-equilibrated, one extra solve), and its
+            counts start again at 0, so consecutive segments share their boundary frame.
         init: "jax" (:func:`initial_state`, from ``jaxnodule.init_state``, identical to
             the JAX run's start) or "numpy" (:func:`initial_state_numpy`, no compilation).
         save_every: frame interval, time units.
@@ -200,11 +205,24 @@ def run_baseline(
             )
 
     n_frames = int(math.floor(t_end / save_every + 1e-9)) + 1
+    # a state at a frame time t > 0 (the final state of an earlier call) continues from
+    # the next frame, so that a run can be timed in segments (benchmarks/
+    # bench_interleaved.py); the first frame is the given state, re-equilibrated
+    k = int(round(st.t / save_every)) + 1
+    if abs(st.t - (k - 1) * save_every) > 1e-9 * max(1.0, st.t):
+        raise ValueError(
+            f"run_baseline(state=...) starts at t = {st.t}, not a frame time (a multiple "
+            f"of save_every = {save_every}); pass the final state of an earlier run"
+        )
+    if st.t > t_end + 1e-9:
+        raise ValueError(
+            f"run_baseline(t_end={t_end}) ends before its state's time t = {st.t}; pass "
+            "a later t_end"
+        )
     wall0 = time.perf_counter()
     residual = solve()  # initial equilibrium (as initial_carry)
     tension = link_tension(st, p)
     save(residual)
-    k = 1
     while k < n_frames:
         t_frame = k * save_every
         # --- geometry: Delaunay neighbours at the current equilibrium ---

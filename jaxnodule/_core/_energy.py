@@ -104,18 +104,24 @@ def link_energy(
     """Hooke (unless ``hooke=False``) plus bending (unless ``bending=False``); F0·d0.
 
     The same sums as :func:`hooke_local` and :func:`bending_local`, arranged for speed:
-    the particles' rows (x, y, φ, and cos φ, sin φ for bending) are gathered by *one*
-    index array, both ends at once. The slots' directions ``trig`` (:func:`link_trig`)
+    the particles' rows (x, y, φ, and cos φ, sin φ for bending) are computed once per
+    particle and gathered for each end. The slots' directions ``trig`` (:func:`link_trig`)
     are computed by the caller once per solve. Inside :func:`energy_fn` its gradient is
     the closed form of :func:`jaxnodule.internal.link_gradient` (:mod:`._gradients` says
     why); differentiated on its own, it is plain autodiff.
     """
-    m = links.i.shape[0]
     cols = [x]
     if bending:
         cols += [jnp.cos(x[:, 2:3]), jnp.sin(x[:, 2:3])]
-    z = jnp.concatenate(cols, axis=1)[jnp.concatenate([links.i, links.j])]
-    zi, zj = z[:m], z[m:]
+    z = jnp.concatenate(cols, axis=1)
+    # Two gathers, not one by the concatenated ends: with a single consumer XLA:CPU fuses
+    # cos φ and sin φ into the gather and evaluates them per link end, not per particle
+    # (measured in the event loop: 71 µs for the energy at a solve's start and 28.5 µs per
+    # Newton iteration, under the profiler). With two consumers the (N, 5) rows are
+    # computed once. The autodiff transpose this layout was first chosen for now runs only
+    # with the closed-form rules switched off (``plain_autodiff``): in the solver the
+    # energy's derivative in x is the closed form of :mod:`._gradients`.
+    zi, zj = z[links.i], z[links.j]
     dvec, d, ok = _separation_local(zi[:, :2], zj[:, :2], links.active)
     e = 0.5 * k * (d - links.ell) ** 2 if hooke else jnp.zeros_like(d)
     if bending:

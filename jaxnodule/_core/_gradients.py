@@ -41,6 +41,19 @@ def closed_form_enabled() -> bool:
     return CLOSED_FORM
 
 
+def squared_length(v):
+    """|v|² over the last axis of size 2, as v_x² + v_y².
+
+    Written out, not ``jnp.sum(v**2, axis=-1)``: XLA:CPU hands that reduction over an axis of
+    2 to a YNNPACK fusion, which measured 142 µs for the 9,600 witness pairs of
+    :func:`jaxnodule._core._step_solve.repulsion_pairs` and ~45 µs for 2,400 triangulation
+    edges (the default scene, under ``jax.profiler``; docs/speed_accuracy.md), where the
+    two products and an add fuse into their neighbours' loops. The values are the same to
+    rounding (XLA may contract the add into a fused multiply-add).
+    """
+    return v[..., 0] ** 2 + v[..., 1] ** 2
+
+
 def separation(ri, rj, mask):
     """(dvec, d, ok) of gathered end positions ri, rj (L, 2), NaN-free in value and gradient.
 
@@ -50,10 +63,9 @@ def separation(ri, rj, mask):
     closed-form gradients share it.
     """
     dvec = rj - ri
-    d2 = jnp.sum(dvec**2, axis=-1)
-    ok = mask & (d2 > 1e-30)
+    ok = mask & (squared_length(dvec) > 1e-30)
     dvec = jnp.where(ok[:, None], dvec, jnp.array([1.0, 0.0], dvec.dtype))
-    d = jnp.sqrt(jnp.sum(dvec**2, axis=-1))
+    d = jnp.sqrt(squared_length(dvec))
     return dvec, d, ok
 
 

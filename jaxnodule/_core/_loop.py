@@ -47,6 +47,7 @@ from ._carry import (
 from ._config import SimConfig
 from ._energy import link_tension, pack
 from ._factor import ensure_factor
+from ._gradients import squared_length
 from ._leap import leap_events
 from ._params import Params
 from ._rules import (
@@ -74,7 +75,7 @@ from ._step_solve import _equilibrate, empty_factor
 
 def _link_lengths(r, links: Links):
     dvec = r[links.j] - r[links.i]
-    return jnp.sqrt(jnp.sum(dvec**2, axis=-1))
+    return jnp.sqrt(squared_length(dvec))
 
 
 def initial_carry(state: State, params: Params, config: SimConfig) -> Carry:
@@ -179,7 +180,7 @@ def run_frames(
                 logs.append(log_removal_rates(carry.tension, st.links.active, params))
                 r_rem = bounded_exp(log_total_rate(logs[-1]))
             if mech.insertion:
-                dij = jnp.sqrt(jnp.sum((r[cand.ij[:, 1]] - r[cand.ij[:, 0]]) ** 2, axis=-1))
+                dij = jnp.sqrt(squared_length(r[cand.ij[:, 1]] - r[cand.ij[:, 0]]))
                 logs.append(log_insertion_rates(dij, cand.ok, params))
                 r_ins = bounded_exp(log_total_rate(logs[-1]))
             leap = config.leap_tau > 0

@@ -3,8 +3,8 @@
 Three interchangeable minimisers share one interface, so that the choice is measured, not
 assumed (``benchmarks/bench_equilibrium.py``):
 
-* :class:`NewtonCG` — truncated Newton with Hessian-vector products (forward-over-reverse
-  ``jax.linearize`` of the gradient), Steihaug conjugate gradients with Eisenstat–Walker
+* :class:`NewtonCG` — truncated Newton with Hessian-vector products (forward-over-reverse:
+  a ``jax.jvp`` of the gradient), Steihaug conjugate gradients with Eisenstat–Walker
   forcing, and an Armijo backtracking line search. The default.
 * :class:`FIRE` — the fast inertial relaxation engine (Bitzek et al. 2006).
 * :class:`LBFGS` — ``optax.lbfgs`` with its zoom line search.
@@ -168,6 +168,17 @@ class NewtonCG(NamedTuple):
             blocks cut CG iterations (measured on the 16 h layer: 29, 24 and 13 for 16,
             32 and 64) and cost more per application and per rebuild; 64 (default) was
             the fastest measured.
+        products: how CG's Hessian-vector products are formed with ``hessian=
+            "autodiff"``. ``"jvp"`` (default): each product is a forward-mode derivative
+            of the gradient at x, recomputing the gradient's intermediates from x.
+            ``"linearize"``: ``jax.linearize`` of the gradient once per Newton step, each
+            product reading the stored intermediates. The same products to rounding
+            (the same steps). Measured with both loops in one process, the runs
+            interleaved (``benchmarks/hvp_form.py``; docs/speed_accuracy.md): ``"jvp"``
+            1.07x on 8 h of exact mode, 0.96–1.04x on 2 h; 60 CG iterations on the 16 h
+            layer 3.57 ms against 3.81 ms, and a gradient 140 µs against 186 µs for the
+            linearisation (standalone calls). A small gain, within the machine's drift
+            on short runs.
     """
 
     tol: float = 1e-8
@@ -180,6 +191,7 @@ class NewtonCG(NamedTuple):
     preconditioner: str = "jacobi"
     refresh_evals: int | None = None
     block_size: int = 64
+    products: str = "jvp"
 
     def init(self, fun, x0) -> _NewtonState:
         f, g = jax.value_and_grad(fun)(x0)
@@ -191,17 +203,36 @@ class NewtonCG(NamedTuple):
                 f"NewtonCG(hessian={self.hessian!r}) is not known: use 'autodiff' "
                 "(default) or 'assembled'"
             )
+        if self.products not in ("jvp", "linearize"):
+            raise ValueError(
+                f"NewtonCG(products={self.products!r}) is not known: use 'jvp' (default) "
+                "or 'linearize'"
+            )
         if self.preconditioner not in ("jacobi", "lu", "blocks"):
             raise ValueError(
                 f"NewtonCG(preconditioner={self.preconditioner!r}) is not known: use "
                 "'jacobi' (default), 'lu' or 'blocks'"
             )
 
-    def _linearise(self, fun, x, hess=None):
-        """(∇E(x), v -> H v): one pass gives both, since the gradient is the primal."""
+    def linearise(self, fun, x, hess=None):
+        """(∇E(x), v -> H v) at x: the gradient and the products CG uses.
+
+        Args:
+            fun: the energy of x (N, 3).
+            x: (N, 3) point.
+            hess: ``x -> (v -> H v)``, the caller's assembled Hessian (used with
+                ``hessian="assembled"``), or None.
+
+        The products are formed as ``products`` says, or by ``hess`` with
+        ``hessian="assembled"``.
+        """
+        self._check()
         if self.hessian == "assembled" and hess is not None:
             return jax.grad(fun)(x), hess(x)
-        return jax.linearize(jax.grad(fun), x)
+        grad = jax.grad(fun)
+        if self.products == "linearize":
+            return jax.linearize(grad, x)
+        return grad(x), lambda v: jax.jvp(grad, (x,), (v,))[1]
 
     def _move(self, fun, x, f, g, hvp, diag=None, lu=None, cg_max_iter=None):
         """The Newton step from x: CG direction, Armijo backtracking.
@@ -260,7 +291,7 @@ class NewtonCG(NamedTuple):
         step recomputes the gradient that ``s.g`` already holds.
         """
         self._check()
-        _, hvp = self._linearise(fun, s.x, hess)
+        _, hvp = self.linearise(fun, s.x, hess)
         x_new, _, nev = self._move(fun, s.x, s.f, s.g, hvp, diag, lu)
         f_new, g_new = jax.value_and_grad(fun)(x_new)
         return _NewtonState(x_new, f_new, g_new, s.it + 1, s.nev + nev + 1)
@@ -271,8 +302,8 @@ class NewtonCG(NamedTuple):
     def minimise(self, fun, x0, diag=None, hess=None, lu=None):
         """Newton iterations until max |∇E| ≤ tol, one linearisation each.
 
-        Each iteration linearises at its point (the gradient is the linearisation's primal
-        output), tests convergence there and, if not converged, takes the step. So the
+        Each iteration linearises at its point (:meth:`linearise`: the gradient and the
+        products), tests convergence there and, if not converged, takes the step. So the
         gradient at a new point is computed once, not once for the test and again for
         the next linearisation (measured on the default scene: ``benchmarks/
         solve_kernels.py``). The iterates are those of :meth:`step` up to rounding
@@ -289,7 +320,7 @@ class NewtonCG(NamedTuple):
             # with hessian="assembled" the blocks are assembled at the stopping point too
             # (one unused assembly per solve, ~0.7 ms): a closure cannot be the output
             # of a lax.cond
-            g, hvp = self._linearise(fun, x, hess)
+            g, hvp = self.linearise(fun, x, hess)
             res = _max_abs(g)
             # converged, non-finite (reported by the caller) or out of iterations: the
             # residual just computed is the final point's

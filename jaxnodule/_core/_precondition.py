@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from ._energy import Mechanisms, Pairs
+from ._gradients import squared_length
 from ._params import Params
 from ._state import Links, Particles
 
@@ -69,7 +70,7 @@ def diagonal_estimate(mechanisms: Mechanisms = Mechanisms()):
                 pi, pj, wt = jnp.repeat(jnp.arange(n), kk), neighbors.reshape(-1), 0.5
             ok = (pi < n) & (pj < n) & (pi != pj)
             pi, pj = jnp.where(ok, pi, 0), jnp.where(ok, pj, 0)
-            d2 = jnp.sum((x[pj, :2] - x[pi, :2]) ** 2, axis=-1)
+            d2 = squared_length(x[pj, :2] - x[pi, :2])
             ov = jnp.where(ok & (d2 < params.d_core**2), wt * params.k_rep, 0.0).astype(dt)
             d_r = d_r.at[pi].add(ov).at[pj].add(ov)
         out = jnp.stack([d_r, d_r, d_phi], axis=1)

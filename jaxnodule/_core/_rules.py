@@ -24,6 +24,7 @@ import math
 import jax
 import jax.numpy as jnp
 
+from ._gradients import squared_length
 from ._params import Params
 
 
@@ -159,7 +160,7 @@ def new_link(particles, a, b):
     return (
         a,
         b,
-        jnp.sqrt(jnp.sum(dvec**2, axis=-1)),
+        jnp.sqrt(squared_length(dvec)),
         ang - particles.phi[a],
         ang + jnp.pi - particles.phi[b],
     )

@@ -34,6 +34,7 @@ from .._geometry import (
     voronoi_candidates,
 )
 from ._config import SimConfig
+from ._gradients import squared_length
 from ._params import Params
 from ._state import Links, State
 
@@ -139,7 +140,7 @@ def step_geometry(
         repair = repair_or_request if host_rebuild(config) else repair_triangulation
         tri, ch = repair(r, tri, config.max_flips)
         ij, own = triangulation_edges(tri)
-        dij = jnp.sqrt(jnp.sum((r[ij[:, 1]] - r[ij[:, 0]]) ** 2, axis=-1))
+        dij = jnp.sqrt(squared_length(r[ij[:, 1]] - r[ij[:, 0]]))
         valid = own & (dij < params.d_max)
         ok = valid & ~_linked(ij[:, 0], ij[:, 1], state.links, n)
         uncertain = jnp.any(ch.near.reshape(-1) & valid) | (build_code(tri.status) != 0)

@@ -10,6 +10,7 @@ from ._config import SimConfig
 from ._energy import Pairs, pack
 from ._equilibrium import equilibrate
 from ._factor import Factor, factorise, restricted_coo
+from ._gradients import squared_length
 from ._hessian import hessian_blocks
 from ._state import State
 
@@ -33,7 +34,7 @@ def repulsion_pairs(r, idx, cutoff, capacity: int):
     j = idx.reshape(-1).astype(jnp.int32)
     valid = j < n
     jj = jnp.where(valid, j, 0)
-    d2 = jnp.sum((r[jj] - r[i]) ** 2, axis=-1)
+    d2 = squared_length(r[jj] - r[i])
     # from row i if i < j, or if i is missing from row j (witness lists are not symmetric)
     in_other = jnp.any(idx[jj] == i[:, None], axis=1)
     keep = valid & (d2 < cutoff**2) & ((i < j) | ~in_other)
@@ -154,7 +155,7 @@ def _equilibrate(state: State, params, config: SimConfig, nbrs, active=None, fac
             active=active,
             lu=_precond_arg(f),
         )
-        moved = jnp.max(jnp.sum((p2.r - particles.r) ** 2, axis=-1))
+        moved = jnp.max(squared_length(p2.r - particles.r))
         return p2, info, over, moved > PAIR_MARGIN**2, done(f, info)
 
     def cond(c):
