@@ -285,4 +285,8 @@ def __getattr__(name):
         from ._bench import _baseline_numpy
 
         return _baseline_numpy
+    if name == "time_interleaved":  # jaxnodule bench's exact-against-baseline timing
+        from ._bench._interleaved import time_interleaved
+
+        return time_interleaved
     raise AttributeError(f"module 'jaxnodule.internal' has no attribute {name!r}")

@@ -361,6 +361,49 @@ def test_same_seed_same_trajectory_bit_for_bit(cfg):
     assert not np.array_equal(other.frames.r, runs[0].frames.r)
 
 
+def test_interleaved_timing_keeps_both_trajectories_whole():
+    # Here, not in test_baseline_numpy.py, to share LAYER_EXACT's compiled loop and its
+    # scene with the remodelling-layer test above. `jaxnodule bench` times exact mode
+    # chunk by chunk and runs the baseline's same hours between the chunks
+    # (jaxnodule/_bench/_interleaved.py). Timing must not change what is timed. Catches:
+    # a chunking that changes exact mode's trajectory (the carry not handed on), segment
+    # events counted cumulatively instead of per segment, and a baseline that restarts
+    # from the initial state every segment (its segment k then simulates k segments'
+    # worth: measured 366 events against exact mode's 146 in the third segment).
+    from jaxnodule import init_state
+    from jaxnodule.internal import time_interleaved
+
+    p, cfg = Params(A=1 / 30), LAYER_EXACT
+    state = init_state(1, n=64, box=8.0, params=p)
+    seg_h = 16 * cfg.save_every / 6  # 16 frames: simulate's default chunk, one compile
+    hours = 48 * cfg.save_every / 6  # frame 0 alone (the loop's first call), then 3 x 16
+    out = time_interleaved(p, state, cfg, hours=hours, segment_h=seg_h, seed=1)
+    ref = simulate(p, state, t_end_h=hours, config=cfg)
+    tr = out["trajectory"]
+    np.testing.assert_array_equal(tr.frames.t, ref.frames.t)
+    np.testing.assert_array_equal(tr.frames.S, ref.frames.S)
+    np.testing.assert_array_equal(tr.final.state.particles.r, ref.final.state.particles.r)
+    segs = out["segments"]
+    np.testing.assert_allclose([s["t_end_h"] for s in segs], np.array([0, 16, 32, 48]) / 24)
+    c = ref.final.counters
+    assert out["jax_events"] == int(c.removals + c.insertions)
+    assert [s["jax_events"] for s in segs] == list(
+        np.diff(np.r_[0, (ref.frames.removals + ref.frames.insertions)[[0, 16, 32, 48]]])
+    )
+    # the baseline: the same process, another sample. A segment has ~100-150 events; a
+    # ratio outside [0.5, 2] is > 5 Poisson s.d. away for either count.
+    assert segs[0]["jax_events"] == segs[0]["baseline_events"] == 0
+    for s in segs[1:]:
+        assert s["jax_events"] >= 20
+        assert 0.5 < s["baseline_events"] / s["jax_events"] < 2.0, s
+    assert out["baseline_s"] == pytest.approx(sum(s["baseline_s"] for s in segs))
+    assert out["total_ratio"] == pytest.approx(out["baseline_s"] / out["jax_s"])
+    with pytest.raises(ValueError, match="leap_tau"):
+        time_interleaved(p, state, cfg._replace(leap_tau=0.5), hours=hours, segment_h=seg_h, seed=1)
+    with pytest.raises(ValueError, match="whole number of frames"):
+        time_interleaved(p, state, cfg, hours=hours, segment_h=0.05, seed=1)
+
+
 def test_link_capacity_overflow_raises_a_clear_error():
     n = 50
     state, box = pair_state(np.ones(n), linked=False, capacity=3)

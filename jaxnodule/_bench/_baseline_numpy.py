@@ -206,8 +206,8 @@ def run_baseline(
 
     n_frames = int(math.floor(t_end / save_every + 1e-9)) + 1
     # a state at a frame time t > 0 (the final state of an earlier call) continues from
-    # the next frame, so that a run can be timed in segments (benchmarks/
-    # bench_interleaved.py); the first frame is the given state, re-equilibrated
+    # the next frame, so that a run can be timed in segments (`jaxnodule bench`,
+    # jaxnodule/_bench/_interleaved.py); the first frame is the given state, re-equilibrated
     k = int(round(st.t / save_every)) + 1
     if abs(st.t - (k - 1) * save_every) > 1e-9 * max(1.0, st.t):
         raise ValueError(

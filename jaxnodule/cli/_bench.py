@@ -5,6 +5,12 @@ energy+gradient evaluation for exact mode and the leap settings, and the same nu
 the plain NumPy/SciPy implementation of the same model (``jaxnodule/_bench/_baseline_numpy.py``,
 which needs scipy), with the ratios. Every number comes from this
 run; the machine is shared, so read the ratios.
+
+Exact mode and the baseline alternate in segments of ``--segment-h`` simulated hours
+(``jaxnodule/_bench/_interleaved.py``): run minutes apart, the two saw machines whose speed
+differed by up to 1.5x, and the ratio of one run moved between 2.8x and 4.3x. The leap
+settings, a few seconds each, run after them. ``--segment-h 0`` times exact mode in one
+piece and the baseline after everything else, as before.
 """
 
 from __future__ import annotations
@@ -72,6 +78,14 @@ def build_parser():
         default=None,
         help="SimConfig.leap_substeps to time each leap window with (repeatable; default 1)",
     )
+    ap.add_argument(
+        "--segment-h",
+        type=float,
+        default=None,
+        help="simulated hours per segment in which exact mode and the baseline alternate "
+        "(default: --hours / 8, at least one frame; 0: exact mode in one piece, the baseline "
+        "at the end)",
+    )
     ap.add_argument("--no-baseline", action="store_true", help="skip the NumPy/SciPy run")
     ap.add_argument("--json", default=None, help="also write the results to this file")
     return ap
@@ -85,6 +99,7 @@ def main(argv=None) -> int:
 
     jax.config.update("jax_enable_x64", True)
 
+    from .._bench._interleaved import time_interleaved
     from .._core import (
         PER_HOUR,
         NewtonCG,
@@ -110,15 +125,40 @@ def main(argv=None) -> int:
     variants = [(0.0, g, pc, 1) for g in geoms for pc in preconds]
     ks = args.leap_substeps or [1]
     variants += [(tau, "kinetic", "jacobi", k) for tau in taus for k in ks]
-    for tau, geom, pc, k in variants:
+    save_every = SimConfig().save_every
+    if args.segment_h is None:  # about 8 segments, a whole number of frames
+        seg_frames = max(1, round(t_end / 8 / save_every))
+        args.segment_h = seg_frames * save_every / PER_HOUR
+    if args.segment_h < 0:
+        raise ValueError(f"--segment-h={args.segment_h} must be >= 0 (0: no interleaving)")
+    interleave = args.segment_h > 0 and not args.no_baseline
+    inter = None
+    for i, (tau, geom, pc, k) in enumerate(variants):
         solver = solvers[pc]
         cfg = SimConfig(box=args.box, leap_tau=tau, geometry=geom, solver=solver, leap_substeps=k)
+        # the first exact variant (the default geometry and preconditioner unless others
+        # are asked for) alternates with the baseline; the others run in one piece
+        paired = interleave and i == 0
+        chunk = round(args.segment_h * PER_HOUR / save_every) if paired else 16
         t0 = time.perf_counter()
-        simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg)  # compiles init + the chunk loop
+        # compiles init and the chunk loop (its chunk size is static)
+        simulate(p, state, t_end_h=1.0 / PER_HOUR, config=cfg, chunk_frames=max(chunk, 1))
         compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        tr = simulate(p, state, t_end_h=t_end / PER_HOUR, config=cfg)
-        wall = time.perf_counter() - t0
+        if paired:
+            inter = time_interleaved(
+                p,
+                state,
+                cfg,
+                hours=args.hours,
+                segment_h=args.segment_h,
+                seed=args.seed,
+                log=lambda line: print(line, file=sys.stderr, flush=True),
+            )
+            tr, wall = inter["trajectory"], inter["jax_s"]
+        else:
+            t0 = time.perf_counter()
+            tr = simulate(p, state, t_end_h=t_end / PER_HOUR, config=cfg)
+            wall = time.perf_counter() - t0
         c = tr.final.counters
         ev = int(c.removals) + int(c.insertions)
         solves = int(c.solves)
@@ -158,7 +198,21 @@ def main(argv=None) -> int:
         ts.append(time.perf_counter() - t0)
     eval_ms = 1e3 * statistics.median(ts)
     base = None
-    if not args.no_baseline:
+    if inter is not None:
+        base = {
+            "variant": "numpy/scipy baseline",
+            "wall_s": inter["baseline_s"],
+            "events": inter["baseline_events"],
+            "events_per_s": inter["baseline_events"] / inter["baseline_s"],
+            "interleaved_with": rows[0]["variant"],
+            "segment_h": args.segment_h,
+            "segments": inter["segments"],
+            "median_segment_ratio": inter["median_segment_ratio"],
+            "ms_per_solve": inter["baseline_solve_ms"],
+            "eval_ms": inter["baseline_eval_ms"],
+            "lbfgs_iter_mean": inter["baseline_lbfgs_iter"],
+        }
+    elif not args.no_baseline:
         mod = _baseline_module()
         b = mod.run_baseline(
             seed=args.seed, n=args.n, box=args.box, t_end=t_end, params=p, state=None
@@ -192,6 +246,25 @@ def main(argv=None) -> int:
             f"{base['variant']:22s} {'-':>9s} {base['wall_s']:8.2f} {base['events']:7d} "
             f"{base['events_per_s']:9.1f} {base['ms_per_solve']:8.2f} "
             f"{base['lbfgs_iter_mean']:11.1f} {'1.00x':>11s}"
+        )
+    if inter is not None:
+        segs = inter["segments"]
+        print(
+            f"\n{rows[0]['variant']} and the baseline alternated in {len(segs)} segments of "
+            f"{args.segment_h:g} h (the baseline reseeded per segment):"
+        )
+        print(
+            f"{'to h':>6s} {'exact s':>8s} {'baseline s':>10s} {'ratio':>7s} {'events':>7s} base ev"
+        )
+        for r in segs:
+            print(
+                f"{r['t_end_h']:6.2f} {r['jax_s']:8.2f} {r['baseline_s']:10.2f} "
+                f"{r['baseline_s'] / max(r['jax_s'], 1e-9):6.2f}x {r['jax_events']:7d} "
+                f"{r['baseline_events']:7d}"
+            )
+        print(
+            f"ratio of the totals {inter['total_ratio']:.2f}x, median of the segment ratios "
+            f"{inter['median_segment_ratio']:.2f}x"
         )
     print(
         f"energy+gradient evaluation (N={args.n}, with soft core): jax {eval_ms:.3f} ms"
