@@ -87,6 +87,19 @@ def test_courant_steps_run_the_truth_that_constant_steps_blow_up():
     assert rej <= 0.01 * acc
 
 
+def test_courant_steps_at_courant_two_reject_their_negative_candidates():
+    """At courant = 2, the largest ContinuumSetup allows, point 6 under C×3 proposes a few
+    steps whose densities dip below zero. The fit model wraps the Courant controller in
+    continuum.NonNegative, which rejects them (measured: 3 of 642 steps; at the default
+    courant = 0.5, none of 2,020), so the saved densities stay >= 0. Mutant: the Courant
+    path of jaxnodule/_fit/_model.py without NonNegative. It accepts those steps, and the
+    solve counts 0 rejections in 637 steps (measured)."""
+    sol = F.simulate_condition(HARD, {**HARD_OV, **WINDOWS[1]}, SETUP._replace(courant=2.0))
+    assert bool(np.all(np.asarray(sol.valid)))
+    assert float(np.min(np.asarray(sol.rho))) >= 0.0
+    assert int(sol.stats["num_rejected_steps"]) >= 1
+
+
 def test_courant_gradient_is_the_derivative_of_the_converged_rates():
     """The reverse-mode Jacobian of the two windows' rates in log (F*, α, C), with the
     Courant step sizes held fixed, against central differences (h = 1e-4) of PID
